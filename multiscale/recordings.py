@@ -1,0 +1,959 @@
+"""Readers and writers for the recording formats of DESIGN.md ("Recording formats").
+
+Every reader turns one CSV file into an :class:`xarray.Dataset` in SI units (m, N, kg, s,
+m s-1) with ``units`` and ``long_name`` on every variable, and rejects bad input with a
+:class:`~multiscale.errors.RecordingError` naming the file, the 1-based line and the fault.
+
+File conventions
+----------------
+* One header row; units in the column names (``diameter_mm``, ``crushing_force_N``).
+  Known unit suffixes: length ``_mm _um _m``, force ``_N _kN _mN``, mass ``_g _kg _mg``,
+  time ``_s _ms _min``, speed ``_mm_s _m_s _mm_min``. A required quantity may come in any
+  known unit of its dimension (``diameter_um``); an unknown suffix on a required quantity
+  (``diameter_in``) is an error naming the suffix. Suffixes are case-sensitive (``MM`` is
+  not ``mm``); quantity names are not.
+* Lines starting with ``#`` are metadata ``key: value`` pairs (keys lower-cased, spaces
+  become ``_``) and go into ``Dataset.attrs``; ``#`` lines without a colon are comments,
+  joined into ``attrs["comments"]``. Blank lines are ignored.
+* Any extra column is a covariate kept as a variable on the file's row dimension: numeric
+  columns (empty cells become NaN) are SI-converted when they carry a known unit suffix
+  (``depth_mm`` -> variable ``depth`` in m; the file column is kept in the ``file_column``
+  attribute); other columns are kept as strings. ``preload_N``, ``preload_cycles``,
+  ``loading_rate_mm_s``, ``layer``, ``depth_mm``, ``compression_mm`` and ``cycle`` get their
+  documented long names.
+* Forces in ``crushing.csv`` must be finite and >= 0. Forces in force-displacement curves
+  (``curves.csv``, ``bed_curve.csv``) must be finite but may be slightly negative: a tared
+  load cell reads noise around zero before contact.
+* ``sieve.csv``: within each (test, stage) the rows must list apertures in strictly
+  monotonic order, and the same direction throughout the file (descending as a sieve stack
+  is stacked, pan last, or ascending, pan first); the Dataset is always descending with the
+  pan (aperture 0) last. Sieves missing from one stack but present in another are NaN.
+
+The writers (:func:`write_csv`, :func:`write_netcdf`) write atomically: a temporary file in
+the target directory, then :func:`os.replace`.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import tempfile
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from multiscale.errors import MultiscaleError, RecordingError
+
+__all__ = [
+    "KINDS",
+    "builtin_recordings",
+    "read_bed_curve",
+    "read_crushing",
+    "read_curves",
+    "read_fragments",
+    "read_netcdf",
+    "read_recording",
+    "read_recording_folder",
+    "read_sieve",
+    "write_csv",
+    "write_netcdf",
+]
+
+#: unit suffix -> (dimension, factor to SI, SI unit)
+UNITS: dict[str, tuple[str, float, str]] = {
+    "mm": ("length", 1e-3, "m"),
+    "um": ("length", 1e-6, "m"),
+    "m": ("length", 1.0, "m"),
+    "N": ("force", 1.0, "N"),
+    "kN": ("force", 1e3, "N"),
+    "mN": ("force", 1e-3, "N"),
+    "g": ("mass", 1e-3, "kg"),
+    "kg": ("mass", 1.0, "kg"),
+    "mg": ("mass", 1e-6, "kg"),
+    "s": ("time", 1.0, "s"),
+    "ms": ("time", 1e-3, "s"),
+    "min": ("time", 60.0, "s"),
+    "mm_s": ("speed", 1e-3, "m s-1"),
+    "m_s": ("speed", 1.0, "m s-1"),
+    "mm_min": ("speed", 1e-3 / 60.0, "m s-1"),
+}
+# longest first so that "rate_mm_s" splits as ("rate", "mm_s"), not ("rate_mm", "s")
+_SUFFIXES = sorted(UNITS, key=len, reverse=True)
+#: the unit each kind's writer uses for a dimension (the DESIGN.md file units)
+_FILE_UNIT = {"length": "mm", "force": "N", "mass": "g", "time": "s", "speed": "mm_s"}
+_SI_SUFFIX = {"m": "m", "N": "N", "kg": "kg", "s": "s", "m s-1": "m_s"}
+
+#: long names of the covariates with a documented meaning (DESIGN.md)
+KNOWN_COVARIATES: dict[str, str] = {
+    "preload": "preload force applied below the strength before the crushing test",
+    "preload_cycles": "number of preload cycles before the crushing test",
+    "loading_rate": "platen loading rate",
+    "layer": "bed layer the sample came from",
+    "depth": "depth in the bed the sample came from",
+    "compression": "bed compression",
+    "cycle": "compression cycle of the same bed",
+}
+
+
+@dataclass(frozen=True)
+class _Quantity:
+    name: str  # variable name in the Dataset
+    dimension: str | None  # None: dimensionless / identifier
+    long_name: str
+    required: bool = True
+    kind: str = "float"  # "float", "int", "str"
+
+
+#: kind -> (file name, row dimension, quantities)
+KINDS: dict[str, tuple[str, str, tuple[_Quantity, ...]]] = {
+    "crushing": (
+        "crushing.csv",
+        "test",
+        (
+            _Quantity("particle_id", None, "particle identifier", kind="int"),
+            _Quantity("diameter", "length", "particle diameter"),
+            _Quantity("crushing_force", "force", "crushing force"),
+            _Quantity(
+                "broken",
+                None,
+                "particle broke at this force (0: right-censored)",
+                required=False,
+                kind="int",
+            ),
+        ),
+    ),
+    "curves": (
+        "curves.csv",
+        "sample",
+        (
+            _Quantity("particle_id", None, "particle identifier", required=False, kind="int"),
+            _Quantity("time", "time", "time"),
+            _Quantity("displacement", "length", "probe displacement"),
+            _Quantity("force", "force", "probe force"),
+            _Quantity("diameter", "length", "particle diameter", required=False),
+        ),
+    ),
+    "fragments": (
+        "fragments.csv",
+        "fragment",
+        (
+            _Quantity("particle_id", None, "parent particle identifier", kind="int"),
+            _Quantity("parent_diameter", "length", "parent particle diameter"),
+            _Quantity("fragment_size", "length", "fragment Feret diameter"),
+        ),
+    ),
+    "sieve": (
+        "sieve.csv",
+        "row",
+        (
+            _Quantity("test_id", None, "sieve test identifier", kind="int"),
+            _Quantity("stage", None, "stage of the test (before/after or a number)", kind="str"),
+            _Quantity("aperture", "length", "sieve aperture (0: pan)"),
+            _Quantity("mass", "mass", "mass retained"),
+        ),
+    ),
+    "bed_curve": (
+        "bed_curve.csv",
+        "sample",
+        (
+            _Quantity("test_id", None, "bed test identifier", kind="int"),
+            _Quantity("displacement", "length", "platen displacement"),
+            _Quantity("force", "force", "platen force"),
+            _Quantity("base_force", "force", "force on the base", required=False),
+        ),
+    ),
+}
+
+_INT_LIMIT = 2**62
+
+
+# --------------------------------------------------------------------------- table level
+
+
+@dataclass
+class _Table:
+    path: Path
+    metadata: dict[str, str]
+    header: list[str]
+    header_line: int
+    rows: list[list[str]]
+    lines: list[int]
+
+
+def _read_table(path: str | os.PathLike) -> _Table:
+    """Split a recording CSV into metadata, header and rows, remembering line numbers."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise RecordingError(path, None, f"cannot read the file ({exc.strerror or exc})") from exc
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise RecordingError(path, line, "not UTF-8 text") from exc
+    if "\x00" in text:
+        line = text[: text.index("\x00")].count("\n") + 1
+        raise RecordingError(path, line, "NUL byte in the file")
+    metadata: dict[str, str] = {}
+    comments: list[str] = []
+    header: list[str] | None = None
+    header_line = 0
+    rows: list[list[str]] = []
+    lines: list[int] = []
+    for number, line in enumerate(text.replace("\r\n", "\n").replace("\r", "\n").split("\n"), 1):
+        stripped = line.strip()
+        if not stripped:
+            continue
+        if stripped.startswith("#"):
+            body = stripped[1:].strip()
+            key, sep, value = body.partition(":")
+            key = "_".join(key.strip().lower().split())
+            if sep and key and key.replace("_", "").isalnum():
+                if key in metadata:
+                    raise RecordingError(path, number, f"metadata key {key!r} given twice")
+                metadata[key] = value.strip()
+            elif body:
+                comments.append(body)
+            continue
+        try:
+            fields = next(csv.reader(io.StringIO(line), strict=True))
+        except (csv.Error, StopIteration) as exc:
+            raise RecordingError(path, number, f"malformed CSV line ({exc})") from exc
+        fields = [f.strip() for f in fields]
+        if header is None:
+            header, header_line = fields, number
+            continue
+        if len(fields) != len(header):
+            raise RecordingError(
+                path, number, f"{len(fields)} fields where the header has {len(header)}"
+            )
+        rows.append(fields)
+        lines.append(number)
+    if header is None:
+        raise RecordingError(path, None, "no header row")
+    if comments:
+        metadata["comments"] = "\n".join(comments)
+    return _Table(path, metadata, header, header_line, rows, lines)
+
+
+def _split_unit(column: str) -> tuple[str, str | None]:
+    """``"depth_mm"`` -> ``("depth", "mm")``; a column without a known suffix -> (name, None)."""
+    for suffix in _SUFFIXES:
+        if column.endswith("_" + suffix) and len(column) > len(suffix) + 1:
+            return column[: -len(suffix) - 1].lower(), suffix
+    return column.lower(), None
+
+
+@dataclass
+class _Column:
+    index: int
+    name: str
+    factor: float
+    units: str
+    file_column: str
+
+
+def _locate_columns(
+    table: _Table, quantities: tuple[_Quantity, ...], reserved: set[str]
+) -> tuple[dict[str, _Column], list[_Column]]:
+    """Map the header onto the kind's quantities; the rest are covariates."""
+    path, line = table.path, table.header_line
+    wanted = {q.name: q for q in quantities}
+    found: dict[str, _Column] = {}
+    covariates: list[_Column] = []
+    seen: dict[str, str] = {}
+    for index, column in enumerate(table.header):
+        if not column:
+            raise RecordingError(path, line, f"empty column name (column {index + 1})")
+        base, suffix = _split_unit(column)
+        if suffix is None:
+            # a recognisable but unknown unit on a required quantity: "<quantity>_<token>"
+            head, _, token = column.rpartition("_")
+            head = head.lower()
+            q = wanted.get(head)
+            if q is not None and q.dimension is not None and token:
+                raise RecordingError(
+                    path,
+                    line,
+                    f"unknown unit suffix '_{token}' in column {column!r} "
+                    f"(a {q.dimension}: use one of "
+                    f"{', '.join('_' + s for s, u in UNITS.items() if u[0] == q.dimension)})",
+                )
+        if base in seen:
+            raise RecordingError(
+                path, line, f"columns {seen[base]!r} and {column!r} give the same quantity"
+            )
+        seen[base] = column
+        q = wanted.get(base)
+        if q is not None:
+            if q.dimension is None and suffix is not None:
+                raise RecordingError(path, line, f"column {column!r}: {base} takes no unit")
+            if q.dimension is not None:
+                if suffix is None:
+                    raise RecordingError(
+                        path,
+                        line,
+                        f"column {column!r}: {base} needs a unit suffix "
+                        f"(e.g. {base}_{_FILE_UNIT[q.dimension]})",
+                    )
+                dim, factor, units = UNITS[suffix]
+                if dim != q.dimension:
+                    raise RecordingError(
+                        path,
+                        line,
+                        f"column {column!r}: unit '_{suffix}' is a {dim}, "
+                        f"{base} is a {q.dimension}",
+                    )
+            else:
+                factor, units = 1.0, "1"
+            found[base] = _Column(index, base, factor, units, column)
+            continue
+        if base in reserved:
+            raise RecordingError(path, line, f"column {column!r} clashes with the name {base!r}")
+        if suffix is None:
+            covariates.append(_Column(index, column, 1.0, "1", column))
+        else:
+            _, factor, units = UNITS[suffix]
+            covariates.append(_Column(index, base, factor, units, column))
+    missing = [q for q in quantities if q.required and q.name not in found]
+    if missing:
+        names = ", ".join(
+            q.name + (f"_{_FILE_UNIT[q.dimension]}" if q.dimension else "") for q in missing
+        )
+        raise RecordingError(path, line, f"missing column(s): {names}")
+    return found, covariates
+
+
+def _parse_float(text: str) -> float | None:
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
+def _floats(table: _Table, col: _Column, *, allow_empty: bool = False) -> np.ndarray:
+    out = np.empty(len(table.rows))
+    for i, row in enumerate(table.rows):
+        cell = row[col.index]
+        if cell == "" and allow_empty:
+            out[i] = np.nan
+            continue
+        value = _parse_float(cell)
+        if value is None or (not allow_empty and not math.isfinite(value)):
+            what = "empty" if cell == "" else f"{cell[:40]!r} is not a finite number"
+            raise RecordingError(table.path, table.lines[i], f"{col.file_column}: {what}")
+        out[i] = value * col.factor
+        if not allow_empty and not math.isfinite(out[i]):
+            raise RecordingError(
+                table.path, table.lines[i], f"{col.file_column}: {cell[:40]!r} overflows in SI"
+            )
+    return out
+
+
+def _ints(table: _Table, col: _Column) -> np.ndarray:
+    out = np.empty(len(table.rows), dtype=np.int64)
+    for i, row in enumerate(table.rows):
+        cell = row[col.index]
+        value = _parse_float(cell)
+        if value is None or not math.isfinite(value) or value != int(value):
+            raise RecordingError(
+                table.path, table.lines[i], f"{col.file_column}: {cell[:40]!r} is not an integer"
+            )
+        if abs(value) >= _INT_LIMIT:
+            raise RecordingError(table.path, table.lines[i], f"{col.file_column}: too large")
+        out[i] = int(value)
+    return out
+
+
+def _check(table: _Table, bad: np.ndarray, col: _Column, fault: str) -> None:
+    """Raise for the first row where ``bad`` is true."""
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise RecordingError(
+            table.path,
+            table.lines[i],
+            f"{col.file_column} = {table.rows[i][col.index][:40]!r}: " + fault,
+        )
+
+
+def _covariate_vars(table: _Table, covariates: list[_Column], dim: str) -> dict[str, xr.Variable]:
+    out = {}
+    for col in covariates:
+        cells = [row[col.index] for row in table.rows]
+        numeric = all(c == "" or _parse_float(c) is not None for c in cells)
+        long_name = KNOWN_COVARIATES.get(col.name, col.name.replace("_", " "))
+        attrs = {"long_name": long_name, "units": col.units, "file_column": col.file_column}
+        if numeric:
+            values = _floats(table, col, allow_empty=True)
+            out[col.name] = xr.Variable(dim, values, attrs)
+        else:
+            attrs["units"] = "1"
+            out[col.name] = xr.Variable(dim, np.array(cells, dtype=str), attrs)
+    return out
+
+
+def _attrs(table: _Table, kind: str) -> dict[str, str]:
+    attrs = dict(table.metadata)
+    attrs["source_file"] = str(table.path)
+    attrs["recording_kind"] = kind
+    return attrs
+
+
+def _var(dim, values, units: str, long_name: str) -> xr.Variable:
+    return xr.Variable(dim, values, {"units": units, "long_name": long_name})
+
+
+def _prepare(path, kind: str):
+    _, dim, quantities = KINDS[kind]
+    table = _read_table(path)
+    reserved = {q.name for q in quantities} | {
+        dim,
+        "test",
+        "stage",
+        "stage_value",
+        "aperture",
+        "sample",
+        "fragment",
+        "row",
+        "mass_retained",
+        "particle_id",
+        "test_id",
+    }
+    found, covariates = _locate_columns(table, quantities, reserved)
+    return table, dim, {q.name: q for q in quantities}, found, covariates
+
+
+def _need_rows(table: _Table, n: int, what: str) -> None:
+    if len(table.rows) < n:
+        raise RecordingError(table.path, None, f"{len(table.rows)} {what}: need at least {n}")
+
+
+# --------------------------------------------------------------------------- readers
+
+
+def read_crushing(path: str | os.PathLike, min_tests: int = 3) -> xr.Dataset:
+    """Read a single-particle strength file (``crushing.csv``).
+
+    Parameters
+    ----------
+    path : path-like
+        CSV with ``particle_id, diameter_<length>, crushing_force_<force>`` and optionally
+        ``broken`` (1 broke at that force, 0 had not broken: right-censored; default 1).
+    min_tests : int
+        Fewest broken tests accepted; a two-parameter strength distribution (paper Table 1)
+        needs at least 3.
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimension ``test`` (n,): coordinate ``particle_id`` (int64), variables ``diameter``
+        (m), ``crushing_force`` (N), ``broken`` (int8) and any covariates; ``attrs`` hold the
+        ``#`` metadata and ``source_file``.
+    """
+    table, dim, q, found, covariates = _prepare(path, "crushing")
+    ids = _ints(table, found["particle_id"])
+    _check_unique(table, ids, found["particle_id"])
+    diameter = _floats(table, found["diameter"])
+    _check(table, diameter <= 0, found["diameter"], "diameter must be positive")
+    force = _floats(table, found["crushing_force"])
+    _check(table, force < 0, found["crushing_force"], "negative force")
+    if "broken" in found:
+        broken = _ints(table, found["broken"])
+        _check(table, (broken != 0) & (broken != 1), found["broken"], "broken must be 1 or 0")
+    else:
+        broken = np.ones(len(ids), dtype=np.int64)
+    n_broken = int(broken.sum())
+    if n_broken < min_tests:
+        raise RecordingError(
+            table.path, None, f"too few tests to fit: {n_broken} broken, need at least {min_tests}"
+        )
+    data = {
+        "diameter": _var(dim, diameter, "m", q["diameter"].long_name),
+        "crushing_force": _var(dim, force, "N", q["crushing_force"].long_name),
+        "broken": _var(dim, broken.astype(np.int8), "1", q["broken"].long_name),
+    }
+    data.update(_covariate_vars(table, covariates, dim))
+    coords = {"particle_id": _var(dim, ids, "1", q["particle_id"].long_name)}
+    return xr.Dataset(data, coords=coords, attrs=_attrs(table, "crushing"))
+
+
+def _check_unique(table: _Table, ids: np.ndarray, col: _Column) -> None:
+    first: dict[int, int] = {}
+    for i, value in enumerate(ids.tolist()):
+        if value in first:
+            raise RecordingError(
+                table.path,
+                table.lines[i],
+                f"duplicate {col.file_column} {value} (first on line {table.lines[first[value]]})",
+            )
+        first[value] = i
+
+
+def _check_constant_per_group(table, groups: np.ndarray, values: np.ndarray, col: _Column):
+    """Every row of a group must carry the group's first value (NaN equal to NaN)."""
+    first: dict[int, int] = {}
+    for i, g in enumerate(groups.tolist()):
+        j = first.setdefault(g, i)
+        a, b = values[i], values[j]
+        if not (a == b or (np.isnan(a) and np.isnan(b))):
+            raise RecordingError(
+                table.path,
+                table.lines[i],
+                f"{col.file_column} changes within id {g} "
+                f"({table.rows[j][col.index]!r} on line {table.lines[j]})",
+            )
+
+
+def _check_time_increasing(table, groups, time, col, what="time"):
+    last: dict[int, int] = {}
+    for i, g in enumerate(groups.tolist()):
+        j = last.get(g)
+        if j is not None and not time[i] > time[j]:
+            raise RecordingError(
+                table.path,
+                table.lines[i],
+                f"{col.file_column} does not increase within "
+                f"id {g} (line {table.lines[j]} has {table.rows[j][col.index]!r})",
+            )
+        last[g] = i
+
+
+def read_curves(path: str | os.PathLike) -> xr.Dataset:
+    """Read a texture-analyser force-displacement export (``curves.csv``).
+
+    Parameters
+    ----------
+    path : path-like
+        CSV with ``time_<time>, displacement_<length>, force_<force>`` and optionally
+        ``particle_id`` (several curves in one file; default 0) and ``diameter_<length>`` of
+        the tested particle (needed for the modulus; constant within a curve).
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimension ``sample`` (n,): coordinate ``particle_id``, variables ``time`` (s),
+        ``displacement`` (m), ``force`` (N), ``diameter`` (m, NaN when not given). Time must
+        increase strictly within each curve; forces must be finite (small negative values,
+        the tare noise of the load cell, are allowed).
+    """
+    table, dim, q, found, covariates = _prepare(path, "curves")
+    _need_rows(table, 2, "samples")
+    n = len(table.rows)
+    ids = _ints(table, found["particle_id"]) if "particle_id" in found else np.zeros(n, np.int64)
+    time = _floats(table, found["time"])
+    displacement = _floats(table, found["displacement"])
+    force = _floats(table, found["force"])
+    if "diameter" in found:
+        diameter = _floats(table, found["diameter"])
+        _check(table, diameter <= 0, found["diameter"], "diameter must be positive")
+        _check_constant_per_group(table, ids, diameter, found["diameter"])
+    else:
+        diameter = np.full(n, np.nan)
+    _check_time_increasing(table, ids, time, found["time"])
+    data = {
+        "time": _var(dim, time, "s", q["time"].long_name),
+        "displacement": _var(dim, displacement, "m", q["displacement"].long_name),
+        "force": _var(dim, force, "N", q["force"].long_name),
+        "diameter": _var(dim, diameter, "m", q["diameter"].long_name),
+    }
+    data.update(_covariate_vars(table, covariates, dim))
+    coords = {"particle_id": _var(dim, ids, "1", q["particle_id"].long_name)}
+    return xr.Dataset(data, coords=coords, attrs=_attrs(table, "curves"))
+
+
+def read_fragments(path: str | os.PathLike, min_fragments: int = 2) -> xr.Dataset:
+    """Read the Feret diameters of the fragments of broken particles (``fragments.csv``).
+
+    Parameters
+    ----------
+    path : path-like
+        CSV with ``particle_id, parent_diameter_<length>, fragment_size_<length>``, one row
+        per fragment; the parent diameter is constant within a particle.
+    min_fragments : int
+        Fewest fragments per particle accepted (fitting c of Eq 4 needs at least 2).
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimension ``fragment`` (n,): coordinate ``particle_id``, variables
+        ``parent_diameter`` (m) and ``fragment_size`` (m).
+    """
+    table, dim, q, found, covariates = _prepare(path, "fragments")
+    _need_rows(table, 1, "fragments")
+    ids = _ints(table, found["particle_id"])
+    parent = _floats(table, found["parent_diameter"])
+    _check(table, parent <= 0, found["parent_diameter"], "diameter must be positive")
+    size = _floats(table, found["fragment_size"])
+    _check(table, size <= 0, found["fragment_size"], "fragment size must be positive")
+    _check_constant_per_group(table, ids, parent, found["parent_diameter"])
+    unique, counts = np.unique(ids, return_counts=True)
+    if (counts < min_fragments).any():
+        bad = int(unique[np.argmax(counts < min_fragments)])
+        raise RecordingError(
+            table.path,
+            None,
+            f"too few fragments to fit: particle {bad} has "
+            f"{int(counts[unique == bad][0])}, need at least {min_fragments}",
+        )
+    data = {
+        "parent_diameter": _var(dim, parent, "m", q["parent_diameter"].long_name),
+        "fragment_size": _var(dim, size, "m", q["fragment_size"].long_name),
+    }
+    data.update(_covariate_vars(table, covariates, dim))
+    coords = {"particle_id": _var(dim, ids, "1", q["particle_id"].long_name)}
+    return xr.Dataset(data, coords=coords, attrs=_attrs(table, "fragments"))
+
+
+def _stage_label(cell: str) -> tuple[str, float]:
+    """``"Before"`` -> ("before", -inf); ``"2.50"`` -> ("2.5", 2.5); else ValueError."""
+    word = cell.strip().lower()
+    if word == "before":
+        return "before", -math.inf
+    if word == "after":
+        return "after", math.inf
+    value = float(word) + 0.0  # -0.0 -> 0.0
+    if not math.isfinite(value):
+        raise ValueError(word)
+    return repr(value).removesuffix(".0") if value == int(value) else repr(value), value
+
+
+def read_sieve(path: str | os.PathLike) -> xr.Dataset:
+    """Read a sieve analysis before/after bed compression (``sieve.csv``).
+
+    Parameters
+    ----------
+    path : path-like
+        CSV with ``test_id, stage, aperture_<length>, mass_<mass>``; ``stage`` is ``before``,
+        ``after`` or a number (compression in mm, or a cycle); aperture 0 is the pan.
+        Within a (test, stage) the rows list the apertures in strictly monotonic order, in the
+        same direction throughout the file; (test, stage, aperture) appears at most once.
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimensions ``test`` (t,), ``stage`` (s,), ``aperture`` (a,): ``mass_retained`` (kg,
+        NaN where a stack lacks that sieve or a test lacks that stage), coordinates ``test``
+        (int), ``stage`` (str: "before", numbers ascending, "after"), ``stage_value`` (float,
+        -inf/+inf for before/after) and ``aperture`` (m, descending, pan 0 last). Covariates
+        (``layer``, ``depth``, ``compression``, ...) must be constant within a (test, stage)
+        and become variables on (test, stage).
+    """
+    table, _, q, found, covariates = _prepare(path, "sieve")
+    _need_rows(table, 1, "sieve rows")
+    tests = _ints(table, found["test_id"])
+    col_stage = found["stage"]
+    labels, values = [], []
+    for i, row in enumerate(table.rows):
+        try:
+            label, value = _stage_label(row[col_stage.index])
+        except ValueError:
+            raise RecordingError(
+                table.path,
+                table.lines[i],
+                f"stage {row[col_stage.index][:40]!r}: use before, after or a number",
+            ) from None
+        labels.append(label)
+        values.append(value)
+    aperture = _floats(table, found["aperture"])
+    _check(table, aperture < 0, found["aperture"], "negative aperture")
+    mass = _floats(table, found["mass"])
+    _check(table, mass < 0, found["mass"], "negative mass")
+
+    blocks: dict[tuple[int, str], list[int]] = {}
+    for i, key in enumerate(zip(tests.tolist(), labels, strict=True)):
+        blocks.setdefault(key, []).append(i)
+    direction = 0  # -1 descending, +1 ascending, 0 not yet known
+    for key, rows in blocks.items():
+        for a, b in zip(rows[:-1], rows[1:], strict=True):
+            if aperture[b] == aperture[a]:
+                raise RecordingError(
+                    table.path,
+                    table.lines[b],
+                    f"duplicate aperture {aperture[b]:g} m for "
+                    f"test {key[0]}, stage {key[1]} (line {table.lines[a]})",
+                )
+            step = 1 if aperture[b] > aperture[a] else -1
+            if direction == 0:
+                direction = step
+            elif step != direction:
+                order = "descending" if direction < 0 else "ascending"
+                raise RecordingError(
+                    table.path,
+                    table.lines[b],
+                    f"apertures not monotonic: test {key[0]}, stage "
+                    f"{key[1]} breaks the {order} order of the file (line {table.lines[a]})",
+                )
+
+    test_coord = np.unique(tests)
+    stage_pairs = sorted(set(zip(values, labels, strict=True)))
+    stage_coord = np.array([label for _, label in stage_pairs], dtype=str)
+    stage_value = np.array([v for v, _ in stage_pairs])
+    aperture_coord = np.unique(aperture)[::-1]
+    ti = np.searchsorted(test_coord, tests)
+    si = np.array([stage_coord.tolist().index(lab) for lab in labels])
+    ai = np.searchsorted(-aperture_coord, -aperture)
+    grid = np.full((test_coord.size, stage_coord.size, aperture_coord.size), np.nan)
+    grid[ti, si, ai] = mass
+
+    data = {
+        "mass_retained": (
+            ("test", "stage", "aperture"),
+            grid,
+            {"units": "kg", "long_name": "mass retained on the sieve"},
+        )
+    }
+    for name, var in _covariate_vars(table, covariates, "row").items():
+        block_values = np.full((test_coord.size, stage_coord.size), np.nan)
+        if var.dtype.kind in "US":
+            block_values = np.full(block_values.shape, "", dtype=object)
+        for (t, s), rows in blocks.items():
+            first = rows[0]
+            for r in rows[1:]:
+                a, b = var.values[r], var.values[first]
+                if not (a == b or (var.dtype.kind == "f" and np.isnan(a) and np.isnan(b))):
+                    raise RecordingError(
+                        table.path,
+                        table.lines[r],
+                        f"{var.attrs['file_column']} changes within "
+                        f"test {t}, stage {s} (line {table.lines[first]})",
+                    )
+            block_values[np.searchsorted(test_coord, t), stage_coord.tolist().index(s)] = (
+                var.values[first]
+            )
+        if block_values.dtype == object:
+            block_values = block_values.astype(str)
+        data[name] = (("test", "stage"), block_values, dict(var.attrs))
+    coords = {
+        "test": ("test", test_coord, {"units": "1", "long_name": q["test_id"].long_name}),
+        "stage": ("stage", stage_coord, {"units": "1", "long_name": q["stage"].long_name}),
+        "stage_value": (
+            "stage",
+            stage_value,
+            {"units": "1", "long_name": "stage as a number (before -inf, after inf)"},
+        ),
+        "aperture": ("aperture", aperture_coord, {"units": "m", "long_name": "sieve aperture"}),
+    }
+    attrs = _attrs(table, "sieve")
+    attrs["aperture_order_in_file"] = "ascending" if direction > 0 else "descending"
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def read_bed_curve(path: str | os.PathLike) -> xr.Dataset:
+    """Read the platen force during bed compression (``bed_curve.csv``).
+
+    Parameters
+    ----------
+    path : path-like
+        CSV with ``test_id, displacement_<length>, force_<force>`` and optionally
+        ``base_force_<force>``.
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimension ``sample`` (n,): coordinate ``test_id``, variables ``displacement`` (m),
+        ``force`` (N) and ``base_force`` (N) when given. Forces must be finite (tare noise
+        may be slightly negative).
+    """
+    table, dim, q, found, covariates = _prepare(path, "bed_curve")
+    _need_rows(table, 2, "samples")
+    tests = _ints(table, found["test_id"])
+    displacement = _floats(table, found["displacement"])
+    force = _floats(table, found["force"])
+    data = {
+        "displacement": _var(dim, displacement, "m", q["displacement"].long_name),
+        "force": _var(dim, force, "N", q["force"].long_name),
+    }
+    if "base_force" in found:
+        data["base_force"] = _var(
+            dim, _floats(table, found["base_force"]), "N", q["base_force"].long_name
+        )
+    data.update(_covariate_vars(table, covariates, dim))
+    coords = {"test_id": _var(dim, tests, "1", q["test_id"].long_name)}
+    return xr.Dataset(data, coords=coords, attrs=_attrs(table, "bed_curve"))
+
+
+_READERS = {
+    "crushing": read_crushing,
+    "curves": read_curves,
+    "fragments": read_fragments,
+    "sieve": read_sieve,
+    "bed_curve": read_bed_curve,
+}
+
+
+def read_recording(path: str | os.PathLike, kind: str | None = None) -> xr.Dataset:
+    """Read one recording file; ``kind`` defaults to the file's name (``crushing.csv`` ...)."""
+    path = Path(path)
+    kind = kind or path.name.removesuffix(".csv")
+    if kind not in _READERS:
+        raise RecordingError(
+            path, None, f"unknown recording kind {kind!r}: use one of {', '.join(_READERS)}"
+        )
+    return _READERS[kind](path)
+
+
+def read_recording_folder(directory: str | os.PathLike) -> dict[str, xr.Dataset | dict]:
+    """Read every recording in a folder.
+
+    Returns
+    -------
+    dict
+        Keys ``"crushing"``, ``"curves"``, ``"fragments"``, ``"sieve"``, ``"bed_curve"`` for
+        the files present (any subset) and ``"setup"``: the dict of ``recording.toml``
+        (empty when absent).
+    """
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise RecordingError(directory, None, "not a folder")
+    out: dict[str, xr.Dataset | dict] = {}
+    for kind, (name, _, _) in KINDS.items():
+        if (directory / name).is_file():
+            out[kind] = _READERS[kind](directory / name)
+    setup_path = directory / "recording.toml"
+    setup: dict = {}
+    if setup_path.is_file():
+        try:
+            setup = tomllib.loads(setup_path.read_text(encoding="utf-8"))
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise RecordingError(setup_path, None, f"invalid TOML ({exc})") from exc
+    out["setup"] = setup
+    return out
+
+
+def builtin_recordings(material: str) -> Path:
+    """Folder of the built-in (reconstructed, not measured) recordings of a paper material.
+
+    ``material`` is one of ``mustard_seed``, ``peppercorn``, ``cane_sugar``,
+    ``cake_decoration``. The files are reconstructed from the paper's summary tables by
+    ``studies/reconstruct_recordings.py`` and say so in their metadata.
+    """
+    root = Path(__file__).parent / "data" / "recordings"
+    folder = root / material
+    if not folder.is_dir():
+        available = sorted(p.name for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
+        raise MultiscaleError(
+            f"no built-in recordings for {material!r}; available: {', '.join(available) or 'none'}"
+        )
+    return folder
+
+
+# --------------------------------------------------------------------------- writers
+
+
+def _atomic_write(path: Path, write) -> None:
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def _format(value) -> str:
+    if isinstance(value, float | np.floating):
+        return "" if math.isnan(value) else format(float(value), ".12g")
+    return str(value)
+
+
+def _file_column(name: str, var: xr.DataArray) -> tuple[str, float]:
+    """Column name and SI->file factor for writing a variable."""
+    file_column = var.attrs.get("file_column")
+    if file_column:
+        _, suffix = _split_unit(file_column)
+        if suffix is not None:
+            return file_column, 1.0 / UNITS[suffix][1]
+        return file_column, 1.0
+    units = var.attrs.get("units", "1")
+    if units in _SI_SUFFIX:
+        return f"{name}_{_SI_SUFFIX[units]}", 1.0
+    return name, 1.0
+
+
+def write_csv(ds: xr.Dataset, path: str | os.PathLike, kind: str | None = None) -> None:
+    """Write a Dataset as read by the ``read_<kind>`` reader back to the CSV format.
+
+    Required quantities are written in the DESIGN.md file units (mm, N, g, s); covariates in
+    the unit of their original column (``file_column`` attribute) or their SI unit. String
+    attributes become ``# key: value`` lines (``source_file``/``recording_kind`` excepted).
+    Floats are written with 12 significant digits, so a round trip is exact to ~1e-12.
+    """
+    kind = kind or ds.attrs.get("recording_kind")
+    if kind not in KINDS:
+        raise MultiscaleError(f"write_csv: unknown kind {kind!r}; use one of {', '.join(KINDS)}")
+    _, dim, quantities = KINDS[kind]
+    lines = []
+    for key, value in ds.attrs.items():
+        if key in ("source_file", "recording_kind", "aperture_order_in_file"):
+            continue
+        if key == "comments":
+            lines += [f"# {c}" for c in str(value).splitlines()]
+            continue
+        lines.append(f"# {key}: {' '.join(str(value).split())}")
+    if kind == "sieve":
+        flat = ds.drop_vars("stage_value", errors="ignore")
+        flat = flat.stack(row=("test", "stage", "aperture")).dropna("row", subset=["mass_retained"])
+        flat = flat.reset_index("row").rename({"test": "test_id"})
+        flat = flat.rename({"mass_retained": "mass"})
+        table = flat
+        dim = "row"
+    else:
+        table = ds
+    names, columns = [], []
+    quantity_names = set()
+    for q in quantities:
+        if q.name not in table.variables:
+            continue
+        quantity_names.add(q.name)
+        var = table[q.name]
+        if q.dimension is None:
+            name, factor = q.name, 1.0
+        else:
+            name, factor = (
+                f"{q.name}_{_FILE_UNIT[q.dimension]}",
+                1.0 / UNITS[_FILE_UNIT[q.dimension]][1],
+            )
+        names.append(name)
+        columns.append(var.values * factor if var.dtype.kind == "f" else var.values)
+    for vname, var in table.variables.items():
+        if vname in quantity_names or vname == dim or var.dims != (dim,):
+            continue
+        name, factor = _file_column(str(vname), var)
+        names.append(name)
+        columns.append(var.values * factor if var.dtype.kind == "f" else var.values)
+    buffer = io.StringIO()
+    for line in lines:
+        buffer.write(line + "\n")
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(names)
+    for row in zip(*columns, strict=True):
+        writer.writerow([_format(v) for v in row])
+    text = buffer.getvalue()
+
+    def write(tmp):
+        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+
+    _atomic_write(Path(path), write)
+
+
+def write_netcdf(ds: xr.Dataset, path: str | os.PathLike) -> None:
+    """Write a Dataset to netCDF atomically (temporary file in the same folder, then rename)."""
+    _atomic_write(Path(path), lambda tmp: ds.to_netcdf(tmp))
+
+
+def read_netcdf(path: str | os.PathLike) -> xr.Dataset:
+    """Load a netCDF archive fully into memory (the file is closed on return)."""
+    try:
+        return xr.load_dataset(path)
+    except (OSError, ValueError) as exc:
+        raise RecordingError(path, None, f"cannot read netCDF ({exc})") from exc
