@@ -1,0 +1,372 @@
+"""Recording readers and writers: SI conversion, faults named by file and line, fuzzing."""
+
+from __future__ import annotations
+
+import os
+import string
+
+import numpy as np
+import pytest
+import xarray as xr
+from hypothesis import given
+from hypothesis import strategies as st
+
+from multiscale.errors import MultiscaleError, RecordingError
+from multiscale.recordings import (
+    builtin_recordings,
+    read_bed_curve,
+    read_crushing,
+    read_curves,
+    read_fragments,
+    read_recording,
+    read_recording_folder,
+    read_sieve,
+    write_csv,
+    write_netcdf,
+)
+
+CRUSHING = """# material: peppercorn
+# apparatus: TA XTPlus
+particle_id,diameter_mm,crushing_force_N,broken,preload_N,depth_mm
+1,4.10,55.20,1,0.5,1
+2,4.20,60.10,1,,2
+3,4.30,12.00,0,1.5,3
+4,3.90,70.00,1,2.0,4
+"""
+
+SIEVE = """test_id,stage,aperture_mm,mass_g,layer
+1,before,4.75,10,1
+1,before,3.35,5,1
+1,before,0,0.1,1
+1,after,4.75,8,1
+1,after,3.35,6,1
+1,after,0,1.1,1
+2,before,4.75,9,2
+2,before,3.35,5,2
+2,before,2.36,0.5,2
+2,before,0,0.2,2
+"""
+
+
+def write(tmp_path, name, text):
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def fault(excinfo) -> RecordingError:
+    err = excinfo.value
+    assert isinstance(err, RecordingError)
+    return err
+
+
+def test_crushing_si_units_metadata_and_covariates(tmp_path):
+    ds = read_crushing(write(tmp_path, "crushing.csv", CRUSHING))
+    assert ds.sizes["test"] == 4
+    np.testing.assert_allclose(ds.diameter, [4.1e-3, 4.2e-3, 4.3e-3, 3.9e-3])
+    np.testing.assert_allclose(ds.crushing_force, [55.2, 60.1, 12.0, 70.0])
+    assert ds.broken.dtype == np.int8 and ds.broken.values.tolist() == [1, 1, 0, 1]
+    np.testing.assert_allclose(ds.depth, [1e-3, 2e-3, 3e-3, 4e-3])
+    assert np.isnan(ds.preload.values[1])
+    assert ds.attrs["material"] == "peppercorn" and ds.attrs["apparatus"] == "TA XTPlus"
+    for name, var in ds.variables.items():
+        assert "units" in var.attrs and "long_name" in var.attrs, name
+    assert ds.diameter.units == "m" and ds.crushing_force.units == "N"
+    assert ds.depth.attrs["file_column"] == "depth_mm"
+
+
+@pytest.mark.parametrize(
+    ("diameter_col", "force_col", "scale_d", "scale_f"),
+    [("diameter_um", "crushing_force_mN", 1e-6, 1e-3), ("diameter_m", "crushing_force_kN", 1, 1e3)],
+)
+def test_required_columns_in_any_unit(tmp_path, diameter_col, force_col, scale_d, scale_f):
+    text = f"particle_id,{diameter_col},{force_col}\n1,2,3\n2,4,5\n3,6,7\n"
+    ds = read_crushing(write(tmp_path, "c.csv", text))
+    np.testing.assert_allclose(ds.diameter, np.array([2, 4, 6]) * scale_d)
+    np.testing.assert_allclose(ds.crushing_force, np.array([3, 5, 7]) * scale_f)
+    assert ds.broken.values.tolist() == [1, 1, 1]
+
+
+def test_speed_and_time_suffixes(tmp_path):
+    text = (
+        "time_ms,displacement_um,force_mN,loading_rate_mm_min,diameter_mm\n"
+        "0,0,0,60,2\n1,1,1,60,2\n2,2,3,60,2\n"
+    )
+    ds = read_curves(write(tmp_path, "curves.csv", text))
+    np.testing.assert_allclose(ds.time, [0, 1e-3, 2e-3])
+    np.testing.assert_allclose(ds.displacement, [0, 1e-6, 2e-6])
+    np.testing.assert_allclose(ds.force, [0, 1e-3, 3e-3])
+    np.testing.assert_allclose(ds.loading_rate, 1e-3)  # 60 mm/min = 1 mm/s
+    assert ds.loading_rate.units == "m s-1"
+    assert (ds.particle_id == 0).all()
+
+
+@pytest.mark.parametrize(
+    ("text", "line", "words"),
+    [
+        ("particle_id,diameter_in,crushing_force_N\n1,2,3\n", 1, "'_in'"),
+        ("particle_id,diameter_mm,crushing_force_lbf\n1,2,3\n", 1, "'_lbf'"),
+        ("particle_id,diameter_N,crushing_force_N\n1,2,3\n", 1, "is a force"),
+        ("particle_id,crushing_force_N\n1,3\n", 1, "missing column"),
+        ("particle_id,diameter_mm,diameter_um,crushing_force_N\n1,2,3,4\n", 1, "same quantity"),
+        ("particle_id,diameter_mm,crushing_force_N\n1,2,-3\n2,2,3\n3,2,3\n", 2, "negative force"),
+        ("particle_id,diameter_mm,crushing_force_N\n1,2,3\n2,2,NaN\n3,2,3\n", 3, "finite"),
+        ("particle_id,diameter_mm,crushing_force_N\n1,2,3\n2,2,\n", 3, "empty"),
+        ("particle_id,diameter_mm,crushing_force_N\n1,2,3\n2,2,4\n1,2,5\n", 4, "duplicate"),
+        ("particle_id,diameter_mm,crushing_force_N\n1,2,3\n2,2,4\n", None, "too few tests"),
+        ("particle_id,diameter_mm,crushing_force_N\n1,0,3\n2,2,4\n3,1,1\n", 2, "positive"),
+        ("particle_id,diameter_mm,crushing_force_N\n1.5,1,3\n", 2, "not an integer"),
+        ("particle_id,diameter_mm,crushing_force_N\n1,2\n", 2, "fields"),
+        ("particle_id,diameter_mm,crushing_force_N,broken\n1,2,3,2\n", 2, "1 or 0"),
+        ("# only metadata\n", None, "no header"),
+    ],
+)
+def test_crushing_faults_name_file_line_and_fault(tmp_path, text, line, words):
+    path = write(tmp_path, "crushing.csv", text)
+    with pytest.raises(RecordingError) as excinfo:
+        read_crushing(path)
+    err = fault(excinfo)
+    assert err.path == str(path) and err.line == line
+    assert words in err.fault
+    assert str(path) in str(err)
+
+
+def test_too_few_broken_counts_only_broken(tmp_path):
+    text = "particle_id,diameter_mm,crushing_force_N,broken\n1,2,3,1\n2,2,4,0\n3,2,5,1\n"
+    with pytest.raises(RecordingError, match="too few tests"):
+        read_crushing(write(tmp_path, "c.csv", text))
+    assert read_crushing(write(tmp_path, "c.csv", text), min_tests=2).sizes["test"] == 3
+
+
+def test_curves_faults(tmp_path):
+    base = "particle_id,time_s,displacement_mm,force_N,diameter_mm\n"
+    with pytest.raises(RecordingError) as e:
+        read_curves(write(tmp_path, "curves.csv", base + "1,0,0,0,2\n1,0,0.1,1,2\n"))
+    assert fault(e).line == 3 and "increase" in fault(e).fault
+    with pytest.raises(RecordingError) as e:
+        read_curves(write(tmp_path, "curves.csv", base + "1,0,0,0,2\n1,1,0.1,1,3\n"))
+    assert fault(e).line == 3 and "changes" in fault(e).fault
+    # tare noise below zero is accepted, NaN is not
+    ds = read_curves(write(tmp_path, "curves.csv", base + "1,0,0,-0.01,2\n1,1,0.1,1,2\n"))
+    assert ds.force.values[0] == pytest.approx(-0.01)
+    with pytest.raises(RecordingError, match="finite"):
+        read_curves(write(tmp_path, "curves.csv", base + "1,0,0,nan,2\n1,1,0.1,1,2\n"))
+    # several curves interleaved: time increases within each
+    ds = read_curves(write(tmp_path, "curves.csv", base + "1,0,0,0,2\n2,0,0,0,3\n1,1,1,1,2\n"))
+    assert ds.sizes["sample"] == 3
+
+
+def test_fragments_reader(tmp_path):
+    text = (
+        "particle_id,parent_diameter_mm,fragment_size_um\n"
+        "1,4.3,3000\n1,4.3,2000\n2,4.0,1000\n2,4.0,500\n2,4.0,100\n"
+    )
+    ds = read_fragments(write(tmp_path, "fragments.csv", text))
+    np.testing.assert_allclose(ds.fragment_size, [3e-3, 2e-3, 1e-3, 5e-4, 1e-4])
+    assert ds.parent_diameter.units == "m"
+    bad = text + "1,4.4,100\n"
+    with pytest.raises(RecordingError) as e:
+        read_fragments(write(tmp_path, "fragments.csv", bad))
+    assert fault(e).line == 7
+    with pytest.raises(RecordingError, match="too few fragments"):
+        read_fragments(write(tmp_path, "f.csv", text + "3,1,0.5\n"))
+
+
+def test_sieve_grid_descending_with_pan_last(tmp_path):
+    ds = read_sieve(write(tmp_path, "sieve.csv", SIEVE))
+    assert ds.mass_retained.dims == ("test", "stage", "aperture")
+    np.testing.assert_allclose(ds.aperture, [4.75e-3, 3.35e-3, 2.36e-3, 0.0])
+    assert ds.stage.values.tolist() == ["before", "after"]
+    np.testing.assert_allclose(
+        ds.mass_retained.sel(test=1, stage="after"), [8e-3, 6e-3, np.nan, 1.1e-3]
+    )
+    assert np.isnan(ds.mass_retained.sel(test=2, stage="after")).all()
+    np.testing.assert_allclose(ds.layer.sel(stage="before"), [1, 2])
+
+
+def test_sieve_ascending_file_and_numeric_stages(tmp_path):
+    text = "test_id,stage,aperture_mm,mass_g\n1,0,0,1\n1,0,2.36,2\n1,2.5,0,3\n1,2.5,2.36,4\n"
+    ds = read_sieve(write(tmp_path, "sieve.csv", text))
+    np.testing.assert_allclose(ds.aperture, [2.36e-3, 0])
+    assert ds.stage.values.tolist() == ["0", "2.5"]
+    np.testing.assert_allclose(ds.mass_retained.sel(stage="2.5").squeeze(), [4e-3, 3e-3])
+
+
+@pytest.mark.parametrize(
+    ("rows", "line", "words"),
+    [
+        ("1,before,4.75,1\n1,before,3.35,1\n1,before,4.0,1\n", 4, "monotonic"),
+        ("1,before,4.75,1\n1,before,3.35,1\n1,after,0,1\n1,after,3.35,1\n", 5, "monotonic"),
+        ("1,before,4.75,1\n1,before,4.75,2\n", 3, "duplicate"),
+        ("1,before,4.75,1\n1,during,3.35,1\n", 3, "stage"),
+        ("1,before,-1,1\n", 2, "negative aperture"),
+        ("1,before,1,-1\n", 2, "negative mass"),
+    ],
+)
+def test_sieve_faults(tmp_path, rows, line, words):
+    path = write(tmp_path, "sieve.csv", "test_id,stage,aperture_mm,mass_g\n" + rows)
+    with pytest.raises(RecordingError) as e:
+        read_sieve(path)
+    assert fault(e).line == line and words in fault(e).fault
+
+
+def test_sieve_covariate_must_be_constant_per_block(tmp_path):
+    text = "test_id,stage,aperture_mm,mass_g,depth_mm\n1,after,2,1,5\n1,after,1,1,6\n"
+    with pytest.raises(RecordingError) as e:
+        read_sieve(write(tmp_path, "sieve.csv", text))
+    assert fault(e).line == 3
+
+
+def test_bed_curve(tmp_path):
+    text = "test_id,displacement_mm,force_kN,base_force_N\n1,0,0,0\n1,0.5,0.2,150\n"
+    ds = read_bed_curve(write(tmp_path, "bed_curve.csv", text))
+    np.testing.assert_allclose(ds.force, [0, 200])
+    np.testing.assert_allclose(ds.base_force, [0, 150])
+
+
+@pytest.mark.parametrize(
+    ("kind", "text"),
+    [
+        ("crushing", CRUSHING),
+        ("sieve", SIEVE),
+        ("fragments", "particle_id,parent_diameter_mm,fragment_size_mm\n1,4,3\n1,4,2.5\n"),
+        (
+            "curves",
+            "particle_id,time_s,displacement_mm,force_N,diameter_mm\n1,0,0,0,4\n1,0.1,0.1,0.5,4\n",
+        ),
+        ("bed_curve", "test_id,displacement_mm,force_N\n1,0,0\n1,1,20\n"),
+    ],
+)
+def test_csv_and_netcdf_round_trip(tmp_path, kind, text):
+    original = read_recording(write(tmp_path, f"{kind}.csv", text))
+    write_csv(original, tmp_path / "out.csv")
+    again = read_recording(tmp_path / "out.csv", kind)
+    drop = {"source_file"}
+    assert {k: v for k, v in again.attrs.items() if k not in drop} == {
+        k: v for k, v in original.attrs.items() if k not in drop
+    }
+    xr.testing.assert_allclose(again, original, rtol=1e-11)
+    write_netcdf(original, tmp_path / "out.nc")
+    assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
+    with xr.open_dataset(tmp_path / "out.nc") as back:
+        xr.testing.assert_identical(back.load(), original)
+
+
+def test_netcdf_write_is_atomic(tmp_path):
+    ds = read_crushing(write(tmp_path, "crushing.csv", CRUSHING))
+    target = tmp_path / "archive.nc"
+    target.write_bytes(b"previous")
+    bad = ds.assign_attrs(bad={"a": 1})  # netCDF cannot store a dict attribute
+    with pytest.raises((TypeError, ValueError)):
+        write_netcdf(bad, target)
+    assert target.read_bytes() == b"previous"
+    assert sorted(os.listdir(tmp_path)) == ["archive.nc", "crushing.csv"]
+
+
+def test_folder_and_setup(tmp_path):
+    write(tmp_path, "crushing.csv", CRUSHING)
+    write(tmp_path, "sieve.csv", SIEVE)
+    write(tmp_path, "recording.toml", 'material = "peppercorn"\n[setup]\ndie_diameter_mm = 40\n')
+    out = read_recording_folder(tmp_path)
+    assert set(out) == {"crushing", "sieve", "setup"}
+    assert out["setup"]["setup"]["die_diameter_mm"] == 40
+    write(tmp_path, "recording.toml", "material = \n")
+    with pytest.raises(RecordingError, match="TOML"):
+        read_recording_folder(tmp_path)
+    with pytest.raises(RecordingError):
+        read_recording_folder(tmp_path / "nope")
+
+
+def test_builtin_unknown_material():
+    with pytest.raises(MultiscaleError, match="no built-in"):
+        builtin_recordings("gravel")
+
+
+# ----------------------------------------------------------------------------- fuzzing
+
+READERS = [read_crushing, read_curves, read_fragments, read_sieve, read_bed_curve]
+VALID = {
+    read_crushing: CRUSHING,
+    read_sieve: SIEVE,
+    read_fragments: "particle_id,parent_diameter_mm,fragment_size_mm\n1,4,3\n1,4,2.5\n"
+    "2,3,1\n2,3,1\n",
+    read_curves: "particle_id,time_s,displacement_mm,force_N,diameter_mm\n1,0,0,0,4\n1,0.1,0.1,"
+    "0.5,4\n2,0,0,0,3\n2,0.2,0.3,2,3\n",
+    read_bed_curve: "test_id,displacement_mm,force_N,base_force_N\n1,0,0,0\n1,1,20,19\n",
+}
+
+
+def only_own_errors(reader, path):
+    try:
+        reader(path)
+    except RecordingError as err:
+        assert err.fault and err.path == str(path)
+        assert err.line is None or err.line >= 1
+
+
+@given(data=st.binary(max_size=400), which=st.sampled_from(READERS))
+def test_fuzz_random_bytes(tmp_path_factory, data, which):
+    path = tmp_path_factory.mktemp("fuzz") / "f.csv"
+    path.write_bytes(data)
+    only_own_errors(which, path)
+
+
+CELL = st.one_of(
+    st.text(alphabet=string.printable, max_size=8),
+    st.sampled_from(
+        [
+            "nan",
+            "inf",
+            "-inf",
+            "-1",
+            "0",
+            "1e400",
+            "1e20",
+            "before",
+            "after",
+            "",
+            '"',
+            "9" * 30,
+            "-0",
+            "1_0",
+            "0x10",
+            "١",
+            "\u00a0",
+        ]
+    ),
+)
+
+
+@given(which=st.sampled_from(READERS), data=st.data())
+def test_fuzz_permuted_and_corrupted(tmp_path_factory, which, data):
+    lines = [line for line in VALID[which].splitlines() if not line.startswith("#")]
+    header = lines[0].split(",")
+    rows = [line.split(",") for line in lines[1:]]
+    order = data.draw(st.permutations(range(len(header))))
+    header = [header[i] for i in order]
+    rows = [[r[i] for i in order] for r in rows]
+    for _ in range(data.draw(st.integers(0, 3))):
+        i = data.draw(st.integers(0, len(rows)))
+        j = data.draw(st.integers(0, len(header) - 1))
+        target = header if i == len(rows) else rows[i]
+        target[j] = data.draw(CELL)
+    if data.draw(st.booleans()):
+        rows = data.draw(st.permutations(rows))
+    text = "\n".join([",".join(header)] + [",".join(r) for r in rows]) + "\n"
+    path = tmp_path_factory.mktemp("fuzz") / "f.csv"
+    path.write_text(text, encoding="utf-8")
+    only_own_errors(which, path)
+
+
+@given(which=st.sampled_from(READERS), data=st.data())
+def test_fuzz_column_permutation_keeps_values(tmp_path_factory, which, data):
+    lines = [line for line in VALID[which].splitlines() if not line.startswith("#")]
+    header = lines[0].split(",")
+    order = data.draw(st.permutations(range(len(header))))
+    text = "\n".join(",".join(line.split(",")[i] for i in order) for line in lines) + "\n"
+    folder = tmp_path_factory.mktemp("perm")
+    (folder / "a.csv").write_text(VALID[which], encoding="utf-8")
+    (folder / "b.csv").write_text(text, encoding="utf-8")
+    a, b = which(folder / "a.csv"), which(folder / "b.csv")
+    for name in a.data_vars:
+        xr.testing.assert_identical(a[name], b[name])
