@@ -1,0 +1,362 @@
+"""Selection function: probability that a particle in a loaded bed breaks.
+
+A particle of diameter ``d`` in a bed under stress ``sigma`` (Pa) breaks when the
+*largest* normal contact force on it reaches its strength ``S`` (the DEM's criterion).
+The largest contact force is modelled as ``F = X * f_mean(d, sigma)`` with
+
+    f_mean(d, sigma) = alpha * sigma * d^2                       (mean largest force, N)
+
+and ``X >= 0`` a random variable of unit mean, the *shape* of the force distribution:
+:class:`ExponentialForce` (the exponential tail ``q(f) ~ exp(-f/<f>)`` of granular force
+networks, Radjai et al. 1996; Mueth et al. 1998) by default, or :class:`EmpiricalForce`, a
+normalised quantile table measured in a DEM run (the coupling calibrates ``alpha`` and the
+shape).  The (cumulative) selection is
+
+    P(d, sigma) = E_X[ P_S(X * f_mean(d, sigma); d) ]                             (*)
+
+with ``P_S(F; d)`` the strength distribution (paper Eqs 1-3, size effect through ``d``).
+``(*)`` is the probability that a particle *never loaded before* has broken once the stress
+reached ``sigma``; :mod:`pbm.compression` adds the load memory (survivors break again only
+above their running maximum load).  ``Selection`` satisfies ``pbm.SelectionFunction``.
+
+Default ``alpha``
+-----------------
+From the stress of a packing of spheres, ``sigma = phi Z <f_c> / (pi d^2)`` (Cauchy stress
+of the contact forces of an isotropic packing, packing fraction ``phi``, coordination number
+``Z``), so the mean contact force is ``<f_c> = pi d^2 sigma / (phi Z)``.  The largest of
+``Z`` independent exponential contact forces has mean ``H_Z <f_c>`` (harmonic number), so
+
+    alpha = pi H_Z / (phi Z)     (phi = 0.6, Z = 6:  alpha = 2.14)
+
+An estimate only (it treats the axial platen stress as isotropic and the contacts as
+independent); the DEM coupling replaces it by a calibrated value.
+
+Quadrature of ``(*)``
+---------------------
+Exponential shape: trapezoidal rule in ``u = ln x`` on ``[ln x_min, ln x_max]`` with
+weights ``h x e^{-x}`` (the integrand is smooth and decays at both ends in ``u``, where the
+trapezoidal rule converges exponentially), renormalised so that the weights sum to one and
+the nodes have mean exactly one.  Empirical shape: equal-probability midpoints of the
+piecewise-linear quantile function.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import signal, special
+
+from multiscale.errors import MultiscaleError
+
+__all__ = [
+    "ContactForceModel",
+    "EmpiricalForce",
+    "ExponentialForce",
+    "Selection",
+    "default_alpha",
+]
+
+
+def default_alpha(packing_fraction: float = 0.6, coordination: float = 6.0) -> float:
+    """``alpha = pi H_Z / (phi Z)``: mean largest contact force over ``sigma d^2``.
+
+    ``H_Z = digamma(Z + 1) + euler_gamma`` (the harmonic number, for any real ``Z >= 1``).
+    """
+    if not (0 < packing_fraction < 1):
+        raise MultiscaleError(f"packing_fraction must be in (0, 1), got {packing_fraction}")
+    if not (np.isfinite(coordination) and coordination >= 1):
+        raise MultiscaleError(f"coordination must be >= 1, got {coordination}")
+    h_z = float(special.digamma(coordination + 1.0) + np.euler_gamma)
+    return float(np.pi * h_z / (packing_fraction * coordination))
+
+
+def _normalise(nodes: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    w = weights / weights.sum()
+    x = nodes / np.dot(w, nodes)
+    x.setflags(write=False)
+    w.setflags(write=False)
+    return x, w
+
+
+@dataclass(frozen=True)
+class ExponentialForce:
+    """Exponential distribution of the normalised largest contact force, ``P(X > x) = e^-x``.
+
+    Parameters
+    ----------
+    step : float
+        Trapezoidal step in ``ln x``.
+    x_min, x_max : float
+        Range of the quadrature in ``x``.
+    """
+
+    step: float = 0.1
+    x_min: float = 1e-8
+    x_max: float = 40.0
+    name: str = field(default="exponential", init=False)
+
+    def __post_init__(self) -> None:
+        if not (self.step > 0 and 0 < self.x_min < 1 < self.x_max):
+            raise MultiscaleError("ExponentialForce needs step > 0 and 0 < x_min < 1 < x_max")
+
+    def cdf(self, x) -> np.ndarray:
+        """``P(X <= x)``."""
+        return -np.expm1(-np.maximum(np.asarray(x, dtype=float), 0.0))
+
+    def quadrature(self) -> tuple[np.ndarray, np.ndarray]:
+        """Nodes ``x_k`` and weights ``w_k`` (sum 1, ``sum w x = 1``), shape (K,) each."""
+        n = int(np.ceil(np.log(self.x_max / self.x_min) / self.step)) + 1
+        u = np.linspace(np.log(self.x_min), np.log(self.x_max), n)
+        x = np.exp(u)
+        w = x * np.exp(-x)
+        w[[0, -1]] *= 0.5
+        return _normalise(x, w)
+
+    def log_weights(self, step: float) -> tuple[float, np.ndarray]:
+        """Weights on the uniform grid ``ln x = v0 + k step`` (sum 1, unit mean).
+
+        Trapezoidal rule in ``ln x`` (weights ``step x e^{-x}``); returns ``(v0, w)``.
+        """
+        n = int(np.ceil(np.log(self.x_max / self.x_min) / step)) + 1
+        v = np.log(self.x_min) + step * np.arange(n)
+        x = np.exp(v)
+        w = x * np.exp(-x)
+        w /= w.sum()
+        return float(v[0] - np.log(np.dot(w, x))), w
+
+
+@dataclass(frozen=True, eq=False)
+class EmpiricalForce:
+    """Normalised largest-contact-force distribution given as a quantile table.
+
+    Parameters
+    ----------
+    probability : array_like, shape (m,)
+        Increasing probabilities in [0, 1].
+    force : array_like, shape (m,)
+        Non-decreasing normalised forces ``x = F / <F>`` (>= 0) at those probabilities.
+    n_nodes : int
+        Equal-probability quadrature nodes.
+    """
+
+    probability: np.ndarray
+    force: np.ndarray
+    n_nodes: int = 256
+    name: str = field(default="empirical", init=False)
+
+    def __post_init__(self) -> None:
+        q = np.asarray(self.probability, dtype=float)
+        x = np.asarray(self.force, dtype=float)
+        if q.ndim != 1 or q.shape != x.shape or q.size < 2:
+            raise MultiscaleError("probability and force must be 1-D of equal length >= 2")
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(x))):
+            raise MultiscaleError("quantile table must be finite")
+        if np.any(np.diff(q) <= 0) or q[0] < 0 or q[-1] > 1:
+            raise MultiscaleError("probabilities must increase within [0, 1]")
+        if np.any(np.diff(x) < 0) or x[0] < 0:
+            raise MultiscaleError("forces must be >= 0 and non-decreasing")
+        if x[-1] <= 0:
+            raise MultiscaleError("forces must not all be zero")
+        if int(self.n_nodes) < 2:
+            raise MultiscaleError("n_nodes must be >= 2")
+        object.__setattr__(self, "probability", q)
+        object.__setattr__(self, "force", x)
+
+    @classmethod
+    def from_samples(cls, forces, n_quantiles: int = 101, n_nodes: int = 256) -> EmpiricalForce:
+        """Quantile table of measured largest contact forces (N), normalised by their mean."""
+        f = np.asarray(forces, dtype=float).ravel()
+        if f.size < 2 or not np.all(np.isfinite(f)) or np.any(f < 0) or f.mean() <= 0:
+            raise MultiscaleError("need >= 2 finite forces >= 0 with a positive mean")
+        q = np.linspace(0.0, 1.0, int(n_quantiles))
+        return cls(q, np.quantile(f / f.mean(), q), n_nodes)
+
+    def cdf(self, x) -> np.ndarray:
+        """``P(X <= x)`` by linear interpolation of the table."""
+        return np.interp(np.asarray(x, dtype=float), self.force, self.probability, 0.0, 1.0)
+
+    def quadrature(self) -> tuple[np.ndarray, np.ndarray]:
+        """Equal-probability midpoints of the quantile function, renormalised to mean one."""
+        k = int(self.n_nodes)
+        q = (np.arange(k) + 0.5) / k
+        lo, hi = self.probability[0], self.probability[-1]
+        x = np.interp(lo + q * (hi - lo), self.probability, self.force)
+        return _normalise(x, np.full(k, 1.0 / k))
+
+    def log_weights(self, step: float) -> tuple[float, np.ndarray]:
+        """Probability of each bin ``[v - step/2, v + step/2)`` of ``ln x``, ``v = v0 + k step``.
+
+        Mass at ``x = 0`` (never breaks a particle) is dropped; the grid is shifted so the
+        binned distribution has unit mean.  Returns ``(v0, w)``.
+        """
+        pos = self.force > 0
+        x_lo = self.force[pos][0] if np.any(pos) else self.force[-1]
+        lo, hi = np.log(x_lo), np.log(self.force[-1])
+        n = int(np.ceil((hi - lo) / step)) + 2
+        v = lo + step * (np.arange(n) - 0.5)
+        edges = np.exp(np.concatenate([v - 0.5 * step, [v[-1] + 0.5 * step]]))
+        w = np.diff(self.cdf(edges))
+        w[0] += self.cdf(edges[0]) - self.cdf(0.0)  # below the first bin: lump into it
+        w = np.maximum(w, 0.0)
+        mean = np.dot(w, np.exp(v)) / w.sum()
+        return float(v[0] - np.log(mean)), w / w.sum()
+
+
+@dataclass(frozen=True)
+class ContactForceModel:
+    """Largest contact force on a particle in a bed, ``F = X alpha sigma d^2``.
+
+    Parameters
+    ----------
+    alpha : float
+        Mean largest contact force over ``sigma d^2`` (default :func:`default_alpha`).
+    shape : ExponentialForce or EmpiricalForce
+        Distribution of ``X`` (unit mean).
+    """
+
+    alpha: float = field(default_factory=default_alpha)
+    shape: ExponentialForce | EmpiricalForce = field(default_factory=ExponentialForce)
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.alpha) and self.alpha > 0):
+            raise MultiscaleError(f"alpha must be finite and > 0, got {self.alpha}")
+
+    def mean_force(self, diameter, stress) -> np.ndarray:
+        """Mean largest contact force (N) on a particle of ``diameter`` (m) at ``stress`` (Pa)."""
+        d = np.asarray(diameter, dtype=float)
+        s = np.asarray(stress, dtype=float)
+        return self.alpha * s * d**2
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Cumulative selection ``P(d, sigma) = E_X[P_S(X alpha sigma d^2; d)]`` (module doc).
+
+    Parameters
+    ----------
+    strength : StrengthDistribution
+        Anything with ``cdf(force, diameter=None)`` (``multiscale.comminution.strength``).
+    force : ContactForceModel
+    method : {"auto", "direct", "convolution"}
+        ``direct``: quadrature of ``(*)`` at every point (``len(d) x K`` strength
+        evaluations).  ``convolution``: for strengths that are scale families in the force,
+        ``cdf(F, d) = G(F / scale(d))`` (all of Table 1 with the size law), ``(*)`` depends
+        on ``t = f_mean / scale(d)`` only and is tabulated once by a log-grid convolution
+        (fast; see :meth:`_convolution`).  ``auto``: convolution when the strength has
+        ``scale(diameter)`` and passes the scale-family check, else direct.
+    log_step : float
+        Grid step in ``ln F`` of the convolution.
+    """
+
+    strength: object
+    force: ContactForceModel = field(default_factory=ContactForceModel)
+    method: str = "auto"
+    log_step: float = 0.005
+
+    def __post_init__(self) -> None:
+        if not callable(getattr(self.strength, "cdf", None)):
+            raise MultiscaleError("strength must have cdf(force, diameter=None)")
+        if self.method not in ("auto", "direct", "convolution"):
+            raise MultiscaleError(f"method must be auto, direct or convolution, not {self.method}")
+        if not (0 < self.log_step <= 0.1):
+            raise MultiscaleError(f"log_step must be in (0, 0.1], got {self.log_step}")
+
+    def _scale_family(self, d: np.ndarray) -> tuple[np.ndarray, float, float] | None:
+        """``scale(d)`` and a reference ``(d0, s0)`` when ``cdf(F, d) = G(F / scale(d))``.
+
+        The strength forms of Table 1 (with the size law ``a(d)``) are scale families in
+        ``F``; this is checked on a few points and ``None`` returned when it fails or the
+        strength has no ``scale(diameter)``.
+        """
+        scale_fn = getattr(self.strength, "scale", None)
+        if not callable(scale_fn):
+            return None
+        scale = np.broadcast_to(np.asarray(scale_fn(d), dtype=float), d.shape)
+        d0 = float(d.flat[0])
+        s0 = float(np.asarray(scale_fn(d0)))
+        probe_d = np.array([d.min(), d.max(), d0])
+        probe_z = np.array([0.3, 1.0, 2.5])
+        sc = np.asarray(scale_fn(probe_d), dtype=float)
+        lhs = np.asarray(self.strength.cdf(probe_z * sc, probe_d), dtype=float)
+        rhs = np.asarray(self.strength.cdf(probe_z * s0, np.full(3, d0)), dtype=float)
+        if not np.allclose(lhs, rhs, rtol=1e-10, atol=1e-13):
+            return None
+        return scale, d0, s0
+
+    def _convolution(self, d, f_mean, family) -> np.ndarray:
+        """``(*)`` as a discrete convolution on a uniform grid of ``ln(F / scale(d))``.
+
+        ``P = H(ln t)``, ``t = f_mean / scale(d)``, ``H(u) = sum_k w_k G(u + v_k)``: with the
+        force-shape weights on the grid ``v_k = v0 + k h`` and ``H`` tabulated on
+        ``u_j = u0 + j h``, ``G`` is needed only at ``u0 + v0 + m h`` (one strength
+        evaluation per grid point), the sum is an FFT correlation, and ``H`` is linearly
+        interpolated in ``ln t`` (error ~ h^2/8 |H''|, about 1e-6 at h = 0.005).
+        """
+        scale, d0, s0 = family
+        h = self.log_step
+        out = np.zeros(f_mean.shape)
+        pos = f_mean > 0
+        if not np.any(pos):
+            return out
+        lt = np.log(f_mean[pos] / scale[pos])
+        v0, w = self.force.shape.log_weights(h)
+        u0 = lt.min() - h
+        n_u = int(np.ceil((lt.max() - u0) / h)) + 2
+        y = u0 + v0 + h * np.arange(n_u + w.size - 1)
+        g = np.asarray(self.strength.cdf(s0 * np.exp(y), np.full(y.shape, d0)), dtype=float)
+        big_h = signal.fftconvolve(g, w[::-1], mode="valid")  # H_j = sum_k w_k g[j + k]
+        big_h = np.clip(big_h, 0.0, 1.0)
+        out[pos] = np.interp(lt, u0 + h * np.arange(n_u), big_h)
+        return out
+
+    def probability(self, diameter, stress) -> np.ndarray:
+        """Probability that an untested particle has broken at bed stress ``stress``.
+
+        Parameters
+        ----------
+        diameter : array_like
+            Particle diameter (m), > 0.
+        stress : array_like
+            Bed stress (Pa), >= 0; broadcasts with ``diameter``.
+
+        Returns
+        -------
+        ndarray, the broadcast shape of ``diameter`` and ``stress``.
+        """
+        d, s = np.broadcast_arrays(
+            np.asarray(diameter, dtype=float), np.asarray(stress, dtype=float)
+        )
+        if not (np.all(np.isfinite(d)) and np.all(d > 0)):
+            raise MultiscaleError("diameters must be finite and > 0 m")
+        if not (np.all(np.isfinite(s)) and np.all(s >= 0)):
+            raise MultiscaleError("bed stress must be finite and >= 0 Pa")
+        f_mean = self.force.mean_force(d, s)
+        if self.method != "direct" and d.size:
+            family = self._scale_family(d)
+            if family is not None:
+                return self._convolution(d, f_mean, family)
+            if self.method == "convolution":
+                raise MultiscaleError("method='convolution' needs a scale-family strength")
+        x, w = self.force.shape.quadrature()
+        forces = f_mean[..., None] * x  # (..., K)
+        p = np.asarray(
+            self.strength.cdf(forces, np.broadcast_to(d[..., None], forces.shape)), dtype=float
+        )
+        return np.clip(p @ w, 0.0, 1.0)
+
+    def stage_selection(self, diameter, stress_before, stress_after) -> np.ndarray:
+        """Fraction of the survivors of ``stress_before`` that break on raising to ``stress_after``.
+
+        ``(P(d, G1) - P(d, G0)) / (1 - P(d, G0))`` with ``G0 = stress_before``,
+        ``G1 = max(stress_before, stress_after)``: 0 when the load does not exceed the one
+        already survived (load memory).
+        """
+        s0 = np.asarray(stress_before, dtype=float)
+        s1 = np.maximum(s0, np.asarray(stress_after, dtype=float))
+        p0 = self.probability(diameter, s0)
+        p1 = self.probability(diameter, s1)
+        left = 1.0 - p0
+        out = np.ones(np.broadcast(p0, p1).shape)
+        np.divide(p1 - p0, left, out=out, where=left > 0)
+        return np.clip(out, 0.0, 1.0)

@@ -1,0 +1,87 @@
+"""Breakage matrix on a size grid from the cumulative breakage function B (paper Eq 4).
+
+Entry ``b[i, j]`` is the mass fraction of the fragments of a parent in class ``j`` that
+falls into class ``i``.  It is integrated over both classes, not taken from point values:
+
+* over the receiving class, as a difference of the cumulative function at its edges,
+  ``B(hi_i / d_max) - B(lo_i / d_max)`` with ``d_max = dmax_ratio * d_p`` (Kalman et al.
+  2009; B is the cumulative mass fraction below ``x = d_f / d_max``, clipped to [0, 1]);
+* over the parent class, averaging over parent sizes ``d_p`` uniform in ``log d`` across
+  ``[lo_j, hi_j)`` with Gauss-Legendre points.
+
+Every column sums to one *for any grid*: the mass below the finest aperture goes to the
+pan, and the pan entry is computed as the residual ``1 - sum(other entries)``, so the
+column sum is one to rounding.  Since ``d_max <= d_p``, fragments never land in a coarser
+class (the matrix is lower triangular, coarse to fine).  The pan is a sink: column ``n``
+is the unit vector of the pan.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pbm.errors import PBMError
+from pbm.grid import SizeGrid
+from pbm.protocols import CumulativeBreakage
+
+#: Tolerance on a decrease of B between class edges before it counts as non-monotone.
+MONOTONE_TOL = 1e-12
+
+
+def breakage_matrix(
+    grid: SizeGrid, breakage: CumulativeBreakage, parent_points: int = 8
+) -> np.ndarray:
+    """Class-integrated breakage matrix, columns summing to one.
+
+    Parameters
+    ----------
+    grid : SizeGrid
+        ``n`` classes plus the pan.
+    breakage : CumulativeBreakage
+        ``cumulative(x)`` (Eq 4, ``x = d_f / d_max``) and ``dmax_ratio`` in (0, 1].
+    parent_points : int
+        Gauss-Legendre points in ``log d_p`` across each parent class (1 = the class's
+        geometric-mean size only).
+
+    Returns
+    -------
+    ndarray, shape (n + 1, n + 1)
+        ``b[i, j]``: mass fraction of the fragments of class ``j`` landing in class ``i``
+        (pan last).  Lower triangular, non-negative, ``b.sum(axis=0) == 1`` to rounding.
+    """
+    if not isinstance(breakage, CumulativeBreakage):
+        raise PBMError("breakage must have cumulative(x) and dmax_ratio (CumulativeBreakage)")
+    r = float(breakage.dmax_ratio)
+    if not (np.isfinite(r) and 0 < r <= 1):
+        raise PBMError(f"dmax_ratio = d_max/d_p must be in (0, 1], got {r}")
+    if int(parent_points) != parent_points or parent_points < 1:
+        raise PBMError(f"parent_points must be a positive integer, got {parent_points}")
+    n = grid.n_classes
+    edges = grid.edges  # (n + 1,)
+    # Gauss-Legendre nodes on [0, 1] in log d_p across each parent class
+    t, w = np.polynomial.legendre.leggauss(int(parent_points))
+    t, w = 0.5 * (t + 1.0), 0.5 * w
+    hi, lo = edges[:-1, None], edges[1:, None]
+    dp = hi * (lo / hi) ** t[None, :]  # (n, q)
+    dmax = r * dp
+    # cumulative B at every edge for every parent point: (n_parent, q, n + 1)
+    x = np.clip(edges[None, None, :] / dmax[:, :, None], 0.0, 1.0)
+    cum = np.asarray(breakage.cumulative(x), dtype=float)
+    if cum.shape != x.shape or not np.all(np.isfinite(cum)):
+        raise PBMError("breakage.cumulative(x) must return finite values of the shape of x")
+    ends = np.asarray(breakage.cumulative(np.array([0.0, 1.0])), dtype=float)
+    if abs(ends[0]) > 1e-9 or abs(ends[1] - 1.0) > 1e-9:
+        raise PBMError(f"breakage.cumulative must be 0 at x = 0 and 1 at x = 1, got {ends}")
+    cum = np.einsum("jqe,q->je", cum, w)  # averaged over the parent class: (n, n + 1)
+    frac = cum[:, :-1] - cum[:, 1:]  # (parent j, receiving class i < n)
+    if np.any(frac < -MONOTONE_TOL):
+        raise PBMError("breakage.cumulative(x) must be non-decreasing in x")
+    frac = np.maximum(frac, 0.0)
+    b = np.zeros((n + 1, n + 1))
+    b[:n, :n] = frac.T
+    b[n, :n] = 1.0 - b[:n, :n].sum(axis=0)  # residual to the pan: columns sum to one
+    if np.any(b[n, :n] < -MONOTONE_TOL):
+        raise PBMError("breakage.cumulative must not exceed 1")
+    b[n, :n] = np.maximum(b[n, :n], 0.0)
+    b[n, n] = 1.0
+    return b

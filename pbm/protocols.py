@@ -1,0 +1,47 @@
+"""The small protocol objects :mod:`pbm` takes (it never imports :mod:`multiscale`).
+
+The same objects that drive the DEM satisfy them: ``multiscale.comminution.breakage.
+BreakageFunction`` is a :class:`CumulativeBreakage`, ``multiscale.comminution.selection.
+Selection`` is a :class:`SelectionFunction`.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+
+@runtime_checkable
+class CumulativeBreakage(Protocol):
+    """Cumulative breakage function B of Kalman et al. (2009), paper Eq 4.
+
+    ``cumulative(x)`` is the cumulative MASS fraction of the fragments of one parent below
+    ``x = d_f / d_max`` (non-decreasing, 0 at ``x = 0``, 1 at ``x >= 1``), and
+    ``dmax_ratio = d_max / d_p`` in (0, 1] is the largest fragment relative to the parent.
+    """
+
+    dmax_ratio: float
+
+    def cumulative(self, x: np.ndarray) -> np.ndarray: ...
+
+
+@runtime_checkable
+class SelectionFunction(Protocol):
+    """Cumulative selection: probability that a particle has broken under a bed stress.
+
+    ``probability(diameter, stress)`` (broadcasting arrays, m and Pa) is the probability
+    that a particle of that diameter, never loaded before, breaks when the bed stress rises
+    to ``stress``: its largest contact force reaches its strength.  It must be 0 at zero
+    stress and non-decreasing in ``stress``.  :mod:`pbm` adds the load memory on top
+    (see :mod:`pbm.compression`).
+    """
+
+    def probability(self, diameter: np.ndarray, stress: np.ndarray) -> np.ndarray: ...
+
+
+@runtime_checkable
+class BedCompressibility(Protocol):
+    """A bed compressibility law: bed stress (Pa) as a function of platen displacement (m)."""
+
+    def stress(self, displacement: np.ndarray) -> np.ndarray: ...
