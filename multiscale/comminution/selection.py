@@ -304,7 +304,8 @@ class Selection:
         u0 = lt.min() - h
         n_u = int(np.ceil((lt.max() - u0) / h)) + 2
         y = u0 + v0 + h * np.arange(n_u + w.size - 1)
-        g = np.asarray(self.strength.cdf(s0 * np.exp(y), np.full(y.shape, d0)), dtype=float)
+        with np.errstate(over="ignore", under="ignore"):  # far tails of the grid: 0 or 1
+            g = np.asarray(self.strength.cdf(s0 * np.exp(y), np.full(y.shape, d0)), dtype=float)
         big_h = signal.fftconvolve(g, w[::-1], mode="valid")  # H_j = sum_k w_k g[j + k]
         big_h = np.clip(big_h, 0.0, 1.0)
         out[pos] = np.interp(lt, u0 + h * np.arange(n_u), big_h)
