@@ -1,0 +1,177 @@
+"""Neighbour search: a cell list builds a Verlet pair list with a skin.
+
+The pair list is flat and grouped by the first particle (CSR: pairs of i are
+``pair_start[i]:pair_start[i+1]``, each with ``j > i``), and carries per-pair constants
+computed once at the build (so the force loop does no material arithmetic):
+
+    pair_c[k] = (r_i + r_j, kn_c, cn_c, kt_c, ct_c, mu, delta_max, R*)
+
+with kn_c = 4/3 E* sqrt(R*), cn_c = alpha_n sqrt(kn_c m*), kt_c = 8 G* sqrt(R*),
+ct_c = alpha_t sqrt(kt_c m*) (see :mod:`dem.contact`) and delta_max the largest overlap the
+integration accepts (a fraction of the smaller radius, and omega dt < 1 for the contact's
+linearised stiffness). The list holds every pair closer than r_i + r_j + skin; it is rebuilt
+when a particle has moved more than skin/2 since the last build, so no contact is missed.
+Shear histories of pairs present before and after a rebuild are carried over.
+
+Cell size = 2 r_max + skin: with 1 mm fragments beside 5 mm parents a cell holds more small
+particles, but each candidate test is a few flops and rebuilds are rare (every ~skin/2 of
+motion), so a single-level grid stays efficient for the size ratios of this project (<= 5).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from dem._jit import njit
+
+
+@njit
+def _build_pairs(n, x, radius, mass, x_ref, box, cell_size, skin, consts, dt, overlap_frac,
+                 pair_i, pair_j, pair_c, pair_h, pair_start, n_old, n_built, err):
+    """Rebuild the pair list in place. Returns the new pair count, -1 if the arrays are too
+    small (nothing modified; err[1] = pairs needed) or -3 if a particle is outside ``box``
+    (err[0] = its index). box (2, 3): lower and upper corner of the search grid. ``n_old``
+    pairs of the previous list, built for the first ``n_built`` particles, give the histories.
+    """
+    nx = max(1, int((box[1, 0] - box[0, 0]) / cell_size))
+    ny = max(1, int((box[1, 1] - box[0, 1]) / cell_size))
+    nz = max(1, int((box[1, 2] - box[0, 2]) / cell_size))
+    cx = (box[1, 0] - box[0, 0]) / nx
+    cy = (box[1, 1] - box[0, 1]) / ny
+    cz = (box[1, 2] - box[0, 2]) / nz
+    ncell = nx * ny * nz
+    cell = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        ix = int(math.floor((x[i, 0] - box[0, 0]) / cx))
+        iy = int(math.floor((x[i, 1] - box[0, 1]) / cy))
+        iz = int(math.floor((x[i, 2] - box[0, 2]) / cz))
+        if ix < 0 or iy < 0 or iz < 0 or ix >= nx or iy >= ny or iz >= nz or not (
+                x[i, 0] == x[i, 0] and x[i, 1] == x[i, 1] and x[i, 2] == x[i, 2]):
+            err[0] = i
+            return -3
+        cell[i] = ix + nx * (iy + ny * iz)
+    # counting sort of particles by cell
+    start = np.zeros(ncell + 1, dtype=np.int64)
+    for i in range(n):
+        start[cell[i] + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        order[fill[cell[i]]] = i
+        fill[cell[i]] += 1
+    empty_i = np.zeros(1, dtype=np.int64)
+    empty_h = np.zeros((1, 3))
+    count = _traverse(False, n, x, radius, mass, cell, start, order, nx, ny, nz, skin, consts,
+                      dt, overlap_frac, pair_i, pair_j, pair_c, pair_h, pair_start,
+                      empty_i, empty_i, empty_h, 0)
+    if count > pair_i.shape[0]:
+        err[1] = count
+        return -1
+    nb = min(n_built, n)
+    old_start = pair_start[: nb + 1].copy()
+    old_j = pair_j[:n_old].copy()
+    old_h = pair_h[:n_old].copy()
+    count = _traverse(True, n, x, radius, mass, cell, start, order, nx, ny, nz, skin, consts,
+                      dt, overlap_frac, pair_i, pair_j, pair_c, pair_h, pair_start,
+                      old_start, old_j, old_h, nb if n_old > 0 else 0)
+    for i in range(n):
+        x_ref[i, 0] = x[i, 0]
+        x_ref[i, 1] = x[i, 1]
+        x_ref[i, 2] = x[i, 2]
+    return count
+
+
+@njit
+def _traverse(write, n, x, radius, mass, cell, start, order, nx, ny, nz, skin, consts, dt,
+              overlap_frac, pair_i, pair_j, pair_c, pair_h, pair_start, old_start, old_j, old_h,
+              n_built):
+    """Visit every pair closer than r_i + r_j + skin (j > i, 27 cells); count or write them."""
+    count = 0
+    for i in range(n):
+        if write:
+            pair_start[i] = count
+        c = cell[i]
+        iz = c // (nx * ny)
+        iy = (c // nx) % ny
+        ix = c % nx
+        for dz in range(-1, 2):
+            jz = iz + dz
+            if jz < 0 or jz >= nz:
+                continue
+            for dy in range(-1, 2):
+                jy = iy + dy
+                if jy < 0 or jy >= ny:
+                    continue
+                for dx in range(-1, 2):
+                    jx = ix + dx
+                    if jx < 0 or jx >= nx:
+                        continue
+                    cc = jx + nx * (jy + ny * jz)
+                    for s in range(start[cc], start[cc + 1]):
+                        j = order[s]
+                        if j <= i:
+                            continue
+                        cut = radius[i] + radius[j] + skin
+                        d0 = x[i, 0] - x[j, 0]
+                        d1 = x[i, 1] - x[j, 1]
+                        d2 = x[i, 2] - x[j, 2]
+                        if d0 * d0 + d1 * d1 + d2 * d2 >= cut * cut:
+                            continue
+                        if write:
+                            _set_pair(count, i, j, radius, mass, consts, dt, overlap_frac,
+                                      pair_i, pair_j, pair_c, pair_h)
+                            if i < n_built:
+                                for q in range(old_start[i], old_start[i + 1]):
+                                    if old_j[q] == j:
+                                        pair_h[count, 0] = old_h[q, 0]
+                                        pair_h[count, 1] = old_h[q, 1]
+                                        pair_h[count, 2] = old_h[q, 2]
+                                        break
+                        count += 1
+    if write:
+        pair_start[n] = count
+    return count
+
+
+@njit
+def _set_pair(k, i, j, radius, mass, consts, dt, overlap_frac, pair_i, pair_j, pair_c, pair_h):
+    """Write pair k = (i, j) with its precomputed constants and a zero history."""
+    ri = radius[i]
+    rj = radius[j]
+    r_star = ri * rj / (ri + rj)
+    m_star = mass[i] * mass[j] / (mass[i] + mass[j])
+    sr = math.sqrt(r_star)
+    kn_c = 4.0 / 3.0 * consts[0, 0] * sr
+    kt_c = 8.0 * consts[0, 1] * sr
+    pair_i[k] = i
+    pair_j[k] = j
+    pair_c[k, 0] = ri + rj
+    pair_c[k, 1] = kn_c
+    pair_c[k, 2] = consts[0, 2] * math.sqrt(kn_c * m_star)
+    pair_c[k, 3] = kt_c
+    pair_c[k, 4] = consts[0, 3] * math.sqrt(kt_c * m_star)
+    pair_c[k, 5] = consts[0, 4]
+    # omega dt < 1 with omega^2 = 1.5 kn_c sqrt(delta) / m*
+    d_stab = (m_star / (1.5 * kn_c * dt * dt)) ** 2
+    pair_c[k, 6] = min(overlap_frac * min(ri, rj), d_stab)
+    pair_c[k, 7] = r_star
+    pair_h[k, 0] = 0.0
+    pair_h[k, 1] = 0.0
+    pair_h[k, 2] = 0.0
+
+
+@njit
+def _wall_constants(n, radius, mass, consts, pw_c):
+    """Per-particle wall-contact constants (R* = r, m* = m): kn_c, cn_c, kt_c, ct_c."""
+    for i in range(n):
+        sr = math.sqrt(radius[i])
+        kn_c = 4.0 / 3.0 * consts[1, 0] * sr
+        kt_c = 8.0 * consts[1, 1] * sr
+        pw_c[i, 0] = kn_c
+        pw_c[i, 1] = consts[1, 2] * math.sqrt(kn_c * mass[i])
+        pw_c[i, 2] = kt_c
+        pw_c[i, 3] = consts[1, 3] * math.sqrt(kt_c * mass[i])

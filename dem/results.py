@@ -1,0 +1,161 @@
+"""Results as xarray Datasets (units and long_name on every variable), netCDF and VTK output."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+TIME_SERIES = {
+    "platen_displacement": ("m", "platen travel since the start of compression"),
+    "platen_force": ("N", "force of the particles on the platen (upward positive), mean over "
+                          "the steps since the previous output"),
+    "platen_force_instant": ("N", "force of the particles on the platen at the output step"),
+    "base_force": ("N", "force of the particles on the base (downward positive), mean over the "
+                        "steps since the previous output"),
+    "kinetic_energy": ("J", "translational plus rotational kinetic energy of all particles"),
+    "n_particles": ("1", "number of particles"),
+}
+
+
+def _attr_value(v):
+    if isinstance(v, bool):
+        return int(v)
+    if v is None:
+        return "none"
+    if isinstance(v, (int, float, str, np.integer, np.floating)):
+        return v
+    return str(v)
+
+
+def particle_dataset_vars(particles) -> dict:
+    """Final particle state on dim ``particle``: (dims, values, attrs) tuples."""
+    n = particles.n
+    x = particles.x[:n]
+    return {
+        "particle_id": (("particle",), particles.id[:n].copy(),
+                        {"units": "1", "long_name": "unique particle id"}),
+        "diameter": (("particle",), 2.0 * particles.radius[:n],
+                     {"units": "m", "long_name": "particle diameter"}),
+        "mass": (("particle",), particles.mass[:n].copy(),
+                 {"units": "kg", "long_name": "particle mass"}),
+        "position": (("particle", "xyz"), x.copy(),
+                     {"units": "m", "long_name": "particle centre position"}),
+        "velocity": (("particle", "xyz"), particles.v[:n].copy(),
+                     {"units": "m s-1", "long_name": "particle velocity"}),
+        "generation": (("particle",), particles.generation[:n].copy(),
+                       {"units": "1", "long_name": "breakage generation (0 = original)"}),
+    }
+
+
+def build_dataset(series: dict, particles, attrs: dict, extra_vars: dict | None = None):
+    """Assemble a Dataset: time series on ``time`` (keys of :data:`TIME_SERIES` or extra with
+    (units, long_name)), final particle state on ``particle``, provenance in attrs."""
+    import xarray as xr
+
+    import dem
+
+    data_vars = {}
+    t = np.asarray(series["time"], dtype=float)
+    for name, values in series.items():
+        if name == "time":
+            continue
+        values, units, long_name = values
+        data_vars[name] = (("time",), np.asarray(values), {"units": units, "long_name": long_name})
+    data_vars.update(particle_dataset_vars(particles))
+    if extra_vars:
+        data_vars.update(extra_vars)
+    ds = xr.Dataset(data_vars, coords={
+        "time": ("time", t, {"units": "s", "long_name": "simulated time"}),
+        "xyz": ("xyz", np.array(["x", "y", "z"]), {"units": "1", "long_name": "axis"}),
+        "particle": ("particle", np.arange(particles.n),
+                     {"units": "1", "long_name": "particle index"})})
+    ds.attrs = {k: _attr_value(v) for k, v in attrs.items()}
+    ds.attrs.setdefault("package", "multiscale-breakage dem")
+    ds.attrs.setdefault("package_version", getattr(dem, "__version__", "0.1.0"))
+    return ds
+
+
+def contact_statistics_dataset(records: list[dict]):
+    """Per-particle contact statistics recorded at outputs, flattened on dim ``record``."""
+    import xarray as xr
+
+    if not records:
+        empty = np.zeros(0)
+        t = id_ = d = fmax = coord = empty
+    else:
+        t = np.concatenate([np.full(r["id"].shape, r["time"]) for r in records])
+        id_ = np.concatenate([r["id"] for r in records])
+        d = np.concatenate([r["diameter"] for r in records])
+        fmax = np.concatenate([r["max_normal_force"] for r in records])
+        coord = np.concatenate([r["coordination"] for r in records])
+    return xr.Dataset({
+        "time": (("record",), t, {"units": "s", "long_name": "output time"}),
+        "particle_id": (("record",), id_, {"units": "1", "long_name": "particle id"}),
+        "diameter": (("record",), d, {"units": "m", "long_name": "particle diameter"}),
+        "max_normal_force": (("record",), fmax,
+                             {"units": "N", "long_name": "largest compressive normal contact "
+                              "force on the particle in the output step (walls included)"}),
+        "coordination": (("record",), coord,
+                         {"units": "1", "long_name": "number of particle-particle contacts"}),
+    })
+
+
+def write_netcdf(ds, path) -> Path:
+    """Write ``ds`` to netCDF atomically (temporary name, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".nc", dir=path.parent)
+    os.close(fd)
+    try:
+        ds.to_netcdf(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path
+
+
+def write_vtp(particles, path) -> Path:
+    """Write the active particles as a VTK PolyData (.vtp) point cloud for ParaView
+    (point data: radius, velocity, id, max_normal_force)."""
+    path = Path(path)
+    n = particles.n
+    x = particles.x[:n]
+
+    def arr(a):
+        return " ".join(f"{float(v):.9g}" for v in np.ravel(a))
+
+    lines = [
+        '<?xml version="1.0"?>',
+        '<VTKFile type="PolyData" version="0.1" byte_order="LittleEndian">',
+        "<PolyData>",
+        f'<Piece NumberOfPoints="{n}" NumberOfVerts="{n}" NumberOfLines="0" '
+        'NumberOfStrips="0" NumberOfPolys="0">',
+        '<PointData Scalars="radius">',
+        f'<DataArray type="Float64" Name="radius" format="ascii">{arr(particles.radius[:n])}'
+        "</DataArray>",
+        f'<DataArray type="Float64" Name="velocity" NumberOfComponents="3" format="ascii">'
+        f"{arr(particles.v[:n])}</DataArray>",
+        f'<DataArray type="Int64" Name="id" format="ascii">'
+        f'{" ".join(str(int(i)) for i in particles.id[:n])}</DataArray>',
+        f'<DataArray type="Float64" Name="max_normal_force" format="ascii">'
+        f"{arr(particles.max_normal_force[:n])}</DataArray>",
+        "</PointData>",
+        f'<Points><DataArray type="Float64" NumberOfComponents="3" format="ascii">{arr(x)}'
+        "</DataArray></Points>",
+        "<Verts>",
+        f'<DataArray type="Int64" Name="connectivity" format="ascii">'
+        f'{" ".join(str(i) for i in range(n))}</DataArray>',
+        f'<DataArray type="Int64" Name="offsets" format="ascii">'
+        f'{" ".join(str(i + 1) for i in range(n))}</DataArray>',
+        "</Verts>",
+        "</Piece>",
+        "</PolyData>",
+        "</VTKFile>",
+    ]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines))
+    return path

@@ -1,0 +1,335 @@
+"""The paper's two set-ups as ready-made runs.
+
+* :func:`single_particle` - one sphere resting on a fixed wall under a descending platen
+  (paper Fig 7); returns the force-displacement curve beside the analytical Hertz curve.
+* :func:`bed` - N spheres inserted without overlap in the upper cylinder, settled under gravity
+  until a kinetic-energy criterion holds, then compressed by the platen a given distance after
+  first contact (paper Figs 10-12, the bulk test). :func:`compress_packing` compresses a given
+  packing (e.g. the LIGGGHTS one, :func:`load_packing`) the same way.
+
+Both return an xarray Dataset (see :mod:`dem.results`) whose attrs hold the seed and every
+parameter, including the ASSUMED friction coefficient and density.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from dem.contact import ContactModel
+from dem.errors import DemInputError
+from dem.material import effective_modulus
+from dem.particles import Particles
+from dem.results import TIME_SERIES, build_dataset
+from dem.simulation import Simulation
+from dem.walls import Cylinder, floor, platen
+
+#: Default platen speed (m/s). The experiment's 1 mm/min is impractical in DEM; 0.05 m/s is
+#: quasi-static for this bed (halving it changes the force at 5 mm by a few per cent, within the
+#: bed's own spread, see tests/test_dem_bed.py).
+DEFAULT_SPEED = 0.05
+
+
+def hertz_two_contact_force(displacement, diameter, contact: ContactModel):
+    """Analytical force of a sphere squeezed between two identical walls, F = 4/3 E* sqrt(R)
+    (s/2)^1.5 for platen displacement s (each contact takes s/2), Eq 9."""
+    e_star = effective_modulus(contact.particle, contact.wall)
+    s = np.clip(np.asarray(displacement, dtype=float), 0.0, None)
+    return 4.0 / 3.0 * e_star * math.sqrt(diameter / 2.0) * (s / 2.0) ** 1.5
+
+
+def _attrs(contact: ContactModel, sim: Simulation, **params) -> dict:
+    a = {"dt_s": sim.dt, "skin_m": sim.skin, "gravity_m_s2": float(-sim.fparams[3]),
+         "rayleigh_time_s": sim.rayleigh_time,
+         "break_criterion": str(sim.break_criterion)}
+    a.update(contact.attrs())
+    a.update(params)
+    return a
+
+
+def _series(sim: Simulation, platen_name="platen", base_name="base", t0=0.0, z0=None):
+    r = sim.records
+    t = np.asarray(r["time"])
+    keep = t >= t0 - 0.5 * sim.dt
+    pz = np.asarray(r[f"{platen_name}_position"])[keep, 2]
+    z_start = pz[0] if z0 is None else z0
+    out = {"time": t[keep]}
+    out["platen_displacement"] = (z_start - pz,) + TIME_SERIES["platen_displacement"]
+    out["platen_force"] = (np.asarray(r[f"{platen_name}_force_mean"])[keep, 2],) \
+        + TIME_SERIES["platen_force"]
+    out["platen_force_instant"] = (np.asarray(r[f"{platen_name}_force"])[keep, 2],) \
+        + TIME_SERIES["platen_force_instant"]
+    out["base_force"] = (-np.asarray(r[f"{base_name}_force_mean"])[keep, 2],) \
+        + TIME_SERIES["base_force"]
+    out["kinetic_energy"] = (np.asarray(r["kinetic_energy"])[keep],) \
+        + TIME_SERIES["kinetic_energy"]
+    out["n_particles"] = (np.asarray(r["n_particles"])[keep],) + TIME_SERIES["n_particles"]
+    return out
+
+
+def single_particle(diameter: float = 4.3e-3, speed: float = DEFAULT_SPEED,
+                    travel: float = 1.0e-3, gap: float = 1.0e-5,
+                    contact: ContactModel | None = None, dt: float = 2.0e-6,
+                    gravity: float = 9.81, output_every: int = 10,
+                    strength: float = math.inf, progress: bool | None = None):
+    """One sphere on a fixed base (z = 0) under a platen descending at ``speed``.
+
+    The platen starts ``gap`` above the sphere top and travels ``gap + travel``. Returns a
+    Dataset with the time series of :func:`bed` plus ``displacement`` (platen travel after
+    geometric first contact, m) and ``hertz_force`` (analytical two-contact Hertz, N).
+    """
+    contact = contact or ContactModel()
+    if not (diameter > 0 and speed > 0 and travel > 0 and gap >= 0):
+        raise DemInputError("diameter, speed, travel must be > 0 and gap >= 0")
+    p = Particles(4)
+    r = diameter / 2.0
+    p.add([[0.0, 0.0, r]], r, density=contact.particle.density, strength=strength)
+    walls = [floor(0.0, "base"), platen(diameter + gap, speed, "platen")]
+    box = np.array([[-3 * diameter, -3 * diameter, -diameter], [3 * diameter, 3 * diameter,
+                                                                 3 * diameter]])
+    sim = Simulation(p, walls, contact, dt=dt, gravity=(0.0, 0.0, -gravity), box=box,
+                     break_criterion=None if math.isinf(strength) else "max")
+    sim.add_output(output_every * dt)
+    sim.run((gap + travel) / speed + 0.5 * dt, progress=progress)
+    s = _series(sim)
+    disp = s["platen_displacement"][0] - gap
+    s["platen_force"] = (s["platen_force_instant"][0],) + TIME_SERIES["platen_force_instant"]
+    extra = {
+        "displacement": (("time",), disp, {"units": "m", "long_name":
+                                           "platen displacement after geometric first contact"}),
+        "hertz_force": (("time",), hertz_two_contact_force(disp, diameter, contact),
+                        {"units": "N", "long_name": "analytical Hertz force, two contacts"}),
+    }
+    attrs = _attrs(contact, sim, scenario="single_particle", diameter_m=diameter,
+                   platen_speed_m_s=speed, travel_m=travel, gap_m=gap)
+    return build_dataset(s, p, attrs, extra)
+
+
+# ---------------------------------------------------------------------------- bed
+
+
+def bed_diameters(rng: np.random.Generator, n: int, d_min: float, d_max: float,
+                  distribution: str = "bins", n_bins: int = 6) -> np.ndarray:
+    """Particle diameters (m) over [d_min, d_max] (paper Fig 11: 3.34-5.15 mm).
+
+    ``"bins"``: the midpoints of ``n_bins`` equal bins with equal number fractions, in random
+    order (as the LIGGGHTS reference); ``"uniform"``: uniform in diameter.
+    """
+    if not (0 < d_min <= d_max) or n < 1:
+        raise DemInputError("need 0 < d_min <= d_max and n >= 1")
+    if distribution == "bins":
+        edges = np.linspace(d_min, d_max, n_bins + 1)
+        mids = 0.5 * (edges[:-1] + edges[1:])
+        return mids[rng.integers(0, n_bins, size=n)]
+    if distribution == "uniform":
+        return rng.uniform(d_min, d_max, size=n)
+    raise DemInputError(f"unknown size distribution {distribution!r}")
+
+
+def insert_without_overlap(rng: np.random.Generator, diameters: np.ndarray,
+                           cylinder_radius: float, z_bottom: float,
+                           solid_fraction: float = 0.25, max_tries: int = 2000) -> np.ndarray:
+    """Random sequential placement of spheres in a cylinder above ``z_bottom`` (m).
+
+    The column height is chosen so that the inserted solid fraction is ``solid_fraction``;
+    returns positions (n, 3). Raises if a sphere cannot be placed.
+    """
+    r = 0.5 * np.asarray(diameters, dtype=float)
+    volume = float(np.sum(4.0 / 3.0 * np.pi * r**3))
+    r_in = cylinder_radius - r.max() - 1e-5
+    if r_in <= 0:
+        raise DemInputError("particles larger than the cylinder")
+    height = volume / (solid_fraction * np.pi * r_in**2) + 2 * r.max()
+    pos = np.zeros((r.size, 3))
+    for k in range(r.size):
+        for _ in range(max_tries):
+            rho = (r_in - r[k] + r.max()) * math.sqrt(rng.random())
+            phi = 2 * math.pi * rng.random()
+            c = np.array([rho * math.cos(phi), rho * math.sin(phi),
+                          z_bottom + r[k] + (height - 2 * r[k]) * rng.random()])
+            if k == 0 or np.all(np.sum((pos[:k] - c) ** 2, axis=1) > (r[:k] + r[k]) ** 2):
+                pos[k] = c
+                break
+        else:
+            raise DemInputError(f"could not insert particle {k} without overlap")
+    return pos
+
+
+def _bed_state(p: Particles, cylinder_radius: float) -> dict:
+    n = p.n
+    x = p.x[:n]
+    r = p.radius[:n]
+    vol = 4.0 / 3.0 * np.pi * r**3
+    top = float(np.max(x[:, 2] + r))
+    # bulk height: twice the height of the solid volume's centroid (exact for a uniform bed)
+    h_bulk = 2.0 * float(np.sum(vol * x[:, 2]) / np.sum(vol))
+    phi = float(np.sum(vol) / (np.pi * cylinder_radius**2 * h_bulk))
+    return {"bed_top_m": top, "bed_height_m": h_bulk, "packing_fraction": phi}
+
+
+def load_packing(path) -> dict:
+    """Read a packing CSV with columns id, radius_m, mass_kg, x_m, y_m, z_m[, vx_m_s, ...].
+
+    Returns dict of arrays: id, radius, mass, x (n, 3), v (n, 3).
+    """
+    path = Path(path)
+    a = np.genfromtxt(path, delimiter=",", names=True)
+    need = ("radius_m", "mass_kg", "x_m", "y_m", "z_m")
+    for col in need:
+        if col not in a.dtype.names:
+            raise DemInputError(f"{path}: missing column {col}")
+    x = np.column_stack([a["x_m"], a["y_m"], a["z_m"]])
+    if "vx_m_s" in a.dtype.names:
+        v = np.column_stack([a["vx_m_s"], a["vy_m_s"], a["vz_m_s"]])
+    else:
+        v = np.zeros_like(x)
+    return {"id": a["id"].astype(np.int64) if "id" in a.dtype.names else np.arange(len(a)),
+            "radius": np.asarray(a["radius_m"], dtype=float),
+            "mass": np.asarray(a["mass_kg"], dtype=float), "x": x, "v": v}
+
+
+def _compress(sim: Simulation, cylinder_radius: float, compression: float, speed: float,
+              gap: float, margin: float, output_interval: float, progress, vtk_dir):
+    """Platen to ``gap`` above the highest particle, descend at ``speed`` until ``compression``
+    past first contact (+ ``margin``). Returns (series, extra_vars, attrs)."""
+    p = sim.particles
+    state = _bed_state(p, cylinder_radius)
+    z0 = state["bed_top_m"] + gap
+    t0 = sim.time
+    sim.set_wall("platen", point=(0.0, 0.0, z0), velocity=(0.0, 0.0, -speed))
+    sim.records.clear()
+    sim.wall_force_sum[:] = 0.0
+    sim.iparams[7] = 0
+    sim.add_output(output_interval, start=t0)
+    sim.run(t0 + (gap + compression + margin) / speed + 0.5 * sim.dt, progress=progress)
+    s = _series(sim, t0=t0, z0=z0)
+    force = s["platen_force"][0]
+    travel = s["platen_displacement"][0]
+    touched = np.nonzero(force > 0)[0]
+    if touched.size == 0:
+        raise DemInputError("the platen never touched the bed; increase the travel")
+    ref = travel[max(touched[0] - 1, 0)]
+    disp = travel - ref
+    extra = {"displacement": (("time",), disp, {
+        "units": "m", "long_name": "platen displacement after first contact (last output "
+                                   "with zero platen force, as the LIGGGHTS reference)"})}
+    if vtk_dir is not None:
+        from dem.results import write_vtp
+
+        write_vtp(p, Path(vtk_dir) / "compressed.vtp")
+    attrs = dict(state)
+    attrs.update(platen_start_z_m=z0, platen_speed_m_s=speed, compression_m=compression,
+                 gap_m=gap, margin_m=margin, output_interval_s=output_interval,
+                 first_contact_travel_m=float(ref))
+    return s, extra, attrs
+
+
+def _bed_simulation(p: Particles, cylinder_radius: float, height: float, contact, dt,
+                    record_contacts, skin):
+    walls = [floor(0.0, "base"), Cylinder(cylinder_radius, name="cylinder"),
+             platen(height, 0.0, "platen")]
+    box = np.array([[-cylinder_radius - 1e-3, -cylinder_radius - 1e-3, -1e-3],
+                    [cylinder_radius + 1e-3, cylinder_radius + 1e-3, height + 1e-3]])
+    return Simulation(p, walls, contact, dt=dt, box=box, record_contacts=record_contacts,
+                      skin=skin)
+
+
+def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
+        size_distribution: str = "bins", cylinder_radius: float = 0.020,
+        insertion_bottom: float = 0.022, insertion_speed: float = 0.5,
+        compression: float = 5.0e-3, speed: float = DEFAULT_SPEED, gap: float = 2.0e-4,
+        margin: float = 3.0e-4, dt: float = 2.0e-6, contact: ContactModel | None = None,
+        seed: int = 0, settle_ke_ratio: float = 1e-6, settle_min: float = 0.1,
+        settle_max: float = 1.0, settle_check: float = 1e-3, output_interval: float = 1e-4,
+        skin: float | None = None, record_contacts: bool = False,
+        progress: bool | None = None, vtk_dir=None):
+    """Insert, settle and compress a bed of ``n_particles`` spheres in a cylinder.
+
+    Insertion: all particles at once, without overlap, at solid fraction 0.25 above
+    ``insertion_bottom``, moving down at ``insertion_speed`` (LIGGGHTS inserts the same region
+    at a rate; a one-shot insertion in a taller column is equivalent once settled).
+    Settling: until the kinetic energy drops below ``settle_ke_ratio * N m_mean g d_mean``
+    (checked every ``settle_check`` s after ``settle_min``; at most ``settle_max``).
+    Compression: platen from ``gap`` above the highest particle down at ``speed`` until
+    ``compression`` after first contact (+ ``margin``). Bed height (twice the solid centroid
+    height), highest top and packing fraction after settling are in attrs.
+    """
+    contact = contact or ContactModel()
+    rng = np.random.default_rng(seed)
+    diam = bed_diameters(rng, n_particles, d_min, d_max, size_distribution)
+    pos = insert_without_overlap(rng, diam, cylinder_radius, insertion_bottom)
+    height = float(np.max(pos[:, 2]) + d_max * 2)
+    p = Particles(n_particles)
+    vel = np.zeros((n_particles, 3))
+    vel[:, 2] = -insertion_speed
+    p.add(pos, diam / 2.0, density=contact.particle.density, v=vel)
+    sim = _bed_simulation(p, cylinder_radius, height, contact, dt, record_contacts, skin)
+    m_mean = float(np.mean(p.view("mass")))
+    ke_limit = settle_ke_ratio * n_particles * m_mean * 9.81 * float(np.mean(diam))
+    settled = {"done": False}
+
+    def check(s: Simulation) -> None:
+        if s.time >= settle_min and s.kinetic_energy() < ke_limit:
+            settled["done"] = True
+            s.stop()
+
+    sim.add_output(settle_check, callback=check)
+    sim.run(settle_max, progress=progress)
+    settle_time = sim.time
+    settle_kernel_s = sim.kernel_seconds
+    settle_psteps = sim.particle_steps
+    sim.scheduler = type(sim.scheduler)()
+    sim.scheduler.now = sim.time
+    if not settled["done"]:
+        warnings.warn(f"bed did not settle within {settle_max} s (KE {sim.kinetic_energy():.3g}"
+                      f" J > {ke_limit:.3g} J); compressing anyway", stacklevel=2)
+    settle_ke = sim.kinetic_energy()
+    s, extra, cattrs = _compress(sim, cylinder_radius, compression, speed, gap, margin,
+                                 output_interval, progress, vtk_dir)
+    attrs = _attrs(contact, sim, scenario="bed", seed=seed, n_particles=n_particles,
+                   d_min_m=d_min, d_max_m=d_max, size_distribution=size_distribution,
+                   cylinder_radius_m=cylinder_radius, insertion_bottom_m=insertion_bottom,
+                   insertion_speed_m_s=insertion_speed, settle_ke_ratio=settle_ke_ratio,
+                   settle_ke_limit_J=ke_limit, settled=int(settled["done"]),
+                   settle_time_s=settle_time, settle_kinetic_energy_J=settle_ke,
+                   settle_kernel_s=settle_kernel_s, settle_particle_steps=settle_psteps,
+                   compress_kernel_s=sim.kernel_seconds - settle_kernel_s,
+                   compress_particle_steps=sim.particle_steps - settle_psteps)
+    attrs.update(cattrs)
+    ds = build_dataset(s, p, attrs, extra)
+    return (ds, sim) if record_contacts else ds
+
+
+def compress_packing(packing: dict, cylinder_radius: float = 0.020,
+                     compression: float = 5.0e-3, speed: float = DEFAULT_SPEED,
+                     gap: float = 2.0e-4, margin: float = 3.0e-4, dt: float = 2.0e-6,
+                     contact: ContactModel | None = None, perturbation: float = 0.0,
+                     seed: int = 0, output_interval: float = 1e-4, skin: float | None = None,
+                     progress: bool | None = False):
+    """Compress a given packing (dict from :func:`load_packing`) like :func:`bed`.
+
+    ``perturbation`` (m): each coordinate is shifted by a seeded normal draw of that size
+    (to measure the chaotic spread of the bed).
+    """
+    contact = contact or ContactModel()
+    rng = np.random.default_rng(seed)
+    x = np.array(packing["x"], dtype=float)
+    if perturbation > 0:
+        x = x + rng.normal(0.0, perturbation, size=x.shape)
+    n = x.shape[0]
+    p = Particles(n)
+    p.add(x, packing["radius"], mass=packing["mass"], v=packing.get("v"))
+    height = float(np.max(x[:, 2] + packing["radius"])) + gap + 2e-3
+    sim = _bed_simulation(p, cylinder_radius, height, contact, dt, False, skin)
+    s, extra, cattrs = _compress(sim, cylinder_radius, compression, speed, gap, margin,
+                                 output_interval, progress, None)
+    attrs = _attrs(contact, sim, scenario="compress_packing", seed=seed,
+                   perturbation_m=perturbation, n_particles=n,
+                   cylinder_radius_m=cylinder_radius,
+                   compress_kernel_s=sim.kernel_seconds,
+                   compress_particle_steps=sim.particle_steps)
+    attrs.update(cattrs)
+    return build_dataset(s, p, attrs, extra)
