@@ -1,0 +1,100 @@
+"""Speed of the PBM: a prediction for 100 classes and 200 load steps (target < 10 ms).
+
+Prints the PBM time (full prediction: selection table + staged solve; and the solve alone),
+the DEM time for the same bed (the ``dem.scenarios.bed`` scenario: ~300 peppercorns,
+3.34-5.15 mm, 40 mm die, 5 mm compression) and their ratio.  ``--json`` prints
+``{"pbm_s", "dem_s", "ratio", ...}``; ``dem_s`` is null (with a message on stderr) when the
+DEM scenario is unavailable or skipped with ``--no-dem``, never a made-up number.
+
+    python studies/benchmarks/pbm_speed.py [--json] [--no-dem] [--repeat 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+from multiscale.comminution.breakage import BreakageFunction
+from multiscale.comminution.selection import Selection
+from multiscale.comminution.strength import Logistic
+from pbm import CompressionModel, PowerLawBed, SizeGrid, StressPath
+
+N_CLASSES, N_STEPS = 100, 200
+
+
+def pbm_case():
+    """Peppercorn bed: Table 4 logistic strength, Table 5 mean c, 100 classes, 200 steps."""
+    grid = SizeGrid.geometric(8e-3, 0.5e-3, N_CLASSES)
+    rng = np.random.default_rng(0)
+    feed = grid.bin(rng.uniform(3.34e-3, 5.15e-3, 300))
+    path = StressPath.from_law(PowerLawBed(modulus=2e7, exponent=1.5, height=0.02),
+                               np.linspace(0.0, 5e-3, N_STEPS))
+    selection = Selection(Logistic(56.44, 3.57))
+    breakage = BreakageFunction(c=6.38, dmax_ratio=0.8)
+    return grid, feed, path, selection, breakage
+
+
+def time_pbm(repeat: int) -> dict:
+    grid, feed, path, selection, breakage = pbm_case()
+    t0 = time.perf_counter()
+    model = CompressionModel(grid, selection, breakage)
+    setup = time.perf_counter() - t0
+    full, solve = [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        table = model.table(path)
+        t1 = time.perf_counter()
+        res = model.predict(feed, path, table)
+        t2 = time.perf_counter()
+        full.append(t2 - t0)
+        solve.append(t2 - t1)
+    mass_error = float(np.max(np.abs(res.mass.sum(axis=1) / feed.sum() - 1.0)))
+    return {"pbm_s": min(full), "pbm_solve_s": min(solve), "pbm_setup_s": setup,
+            "mass_error": mass_error}
+
+
+def time_dem() -> float | None:
+    try:
+        from dem.scenarios import bed
+    except ImportError as err:
+        print(f"dem_s: null (no DEM bed scenario: {err})", file=sys.stderr)
+        return None
+    t0 = time.perf_counter()
+    bed(seed=0, progress=False)
+    return time.perf_counter() - t0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--no-dem", action="store_true", help="skip the DEM run (dem_s null)")
+    ap.add_argument("--repeat", type=int, default=20)
+    args = ap.parse_args(argv)
+    out = {"n_classes": N_CLASSES, "n_steps": N_STEPS, **time_pbm(args.repeat)}
+    if args.no_dem:
+        print("dem_s: null (DEM run skipped with --no-dem)", file=sys.stderr)
+        dem_s = None
+    else:
+        dem_s = time_dem()
+    out["dem_s"] = dem_s
+    out["ratio"] = out["pbm_s"] / dem_s if dem_s else None
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"PBM prediction, {N_CLASSES} classes x {N_STEPS} steps: "
+              f"{out['pbm_s'] * 1e3:.2f} ms (solve {out['pbm_solve_s'] * 1e3:.2f} ms, "
+              f"matrix setup {out['pbm_setup_s'] * 1e3:.2f} ms; target < 10 ms)")
+        print(f"relative mass error: {out['mass_error']:.2e}")
+        if dem_s is None:
+            print("DEM time: null")
+        else:
+            print(f"DEM bed: {dem_s:.1f} s;  PBM/DEM ratio: {out['ratio']:.2e}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
