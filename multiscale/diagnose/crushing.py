@@ -1,0 +1,219 @@
+"""Diagnosis component of single-particle crushing tests (``crushing.csv``).
+
+Base model: a strength distribution of the paper's Table 1 (logistic Eq 3 by default) from
+:mod:`multiscale.comminution.strength`, fitted by censored maximum likelihood: a broken
+test contributes ``log p(F)``, a test stopped unbroken at ``F`` contributes ``log(1 - P(F))``.
+
+Every crushing mechanism of the catalogue changes the force scale of test ``i`` by a factor
+``s_i`` (so ``P_i(F) = P(F / s_i)``), except the non-breaking fraction, a mixture:
+
+* ``size_effect``:   ``s_i = (d_i / d_ref)^k``, ``d_ref`` the median diameter
+  (the size law of :mod:`multiscale.comminution.strength`);
+* ``rate_effect``:   ``s_i = (v_i / v_ref)^r``, ``v_ref`` the median loading rate;
+* ``fatigue``:       ``s_i = 1 - D_i``, ``D_i = 1 - exp(-beta n_i P_i / a)`` (``P_i``
+  preload force, ``n_i`` preload cycles, 1 when only ``preload_N`` is recorded);
+* ``non_breaking_fraction``: with probability ``phi`` a particle never breaks:
+  broken tests ``log((1 - phi) p(F))``, unbroken ``log(phi + (1 - phi)(1 - P(F)))``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+
+from multiscale.comminution.strength import fit_strength, make_strength
+from multiscale.diagnose.locate import (
+    Comparison,
+    pit_normal_scores,
+    trend_comparison,
+    uniform_bin_comparisons,
+    unit_mean_comparison,
+)
+from multiscale.diagnose.mechanisms import Parameter
+
+__all__ = ["CrushingComponent"]
+
+_RESERVED = {"diameter", "crushing_force", "broken", "particle_id"}
+
+
+class CrushingComponent:
+    """Strength model of crushing tests; units are tests.
+
+    Parameters
+    ----------
+    force, diameter : ndarray, shape (n,)
+        Crushing (or, unbroken, maximum) force (N) and particle diameter (m).
+    broken : ndarray of {0, 1}, shape (n,)
+    covariates : dict[str, ndarray]
+        Extra numeric columns, SI (``preload`` N, ``preload_cycles``, ``loading_rate`` m/s...).
+    form : str
+        Strength form of the base model.
+    """
+
+    kind = "crushing"
+    n_nuisance = 0
+
+    def __init__(self, force, diameter, broken, covariates=None, form: str = "logistic"):
+        self.force = np.asarray(force, dtype=float)
+        self.diameter = np.asarray(diameter, dtype=float)
+        self.broken = np.asarray(broken, dtype=bool)
+        self.covariates = {k: np.asarray(v, dtype=float) for k, v in (covariates or {}).items()}
+        self.form = form
+        self.n_units = self.force.size
+        self.d_ref = float(np.median(self.diameter))
+        rate = self.covariates.get("loading_rate")
+        self.v_ref = float(np.nanmedian(rate)) if rate is not None else 1.0
+        preload = self.covariates.get("preload")
+        cycles = self.covariates.get("preload_cycles")
+        p = np.zeros(self.n_units) if preload is None else np.nan_to_num(preload)
+        n = np.ones(self.n_units) if cycles is None else np.nan_to_num(cycles)
+        self._load = p * np.where(p > 0, n, 0.0)
+        self.base_parameters = (
+            Parameter("a", 1e-3, 1e5, 1.0, "N", "strength scale"),
+            Parameter("b", 0.3, 200.0, 1.0, "1", "strength shape"),
+        )
+        self._start: np.ndarray | None = None
+        self._unit = None
+
+    @classmethod
+    def from_dataset(cls, ds: xr.Dataset, form: str = "logistic") -> CrushingComponent:
+        """From :func:`multiscale.recordings.read_crushing` output."""
+        cov = {
+            str(k): ds[k].values for k in ds.data_vars
+            if k not in _RESERVED and ds[k].dims == ("test",) and ds[k].dtype.kind in "fiu"
+        }
+        return cls(ds["crushing_force"].values, ds["diameter"].values, ds["broken"].values,
+                   cov, form)
+
+    # ------------------------------------------------------------------ protocol
+    def base_start(self) -> np.ndarray:
+        if self._start is None:
+            f = fit_strength(self.force, self.broken.astype(int), form=self.form, n_boot=0)
+            self._start = np.array([f.params["a"], f.params["b"]])
+        return self._start.copy()
+
+    def candidates(self) -> dict[str, str | None]:
+        out: dict[str, str | None] = {}
+        out["size_effect"] = None if np.ptp(self.diameter) > 0 else "all diameters equal"
+        rate = self.covariates.get("loading_rate")
+        out["rate_effect"] = (
+            None if rate is not None and np.nanmin(rate) > 0 and np.ptp(rate[np.isfinite(rate)]) > 0
+            else "no varying loading_rate_mm_s column")
+        out["fatigue"] = (
+            None if np.any(self._load > 0) and np.any(self._load != self._load.max())
+            else "no preload_N column with preloaded and other tests")
+        out["non_breaking_fraction"] = (
+            None if np.any(~self.broken) else "every test broke (no broken = 0 tests)")
+        return out
+
+    def _scale(self, a: float, ext: np.ndarray, mechanism: str | None) -> np.ndarray:
+        if mechanism == "size_effect":
+            return (self.diameter / self.d_ref) ** ext[0]
+        if mechanism == "rate_effect":
+            return (self.covariates["loading_rate"] / self.v_ref) ** ext[0]
+        if mechanism == "fatigue":
+            return np.exp(-ext[0] * self._load / a)
+        return np.ones(self.n_units)
+
+    def _logpdf_logsf(self, base: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``log p(y)``, ``log(1 - P(y))`` of the base distribution.
+
+        For the logistic and Weibull forms ``P(F; a, b) = P((F/a)^b; 1, 1)``, so the
+        standard distribution is frozen once and evaluated at ``t = (F/a)^b`` (freezing a
+        scipy distribution per likelihood call costs more than the call itself).
+        """
+        a, b = float(base[0]), float(base[1])
+        if self.form == "lognormal":
+            dist = make_strength(self.form, a, b).scipy()
+            return dist.logpdf(y), dist.logsf(y)
+        if self._unit is None:
+            self._unit = make_strength(self.form, 1.0, 1.0).scipy()
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            log_ratio = np.log(y / a)
+            t = np.exp(b * log_ratio)
+            logpdf = self._unit.logpdf(t) + np.log(b) + (b - 1.0) * log_ratio - np.log(a)
+            return logpdf, self._unit.logsf(t)
+
+    def loglik(self, base, ext, mechanism) -> np.ndarray:
+        s = self._scale(float(base[0]), ext, mechanism)
+        y = self.force / s
+        logpdf, logsf = self._logpdf_logsf(base, y)
+        ll = np.where(self.broken, logpdf - np.log(s), logsf)
+        if mechanism == "non_breaking_fraction":
+            phi = float(ext[0])
+            ll = np.where(self.broken, np.log1p(-phi) + ll,
+                          np.log(phi + (1.0 - phi) * np.exp(ll)))
+        return ll
+
+    def cdf(self, base, ext, mechanism) -> np.ndarray:
+        """Model probability of having broken by the recorded force, each test (shape (n,))."""
+        dist = make_strength(self.form, float(base[0]), float(base[1]))
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            u = dist.cdf(self.force / self._scale(float(base[0]), ext, mechanism))
+        if mechanism == "non_breaking_fraction":
+            u = (1.0 - float(ext[0])) * u
+        return u
+
+    def simulate(self, base, rng: np.random.Generator) -> CrushingComponent:
+        dist = make_strength(self.form, float(base[0]), float(base[1]))
+        strength = dist.sample(rng, self.n_units)
+        force = np.where(self.broken, strength, np.minimum(strength, self.force))
+        broken = self.broken | (strength <= self.force)
+        sim = CrushingComponent(force, self.diameter, broken.astype(int), self.covariates,
+                                self.form)
+        sim._start = np.asarray(base, dtype=float).copy()
+        return sim
+
+    def comparisons(self, base, ext, mechanism, rng) -> list[Comparison]:
+        u = self.cdf(base, ext, mechanism)
+        z = pit_normal_scores(u, ~self.broken, rng)
+        from scipy import stats
+
+        pit = stats.norm.cdf(z)
+        dist = make_strength(self.form, float(base[0]), float(base[1]))
+        edges = dist.ppf(np.linspace(0, 1, 6))
+        labels = [f"F in [{lo:.3g}, {hi:.3g}] N" for lo, hi in zip(edges[:-1], edges[1:],
+                                                                  strict=True)]
+        out = uniform_bin_comparisons(pit, labels, "force_range", self.kind)
+        c = trend_comparison(z, self.diameter * 1e3, "diameter", self.kind, "mm")
+        if c is not None:
+            out.append(c)
+        for name, values in self.covariates.items():
+            c = trend_comparison(z, values, name, self.kind)
+            if c is not None:
+                out.append(c)
+        if (~self.broken).sum() >= 2:
+            c = unit_mean_comparison(z[~self.broken], "broken", "tests with broken = 0",
+                                     self.kind, sd=1.0)
+            if c is not None:
+                out.append(c)
+        return out
+
+    def describe(self, base, ext, mechanism) -> dict:
+        """Fitted base parameters in words for the report."""
+        return {"a_N": float(base[0]), "b": float(base[1]), "form": self.form,
+                "n_tests": self.n_units, "n_unbroken": int((~self.broken).sum())}
+
+    def figure(self, before, after) -> dict:
+        """Empirical P(F) with the base and extended model (pooled over the tests).
+
+        ``before``/``after`` are :class:`multiscale.diagnose.fitting.Fit` (``after`` may be
+        ``None``).
+        """
+        from multiscale.comminution.strength import empirical_probability
+
+        x, p = empirical_probability(self.force, self.broken.astype(int))
+        grid = np.asarray(x, dtype=float)
+
+        def pooled(f):
+            dist = make_strength(self.form, float(f.base[0]), float(f.base[1]))
+            s = self._scale(float(f.base[0]), f.ext, f.mechanism)
+            with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+                u = dist.cdf(grid[:, None] / s[None, :]).mean(axis=1)
+            if f.mechanism == "non_breaking_fraction":
+                u = (1.0 - float(f.ext[0])) * u
+            return u
+
+        return {"x": grid, "observed": np.asarray(p), "before": pooled(before),
+                "after": None if after is None else pooled(after), "xlabel": "force (N)",
+                "ylabel": "P(F)", "title": "crushing tests: strength distribution"}

@@ -1,0 +1,191 @@
+"""Diagnosis component of single-particle force-displacement curves (``curves.csv``).
+
+Base model, Region B of Fig 3 (contact to primary break): the Hertz law of a sphere between
+two platens (paper Eqs 8-9, :func:`multiscale.curves.hertz_force`),
+``F = F0 + 4/3 E* sqrt(R) alpha^1.5`` with ``alpha = (delta - delta0)_+ / 2`` per contact.
+Per curve the contact point ``delta0`` and the modulus ``E`` are profiled out (least squares),
+the noise variance too, so each curve contributes the Gaussian profile log-likelihood
+``-n/2 (log(2 pi RSS/n) + 1)``; the load-cell offset ``F0`` and the break come from
+:func:`multiscale.curves.analyse_curve`.  Units are curves (whole curves are held out).
+
+Extension ``elastoplastic_contact`` (Thornton 1997): above the yield pressure ``p_y`` the
+contact deforms plastically,
+
+    a_y = pi p_y R / (2 E*),  alpha_y = a_y^2 / R,  F_y = 4/3 E* sqrt(R) alpha_y^1.5,
+    F = F_y + pi p_y R (alpha - alpha_y)            for alpha > alpha_y,
+
+softer than Hertz after ``alpha_y``; ``p_y -> inf`` is Hertz.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+from scipy import optimize
+
+from multiscale.curves import analyse_curve, effective_modulus
+from multiscale.diagnose.locate import Comparison, trend_comparison, unit_mean_comparison
+
+__all__ = ["CurvesComponent", "contact_force"]
+
+_MAX_SAMPLES = 60
+_PRE_CONTACT = 8
+
+
+def contact_force(delta, diameter, e_star, yield_pressure=np.inf):
+    """Force (N) of a sphere between two platens, Hertz or Thornton elastic-plastic.
+
+    Parameters
+    ----------
+    delta : ndarray
+        Platen displacement after contact (m), negative values give 0.
+    diameter : float
+        Sphere diameter (m).
+    e_star : float
+        Effective modulus of a particle-platen contact (Pa), paper Eq 9.
+    yield_pressure : float
+        Contact yield pressure ``p_y`` (Pa); ``inf``: Hertz.
+    """
+    r = diameter / 2.0
+    alpha = np.clip(np.asarray(delta, dtype=float), 0.0, None) / 2.0
+    coef = 4.0 / 3.0 * e_star * np.sqrt(r)
+    f = coef * alpha**1.5
+    if np.isfinite(yield_pressure):
+        alpha_y = (np.pi * yield_pressure / (2.0 * e_star)) ** 2 * r
+        f_y = coef * alpha_y**1.5
+        f = np.where(alpha <= alpha_y, f, f_y + np.pi * yield_pressure * r * (alpha - alpha_y))
+    return f
+
+
+class CurvesComponent:
+    """Region-B contact model of force-displacement curves; units are curves."""
+
+    kind = "curves"
+    n_nuisance = 0
+    base_parameters = ()
+
+    def __init__(self, curves: list[dict], poisson: float = 0.252, wall_modulus: float = 200e9,
+                 wall_poisson: float = 0.3):
+        """``curves``: dicts with ``displacement``, ``force``, ``diameter`` (SI) per curve."""
+        self.poisson, self.wall_modulus, self.wall_poisson = poisson, wall_modulus, wall_poisson
+        self.curves = []
+        for c in curves:
+            x, f, d = np.asarray(c["displacement"]), np.asarray(c["force"]), float(c["diameter"])
+            res = analyse_curve(x, f, d, poisson, wall_modulus, wall_poisson)
+            if res.break_index is None or not np.isfinite(res.E):
+                continue
+            lo = max(0, res.contact_index - _PRE_CONTACT)
+            idx = np.arange(lo, res.break_index)
+            if idx.size > _MAX_SAMPLES:
+                idx = idx[np.linspace(0, idx.size - 1, _MAX_SAMPLES).astype(int)]
+            self.curves.append({
+                "x": x[idx], "f": f[idx] - res.force_offset, "d": d, "x0": res.contact_displacement,
+                "E": res.E, "x_break": res.break_displacement, "id": c.get("id"),
+                "region_a": f[: max(res.contact_index - _PRE_CONTACT, 2)] - res.force_offset,
+            })
+        self.n_units = len(self.curves)
+        self.diameter = np.array([c["d"] for c in self.curves])
+        self._cache: dict = {}
+
+    @classmethod
+    def from_dataset(cls, ds: xr.Dataset, setup: dict | None = None) -> CurvesComponent:
+        """From :func:`multiscale.recordings.read_curves` output (diameter needed)."""
+        setup = setup or {}
+        ids = ds["particle_id"].values
+        d = ds["diameter"].values if "diameter" in ds else np.full(ids.size, np.nan)
+        curves = []
+        for pid in np.unique(ids):
+            sel = ids == pid
+            curves.append({"displacement": ds["displacement"].values[sel],
+                           "force": ds["force"].values[sel], "diameter": d[sel][0], "id": pid})
+        return cls(curves, poisson=float(setup.get("poisson", 0.252)))
+
+    def base_start(self) -> np.ndarray:
+        return np.zeros(0)
+
+    def candidates(self) -> dict[str, str | None]:
+        ok = self.n_units >= 2
+        return {"elastoplastic_contact": None if ok else
+                "fewer than two curves with a break and a diameter"}
+
+    def _fit_curve(self, c: dict, p_y: float) -> tuple[float, float, np.ndarray]:
+        """Least squares of (delta0, log E) for one curve; returns (delta0, E, residuals)."""
+        def resid(th):
+            e_star = effective_modulus(np.exp(th[1]), self.poisson, self.wall_modulus,
+                                       self.wall_poisson)
+            return contact_force(c["x"] - th[0], c["d"], e_star, p_y) - c["f"]
+
+        span = c["x_break"] - c["x0"]
+        key = (id(c), round(np.log(p_y), 2) if np.isfinite(p_y) else None)
+        th0 = self._cache.get(key, np.array([c["x0"], np.log(c["E"])]))
+        res = optimize.least_squares(resid, th0, x_scale=[0.05 * span, 0.1], method="lm",
+                                     xtol=1e-8)
+        self._cache[key] = res.x
+        return float(res.x[0]), float(np.exp(res.x[1])), res.fun
+
+    def loglik(self, base, ext, mechanism) -> np.ndarray:
+        p_y = float(ext[0]) if mechanism == "elastoplastic_contact" else np.inf
+        out = np.empty(self.n_units)
+        for i, c in enumerate(self.curves):
+            r = self._fit_curve(c, p_y)[2]
+            n = r.size
+            out[i] = -0.5 * n * (np.log(2 * np.pi * max(np.mean(r**2), 1e-300)) + 1.0)
+        return out
+
+    def simulate(self, base, rng: np.random.Generator) -> CurvesComponent:
+        sim = object.__new__(CurvesComponent)
+        sim.__dict__.update(self.__dict__)
+        sim._cache = {}
+        sim.curves = []
+        for c in self.curves:
+            x0, e, r = self._fit_curve(c, np.inf)
+            e_star = effective_modulus(e, self.poisson, self.wall_modulus, self.wall_poisson)
+            sigma = np.sqrt(np.mean(r**2))
+            f = contact_force(c["x"] - x0, c["d"], e_star) + rng.normal(0, sigma, c["x"].size)
+            sim.curves.append({**c, "f": f})
+        return sim
+
+    def comparisons(self, base, ext, mechanism, rng) -> list[Comparison]:
+        p_y = float(ext[0]) if mechanism == "elastoplastic_contact" else np.inf
+        early, late, region_a = [], [], []
+        for c in self.curves:
+            x0, _, r = self._fit_curve(c, p_y)
+            sigma = max(np.sqrt(np.mean(r**2)), 1e-12)
+            # residual as recordings - model, standardized per curve
+            z = -r / sigma
+            pos = (c["x"] - x0) / max(c["x_break"] - x0, 1e-12)
+            for sel, store in ((pos <= 0.5) & (pos > 0), early), ((pos > 0.5), late):
+                store.append(z[sel].mean() * np.sqrt(max(sel.sum(), 1)) if sel.any() else np.nan)
+            region_a.append(c["region_a"].mean() / max(c["region_a"].std(), 1e-12)
+                            * np.sqrt(c["region_a"].size))
+        out = []
+        for vals, where in ((region_a, "Region A (before contact)"),
+                            (early, "Region B (early loading)"),
+                            (late, "Region B (late loading, before break)")):
+            comp = unit_mean_comparison(np.array(vals), "curve_region", where, self.kind)
+            if comp is not None:
+                out.append(comp)
+        c = trend_comparison(np.array(late), self.diameter * 1e3, "diameter", self.kind, "mm")
+        if c is not None:
+            out.append(c)
+        return out
+
+    def describe(self, base, ext, mechanism) -> dict:
+        moduli = [self._fit_curve(c, np.inf)[1] for c in self.curves]
+        return {"model": "Hertz, two platens", "n_curves": self.n_units,
+                "E_median_Pa": float(np.median(moduli)) if moduli else None}
+
+    def figure(self, before, after) -> dict:
+        """The first curve's Region B with the Hertz and the extended fit."""
+        c = self.curves[0]
+        p_y = float(after.ext[0]) if after is not None else np.inf
+
+        def model(py):
+            x0, e, _ = self._fit_curve(c, py)
+            e_star = effective_modulus(e, self.poisson, self.wall_modulus, self.wall_poisson)
+            return contact_force(c["x"] - x0, c["d"], e_star, py)
+
+        return {"x": c["x"] * 1e3, "observed": c["f"], "before": model(np.inf),
+                "after": model(p_y) if after is not None else None,
+                "xlabel": "displacement (mm)", "ylabel": "force (N)",
+                "title": "curves: Region B, Hertz vs extended"}

@@ -1,0 +1,282 @@
+"""Fitting base model and mechanisms, held-out check, bootstrap calibration, intervals.
+
+A *component* is the model of one kind of recording (crushing tests, fragments, curves,
+sieve analyses) over its independent *units* (tests, broken particles, curves, sieved
+samples).  It exposes the protocol :class:`Component`; this module does the statistics
+that are the same for all of them:
+
+1. maximum likelihood of the base model and of each nested extension (:func:`fit`);
+2. the likelihood-ratio gain ``G = 2 (l_ext - l_base)`` and its nominal chi-square
+   p-value, turned into the score ``T = -log p`` (comparable across mechanisms with
+   different numbers of parameters);
+3. a held-out gain: K-fold over whole units (tests / particles / curves / samples are left
+   out, never single bins) - :func:`held_out_gain`;
+4. the false-discovery control across the catalogue: a parametric bootstrap of
+   ``max_m T_m`` under the fitted base model (simulate, refit base and every candidate) -
+   :func:`bootstrap_max_score`;
+5. profile-likelihood 95 % intervals of the winner's parameters (:func:`profile_interval`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from scipy import optimize, stats
+
+from multiscale.diagnose.locate import Comparison
+from multiscale.diagnose.mechanisms import CATALOGUE, Parameter
+
+__all__ = [
+    "Component",
+    "Fit",
+    "bootstrap_max_score",
+    "fit",
+    "held_out_gain",
+    "profile_interval",
+    "score",
+]
+
+
+class Component(Protocol):
+    """The model of one kind of recording (see the module docstring)."""
+
+    kind: str
+    n_units: int
+    base_parameters: tuple[Parameter, ...]
+
+    def base_start(self) -> np.ndarray: ...
+
+    def candidates(self) -> dict[str, str | None]:
+        """Mechanism identifier -> ``None`` if it applies here, else the reason it does not."""
+        ...
+
+    def loglik(
+        self, base: np.ndarray, ext: np.ndarray, mechanism: str | None
+    ) -> np.ndarray:
+        """Log-likelihood of each unit, shape (n_units,)."""
+        ...
+
+    def simulate(self, base: np.ndarray, rng: np.random.Generator) -> Component:
+        """Same design, new data drawn from the base model."""
+        ...
+
+    def comparisons(
+        self, base: np.ndarray, ext: np.ndarray, mechanism: str | None,
+        rng: np.random.Generator,
+    ) -> list[Comparison]: ...
+
+
+@dataclass(frozen=True)
+class Fit:
+    """A maximum-likelihood fit of a component, base or extended by ``mechanism``."""
+
+    mechanism: str | None
+    base: np.ndarray
+    ext: np.ndarray
+    loglik: float
+    n_parameters: int
+    n_units: int
+
+    @property
+    def aic(self) -> float:
+        return 2 * self.n_parameters - 2 * self.loglik
+
+    @property
+    def bic(self) -> float:
+        return self.n_parameters * np.log(max(self.n_units, 1)) - 2 * self.loglik
+
+
+def _is_log(p: Parameter) -> bool:
+    return p.lower > 0 and p.upper / p.lower > 100
+
+
+def _to_free(x: np.ndarray, params: tuple[Parameter, ...]) -> np.ndarray:
+    return np.array([np.log(v) if _is_log(p) else v for v, p in zip(x, params, strict=True)])
+
+
+def _from_free(u: np.ndarray, params: tuple[Parameter, ...]) -> np.ndarray:
+    return np.array([np.exp(v) if _is_log(p) else v for v, p in zip(u, params, strict=True)])
+
+
+def _free_bounds(params: tuple[Parameter, ...]) -> list[tuple[float, float]]:
+    return [(np.log(p.lower), np.log(p.upper)) if _is_log(p) else (p.lower, p.upper)
+            for p in params]
+
+
+def _ext_starts(params: tuple[Parameter, ...]) -> list[np.ndarray]:
+    """Null, then points at 1/4 and 3/4 of the (free) range: a small multistart."""
+    lo = np.array([b[0] for b in _free_bounds(params)])
+    hi = np.array([b[1] for b in _free_bounds(params)])
+    null = _to_free(np.array([p.null for p in params]), params)
+    starts = [np.clip(null, lo, hi)]
+    for f in (0.2, 0.5, 0.8):
+        starts.append(lo + f * (hi - lo))
+    return starts
+
+
+def fit(
+    comp: Component,
+    mechanism: str | None = None,
+    mask: np.ndarray | None = None,
+    start: np.ndarray | None = None,
+    fixed: dict[int, float] | None = None,
+) -> Fit:
+    """Maximum-likelihood fit of the base model (``mechanism=None``) or an extension.
+
+    Parameters
+    ----------
+    comp : Component
+    mechanism : str or None
+    mask : ndarray of bool, shape (n_units,), optional
+        Units the likelihood sums over (training units of a held-out check).
+    start : ndarray, optional
+        Start of the base parameters (natural scale).
+    fixed : dict, optional
+        Extension parameter index -> value held fixed (profile likelihood).
+    """
+    bparams = comp.base_parameters
+    eparams = CATALOGUE[mechanism].parameters if mechanism else ()
+    fixed = fixed or {}
+    allp = bparams + eparams
+    m = np.ones(comp.n_units, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    b0 = comp.base_start() if start is None else np.asarray(start, dtype=float)
+    nb = len(bparams)
+    free_idx = [i for i in range(len(allp)) if (i - nb) not in fixed]
+    bounds_all = _free_bounds(allp)
+
+    def unpack(u_free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        u = np.empty(len(allp))
+        u[free_idx] = u_free
+        for j, val in fixed.items():
+            u[nb + j] = _to_free(np.array([val]), (eparams[j],))[0]
+        x = _from_free(u, allp)
+        return x[:nb], x[nb:]
+
+    def nll(u_free: np.ndarray) -> float:
+        b, e = unpack(u_free)
+        ll = comp.loglik(b, e, mechanism)[m]
+        val = -float(np.sum(ll))
+        return val if np.isfinite(val) else 1e300
+
+    if not free_idx:
+        b, e = unpack(np.zeros(0))
+        return Fit(mechanism, b, e, -nll(np.zeros(0)), 0, int(m.sum()))
+    ustarts = []
+    ub = _to_free(b0, bparams)
+    for es in (_ext_starts(eparams) if eparams else [np.zeros(0)]):
+        u = np.concatenate([ub, es])
+        ustarts.append(u[free_idx])
+    bnds = [bounds_all[i] for i in free_idx]
+    best = None
+    for u0 in ustarts:
+        u0 = np.clip(u0, [b[0] for b in bnds], [b[1] for b in bnds])
+        res = optimize.minimize(nll, u0, method="L-BFGS-B", bounds=bnds)
+        if best is None or res.fun < best.fun:
+            best = res
+    b, e = unpack(best.x)
+    k = len(free_idx) + getattr(comp, "n_nuisance", 0)
+    return Fit(mechanism, b, e, -float(best.fun), k, int(m.sum()))
+
+
+def score(base_fit: Fit, ext_fit: Fit) -> tuple[float, float]:
+    """Likelihood-ratio gain ``G`` and score ``T = -log p`` (nominal chi-square p-value)."""
+    g = max(0.0, 2.0 * (ext_fit.loglik - base_fit.loglik))
+    df = max(ext_fit.n_parameters - base_fit.n_parameters, 1)
+    return g, float(-stats.chi2.logsf(g, df))
+
+
+def _folds(n_units: int, rng: np.random.Generator, k: int = 5) -> list[np.ndarray]:
+    k = min(k, n_units)
+    order = rng.permutation(n_units)
+    return [order[i::k] for i in range(k)]
+
+
+def held_out_gain(
+    comp: Component, mechanism: str, rng: np.random.Generator, k: int = 5,
+    base_fit: Fit | None = None,
+) -> float:
+    """K-fold held-out log-likelihood gain of ``mechanism`` over the base, whole units out.
+
+    Each fold fits base and extension on the other units and adds
+    ``l_ext(held out) - l_base(held out)``.  Positive: the mechanism predicts unseen tests
+    better than the base model.
+    """
+    if comp.n_units < 2:
+        return float("nan")
+    start = None if base_fit is None else base_fit.base
+    total = 0.0
+    for test in _folds(comp.n_units, rng, k):
+        train = np.ones(comp.n_units, dtype=bool)
+        train[test] = False
+        f0 = fit(comp, None, train, start)
+        f1 = fit(comp, mechanism, train, f0.base)
+        l0 = comp.loglik(f0.base, f0.ext, None)[test].sum()
+        l1 = comp.loglik(f1.base, f1.ext, mechanism)[test].sum()
+        total += float(l1 - l0)
+    return total
+
+
+def bootstrap_max_score(
+    components: list[Component],
+    base_fits: list[Fit],
+    rng: np.random.Generator,
+    n_boot: int = 39,
+) -> np.ndarray:
+    """Parametric bootstrap of ``max_m T_m`` over all applicable candidates.
+
+    Each replicate draws new data of the same design from every fitted base model, refits
+    the base and every candidate, and keeps the largest score.
+
+    Returns
+    -------
+    ndarray, shape (n_boot,)
+    """
+    out = np.zeros(n_boot)
+    for r in range(n_boot):
+        best = 0.0
+        for comp, bf in zip(components, base_fits, strict=True):
+            sim = comp.simulate(bf.base, rng)
+            f0 = fit(sim, None, start=bf.base)
+            for mech, reason in sim.candidates().items():
+                if reason is None:
+                    best = max(best, score(f0, fit(sim, mech, start=f0.base))[1])
+        out[r] = best
+    return out
+
+
+def profile_interval(
+    comp: Component, best: Fit, index: int, level: float = 0.95
+) -> tuple[float, float]:
+    """Profile-likelihood interval of extension parameter ``index`` of ``best``.
+
+    The bounds are where ``2 (l_max - l_profile)`` reaches the chi-square(1) quantile; a
+    side that does not reach it within the parameter's bounds reports that bound.
+    """
+    mech = best.mechanism
+    p = CATALOGUE[mech].parameters[index]
+    crit = stats.chi2.ppf(level, 1) / 2.0
+    x_hat = float(best.ext[index])
+
+    def drop(v: float) -> float:
+        f = fit(comp, mech, start=best.base, fixed={index: v})
+        return best.loglik - f.loglik - crit
+
+    def side(limit: float) -> float:
+        fwd = (lambda t: np.exp(t)) if _is_log(p) else (lambda t: t)
+        inv = (lambda v: np.log(v)) if _is_log(p) else (lambda v: v)
+        a, b = inv(x_hat), inv(limit)
+        if a == b or drop(fwd(b)) < 0:
+            return float(limit)
+        # coarse scan then brentq between the last inside and first outside point
+        grid = np.linspace(a, b, 6)[1:]
+        prev = a
+        for g in grid:
+            if drop(fwd(g)) >= 0:
+                return float(fwd(optimize.brentq(lambda t: drop(fwd(t)), prev, g, xtol=1e-4
+                                                 * max(abs(b - a), 1e-12))))
+            prev = g
+        return float(limit)
+
+    return side(p.lower), side(p.upper)

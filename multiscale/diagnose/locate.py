@@ -1,0 +1,285 @@
+"""Where do simulation and recordings disagree?  The statistics of the *locate* step.
+
+Every comparison the diagnosis makes ends up as a :class:`Comparison`: an axis (sieve class,
+force range, fragment-size class, a covariate column, a region of a force-displacement
+curve), a label, an observed and an expected value, a standardized residual and a two-sided
+p-value.  :func:`control_false_discoveries` then marks the significant ones across *all*
+comparisons of a diagnosis with the Benjamini-Hochberg procedure (false discovery rate
+``q``, default 5 %), which is the multiple-comparison control the report states.
+
+The statistics here are generic; the data-specific parts (what is a unit, which classes)
+live in the components of :mod:`multiscale.diagnose.components`.
+
+Compositional data (sieve mass fractions, fragment mass fractions) are scored with a
+Dirichlet-multinomial likelihood on pseudo-counts ``n_i * p_ik`` with one concentration
+(effective-sample-size) parameter fitted by maximum likelihood:
+
+.. math::  \\log L_i = \\log\\Gamma(A) - \\log\\Gamma(n_i + A)
+           + \\sum_k [\\log\\Gamma(x_{ik} + A\\pi_{ik}) - \\log\\Gamma(A\\pi_{ik})]
+           + \\log\\Gamma(n_i + 1) - \\sum_k \\log\\Gamma(x_{ik} + 1)
+
+(Mosimann 1962).  Its variance, ``n pi (1 - pi) (n + A) / (1 + A)``, gives the standardized
+class residuals.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy import optimize, special, stats
+
+__all__ = [
+    "Comparison",
+    "benjamini_hochberg",
+    "class_residuals",
+    "control_false_discoveries",
+    "dirichlet_multinomial_loglik",
+    "fit_concentration",
+    "pit_normal_scores",
+    "trend_comparison",
+    "uniform_bin_comparisons",
+    "unit_mean_comparison",
+]
+
+_FLOOR = 1e-12
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """One comparison of recordings with the model on one axis.
+
+    Attributes
+    ----------
+    axis : str
+        What is compared along: ``"sieve_class"``, ``"force_range"``, ``"fragment_class"``,
+        ``"curve_region"``, or the name of a covariate column (``"diameter"``, ``"layer"``, ...).
+    where : str
+        Human label of the part (``"< 1.7 mm"``, ``"F in [40, 61] N"``, ``"Region B (late)"``).
+    data : str
+        Recording kind the comparison comes from (``"crushing"``, ``"sieve"``, ...).
+    observed, expected : float
+        Observed and model value of the compared statistic (same units, documented per axis).
+    residual : float
+        Standardized residual (observed - expected) / sd, or the normal score of the p-value
+        with the sign of the effect for rank statistics.
+    p_value : float
+        Two-sided p-value of the residual.
+    significant : bool
+        Set by :func:`control_false_discoveries`.
+    """
+
+    axis: str
+    where: str
+    data: str
+    observed: float
+    expected: float
+    residual: float
+    p_value: float
+    significant: bool = False
+
+    def to_dict(self) -> dict:
+        """Plain JSON-ready dict."""
+        return {k: (float(v) if isinstance(v, np.floating) else v) for k, v in asdict(self).items()}
+
+
+def _two_sided(z: float) -> float:
+    return float(2.0 * stats.norm.sf(abs(z))) if np.isfinite(z) else 1.0
+
+
+def benjamini_hochberg(p_values: np.ndarray, q: float = 0.05) -> np.ndarray:
+    """Benjamini-Hochberg step-up procedure.
+
+    Parameters
+    ----------
+    p_values : ndarray, shape (m,)
+    q : float
+        False discovery rate.
+
+    Returns
+    -------
+    ndarray of bool, shape (m,)
+        ``True`` for the rejected (significant) hypotheses.
+    """
+    p = np.asarray(p_values, dtype=float)
+    m = p.size
+    if m == 0:
+        return np.zeros(0, dtype=bool)
+    order = np.argsort(p)
+    passed = p[order] <= q * np.arange(1, m + 1) / m
+    reject = np.zeros(m, dtype=bool)
+    if passed.any():
+        last = np.max(np.nonzero(passed)[0])
+        reject[order[: last + 1]] = True
+    return reject
+
+
+def control_false_discoveries(
+    comparisons: list[Comparison], q: float = 0.05
+) -> list[Comparison]:
+    """Mark the significant comparisons, Benjamini-Hochberg at FDR ``q`` over all of them."""
+    if not comparisons:
+        return []
+    reject = benjamini_hochberg(np.array([c.p_value for c in comparisons]), q)
+    return [
+        Comparison(**{**asdict(c), "significant": bool(r)})
+        for c, r in zip(comparisons, reject, strict=True)
+    ]
+
+
+# ---------------------------------------------------------------- compositional data
+def dirichlet_multinomial_loglik(
+    counts: np.ndarray, probs: np.ndarray, concentration: float
+) -> np.ndarray:
+    """Dirichlet-multinomial log-likelihood of each unit (Mosimann 1962).
+
+    Parameters
+    ----------
+    counts : ndarray, shape (n, k)
+        (Pseudo-)counts per class, non-negative, need not be integers.
+    probs : ndarray, shape (n, k) or (k,)
+        Model class probabilities; each row sums to 1.
+    concentration : float
+        Dirichlet concentration ``A > 0`` (large: multinomial; small: overdispersed).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+    """
+    x = np.atleast_2d(np.asarray(counts, dtype=float))
+    pi = np.clip(np.broadcast_to(np.asarray(probs, dtype=float), x.shape), _FLOOR, None)
+    pi = pi / pi.sum(axis=1, keepdims=True)
+    a = float(concentration) * pi
+    n = x.sum(axis=1)
+    out = special.gammaln(a.sum(axis=1)) - special.gammaln(n + a.sum(axis=1))
+    out += np.sum(special.gammaln(x + a) - special.gammaln(a), axis=1)
+    out += special.gammaln(n + 1.0) - np.sum(special.gammaln(x + 1.0), axis=1)
+    return out
+
+
+def fit_concentration(
+    counts: np.ndarray, probs: np.ndarray, bounds: tuple[float, float] = (0.05, 1e5)
+) -> float:
+    """Maximum-likelihood Dirichlet-multinomial concentration for given class probabilities."""
+
+    def nll(log_a: float) -> float:
+        return -float(np.sum(dirichlet_multinomial_loglik(counts, probs, np.exp(log_a))))
+
+    res = optimize.minimize_scalar(
+        nll, bounds=(np.log(bounds[0]), np.log(bounds[1])), method="bounded",
+        options={"xatol": 1e-3},
+    )
+    return float(np.exp(res.x))
+
+
+def class_residuals(
+    counts: np.ndarray, probs: np.ndarray, concentration: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Standardized residual of the pooled mass of each class over all units.
+
+    Returns
+    -------
+    observed, expected, z : ndarray, shape (k,)
+        Observed and expected pooled fraction per class, and the standardized residual under
+        the Dirichlet-multinomial variance.
+    """
+    x = np.atleast_2d(np.asarray(counts, dtype=float))
+    pi = np.broadcast_to(np.asarray(probs, dtype=float), x.shape)
+    n = x.sum(axis=1, keepdims=True)
+    a = float(concentration)
+    var = n * pi * (1.0 - pi) * (n + a) / (1.0 + a)
+    total = n.sum()
+    obs = x.sum(axis=0)
+    exp = (n * pi).sum(axis=0)
+    sd = np.sqrt(np.maximum(var.sum(axis=0), _FLOOR))
+    return obs / total, exp / total, (obs - exp) / sd
+
+
+# ---------------------------------------------------------------- single-value data
+def pit_normal_scores(
+    cdf_at_value: np.ndarray, censored: np.ndarray, rng: np.random.Generator
+) -> np.ndarray:
+    """Randomized probability-integral-transform normal scores (Dunn & Smyth 1996).
+
+    Parameters
+    ----------
+    cdf_at_value : ndarray, shape (n,)
+        Model cdf at each observed value (a broken test: its crushing force).
+    censored : ndarray of bool, shape (n,)
+        Right-censored units (not broken at that force): their PIT is drawn uniformly on
+        ``(cdf, 1)``.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Standard-normal scores under a correct model.
+    """
+    u = np.asarray(cdf_at_value, dtype=float).copy()
+    c = np.asarray(censored, dtype=bool)
+    u[c] = u[c] + (1.0 - u[c]) * rng.uniform(size=int(c.sum()))
+    return stats.norm.ppf(np.clip(u, 1e-9, 1 - 1e-9))
+
+
+def uniform_bin_comparisons(
+    pit: np.ndarray, labels: list[str], axis: str, data: str
+) -> list[Comparison]:
+    """Binomial residuals of PIT values falling in ``len(labels)`` equal-probability bins.
+
+    ``pit`` are uniform PIT values (not normal scores); bin ``j`` covers ``[j/m, (j+1)/m)``.
+    Observed/expected are counts.
+    """
+    u = np.asarray(pit, dtype=float)
+    m = len(labels)
+    n = u.size
+    idx = np.minimum((u * m).astype(int), m - 1)
+    out = []
+    for j, lab in enumerate(labels):
+        obs = float(np.sum(idx == j))
+        exp = n / m
+        z = (obs - exp) / np.sqrt(n * (1 / m) * (1 - 1 / m))
+        out.append(Comparison(axis, lab, data, obs, exp, float(z), _two_sided(z)))
+    return out
+
+
+def trend_comparison(
+    residual: np.ndarray, covariate: np.ndarray, name: str, data: str, unit: str = ""
+) -> Comparison | None:
+    """Spearman rank correlation of unit residuals with a covariate column.
+
+    Returns ``None`` when the covariate is constant (nothing to compare).  Observed is the
+    rank correlation, expected 0; the residual is the signed normal score of the p-value.
+    """
+    r = np.asarray(residual, dtype=float)
+    x = np.asarray(covariate, dtype=float)
+    ok = np.isfinite(r) & np.isfinite(x)
+    r, x = r[ok], x[ok]
+    if r.size < 4 or np.ptp(x) == 0 or np.ptp(r) == 0:
+        return None
+    rho, p = stats.spearmanr(x, r)
+    p = float(p) if np.isfinite(p) else 1.0
+    z = float(np.sign(rho) * stats.norm.isf(max(p, 1e-300) / 2))
+    where = f"trend with {name}" + (f" ({unit})" if unit else "")
+    return Comparison(name, where, data, float(rho), 0.0, z, p)
+
+
+def unit_mean_comparison(
+    values: np.ndarray, axis: str, where: str, data: str, sd: float | None = None
+) -> Comparison | None:
+    """Mean of per-unit standardized residuals against 0 (t-test over units, or z if ``sd``)."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size < 2:
+        return None
+    mean = float(v.mean())
+    if sd is None:
+        s = float(v.std(ddof=1))
+        if s == 0:
+            return None
+        t = mean / (s / np.sqrt(v.size))
+        p = float(2 * stats.t.sf(abs(t), v.size - 1))
+        z = float(np.sign(t) * stats.norm.isf(max(p, 1e-300) / 2))
+    else:
+        z = mean / (sd / np.sqrt(v.size))
+        p = _two_sided(z)
+    return Comparison(axis, where, data, mean, 0.0, z, p)

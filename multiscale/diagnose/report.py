@@ -1,0 +1,231 @@
+"""The diagnosis report: JSON, xarray Dataset, summary text and figure."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+__all__ = ["DiagnosisReport"]
+
+
+def _clean(value):
+    """JSON-safe copy (numpy scalars to float, inf/nan to None)."""
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
+@dataclass
+class DiagnosisReport:
+    """Result of :func:`multiscale.diagnose.diagnose`.
+
+    Attributes
+    ----------
+    mechanism : str
+        Catalogue identifier of the named mechanism, or ``"none"``.
+    data : str or None
+        Recording kind it was found in (``"crushing"``, ``"fragments"``, ``"curves"``, ``"sieve"``).
+    parameters, intervals : dict
+        Fitted extra parameters (SI) and their 95 % profile-likelihood intervals.
+    fit_before, fit_after : dict
+        ``loglik``, ``aic``, ``bic``, ``n_parameters``, ``n_located`` (significant comparisons)
+        and ``max_abs_residual`` of the base model and of the base model plus the mechanism.
+    located : list of dict
+        The significant comparisons under the base model (Benjamini-Hochberg, FDR ``q``).
+    located_after : list of dict
+        The significant comparisons once the mechanism is in.
+    comparisons_before, comparisons_after : list of dict
+        All comparisons (for the figure and the Dataset).
+    candidates : list of dict
+        Every catalogue entry with its scores and verdict (named / ruled out and why).
+    calibration : dict
+        ``threshold``, ``bootstrap`` (max scores under the base), ``family_p``, ``alpha``, ``q``.
+    """
+
+    mechanism: str
+    data: str | None
+    parameters: dict
+    intervals: dict
+    fit_before: dict
+    fit_after: dict
+    located: list
+    located_after: list
+    comparisons_before: list
+    comparisons_after: list
+    candidates: list
+    calibration: dict
+    base_model: dict = field(default_factory=dict)
+    recordings: str = ""
+    seed: int = 0
+    figure_data: dict = field(default_factory=dict, repr=False)
+
+    # ------------------------------------------------------------------ outputs
+    def to_json_dict(self) -> dict:
+        """One JSON-ready dict: mechanism, parameters, intervals, fit_before, fit_after,
+        located (and more: located_after, candidates, calibration, base_model)."""
+        return _clean({
+            "mechanism": self.mechanism,
+            "data": self.data,
+            "parameters": self.parameters,
+            "intervals": {k: list(v) for k, v in self.intervals.items()},
+            "fit_before": self.fit_before,
+            "fit_after": self.fit_after,
+            "located": self.located,
+            "located_after": self.located_after,
+            "ruled_out": [c for c in self.candidates if c.get("verdict") != "named"],
+            "candidates": self.candidates,
+            "calibration": {k: v for k, v in self.calibration.items() if k != "bootstrap"},
+            "base_model": self.base_model,
+            "recordings": self.recordings,
+            "seed": self.seed,
+        })
+
+    def to_dataset(self) -> xr.Dataset:
+        """The report as an xarray Dataset (comparisons and candidates as dimensions)."""
+        comp = self.comparisons_before
+        after = {(c["data"], c["axis"], c["where"]): c for c in self.comparisons_after}
+        ds = xr.Dataset(
+            {
+                "residual_before": ("comparison", [c["residual"] for c in comp],
+                                    {"units": "1", "long_name": "standardized residual, base"}),
+                "residual_after": ("comparison", [after.get((c["data"], c["axis"], c["where"]),
+                                                            {}).get("residual", np.nan)
+                                                  for c in comp],
+                                   {"units": "1", "long_name": "standardized residual, with "
+                                    "the named mechanism"}),
+                "p_value": ("comparison", [c["p_value"] for c in comp],
+                            {"units": "1", "long_name": "two-sided p-value, base"}),
+                "significant": ("comparison", np.array([c["significant"] for c in comp],
+                                                       dtype=np.int8),
+                                {"units": "1", "long_name": "significant after "
+                                 "Benjamini-Hochberg control"}),
+                "score": ("candidate", [c.get("score", np.nan) for c in self.candidates],
+                          {"units": "1", "long_name": "-log p of the likelihood-ratio gain"}),
+                "lr_gain": ("candidate", [c.get("lr_gain", np.nan) for c in self.candidates],
+                            {"units": "1", "long_name": "2 (l_ext - l_base)"}),
+                "held_out_gain": ("candidate", [c.get("held_out_gain", np.nan)
+                                                for c in self.candidates],
+                                  {"units": "1", "long_name": "K-fold held-out loglik gain"}),
+                "bootstrap_max_score": ("replicate", np.asarray(self.calibration.get(
+                    "bootstrap", []), dtype=float), {"units": "1", "long_name":
+                    "max score over the catalogue under the base model"}),
+            },
+            coords={
+                "comparison": np.arange(len(comp)),
+                "comparison_axis": ("comparison", np.array([c["axis"] for c in comp], dtype=str)),
+                "comparison_where": ("comparison", np.array([c["where"] for c in comp],
+                                                            dtype=str)),
+                "comparison_data": ("comparison", np.array([c["data"] for c in comp], dtype=str)),
+                "candidate": np.array([f"{c['mechanism']}:{c['data']}" for c in self.candidates],
+                                      dtype=str),
+                "verdict": ("candidate", np.array([c.get("verdict", "") for c in self.candidates],
+                                                  dtype=str)),
+            },
+        )
+        ds.attrs.update({
+            "title": "multiscale diagnosis report",
+            "mechanism": self.mechanism,
+            "data": self.data or "",
+            "parameters": json.dumps(_clean(self.parameters)),
+            "intervals": json.dumps(_clean({k: list(v) for k, v in self.intervals.items()})),
+            "fit_before": json.dumps(_clean(self.fit_before)),
+            "fit_after": json.dumps(_clean(self.fit_after)),
+            "threshold": float(self.calibration.get("threshold", np.nan)),
+            "family_p": float(self.calibration.get("family_p", np.nan)),
+            "recordings": self.recordings,
+            "seed": int(self.seed),
+        })
+        return ds
+
+    def summary(self) -> str:
+        """A few lines for the terminal."""
+        lines = [f"diagnosis of {self.recordings}"]
+        fb, fa = self.fit_before, self.fit_after
+        lines.append(f"  base model: {json.dumps(_clean(self.base_model))}")
+        if self.located:
+            lines.append(f"  mismatch located ({len(self.located)} significant, "
+                         f"Benjamini-Hochberg FDR {self.calibration.get('q', 0.05)}):")
+            for c in self.located[:8]:
+                lines.append(f"    {c['data']}: {c['where']}  residual {c['residual']:+.2f}"
+                             f"  p = {c['p_value']:.2g}")
+        else:
+            lines.append("  no significant mismatch located")
+        if self.mechanism == "none":
+            lines.append("  mechanism: none (no mechanism earns its parameters)")
+        else:
+            lines.append(f"  mechanism: {self.mechanism} (in {self.data})")
+            for k, v in self.parameters.items():
+                lo, hi = self.intervals.get(k, (np.nan, np.nan))
+                lines.append(f"    {k} = {v:.4g}  95% interval [{lo:.4g}, {hi:.4g}]")
+        lines.append(f"  fit before: loglik {fb['loglik']:.2f}  AIC {fb['aic']:.2f}  "
+                     f"located {fb['n_located']}")
+        lines.append(f"  fit after:  loglik {fa['loglik']:.2f}  AIC {fa['aic']:.2f}  "
+                     f"located {fa['n_located']}")
+        lines.append(f"  calibrated score threshold {self.calibration['threshold']:.2f} "
+                     f"(bootstrap of the max over the catalogue, "
+                     f"{len(self.calibration.get('bootstrap', []))} replicates)")
+        lines.append("  ruled out:")
+        for c in self.candidates:
+            if c.get("verdict") != "named":
+                lines.append(f"    {c['mechanism']} ({c['data']}): {c.get('verdict', '')}")
+        return "\n".join(lines)
+
+    def plot(self, path: str | Path) -> Path:
+        """Figure: residuals before/after, candidate scores vs threshold, the data fit."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, axes = plt.subplots(1, 3, figsize=(16, 5))
+        ax = axes[0]
+        comp = self.comparisons_before
+        after = {(c["data"], c["axis"], c["where"]): c["residual"] for c in
+                 self.comparisons_after}
+        y = np.arange(len(comp))
+        ax.barh(y - 0.2, [c["residual"] for c in comp], 0.4, label="base model",
+                color=["tab:red" if c["significant"] else "tab:gray" for c in comp])
+        ax.barh(y + 0.2, [after.get((c["data"], c["axis"], c["where"]), np.nan)
+                          for c in comp], 0.4, label=f"+ {self.mechanism}", color="tab:blue")
+        ax.set_yticks(y, [f"{c['data']}: {c['where']}"[:38] for c in comp], fontsize=6)
+        ax.axvline(0, color="k", lw=0.5)
+        ax.set_xlabel("standardized residual (red: significant, BH)")
+        ax.legend(fontsize=7)
+        ax = axes[1]
+        cands = [c for c in self.candidates if "score" in c]
+        ax.bar(range(len(cands)), [c["score"] for c in cands],
+               color=["tab:green" if c["verdict"] == "named" else "tab:gray" for c in cands])
+        ax.axhline(self.calibration["threshold"], color="tab:red", ls="--",
+                   label="calibrated threshold")
+        ax.set_xticks(range(len(cands)), [f"{c['mechanism']}\n({c['data']})" for c in cands],
+                      rotation=60, fontsize=7)
+        ax.set_ylabel("score  -log p(LR gain)")
+        ax.legend(fontsize=7)
+        ax = axes[2]
+        fd = self.figure_data
+        if fd:
+            ax.plot(fd["x"], fd["observed"], "ko", ms=3, label="recordings")
+            ax.plot(fd["x"], fd["before"], "-", color="tab:gray", label="base model")
+            if fd.get("after") is not None:
+                ax.plot(fd["x"], fd["after"], "-", color="tab:blue",
+                        label=f"+ {self.mechanism}")
+            ax.set_xlabel(fd.get("xlabel", ""))
+            ax.set_ylabel(fd.get("ylabel", ""))
+            ax.set_title(fd.get("title", ""), fontsize=9)
+            ax.legend(fontsize=7)
+        fig.suptitle(f"diagnosis: {self.mechanism}")
+        fig.tight_layout()
+        path = Path(path)
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        return path

@@ -1,0 +1,175 @@
+"""Entry point: recordings folder -> components -> locate -> explain -> report."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from multiscale.diagnose.explain import run_catalogue
+from multiscale.diagnose.fitting import Component, Fit
+from multiscale.diagnose.locate import control_false_discoveries
+from multiscale.diagnose.mechanisms import CATALOGUE
+from multiscale.diagnose.report import DiagnosisReport
+from multiscale.errors import MultiscaleError
+
+__all__ = ["build_components", "diagnose", "diagnose_components"]
+
+
+def build_components(recordings: dict, simulation=None) -> list[Component]:
+    """One component per recording kind present in ``recordings``.
+
+    Parameters
+    ----------
+    recordings : dict
+        Output of :func:`multiscale.recordings.read_recording_folder`.
+    simulation : dict of xarray.Dataset, optional
+        Groups of a study archive; a group with a sieve prediction replaces the sieve
+        component's own base model prediction.
+    """
+    comps: list[Component] = []
+    setup = recordings.get("setup", {}) or {}
+    if "crushing" in recordings:
+        from multiscale.diagnose.crushing import CrushingComponent
+
+        comps.append(CrushingComponent.from_dataset(recordings["crushing"]))
+    if "fragments" in recordings:
+        from multiscale.diagnose.fragments import FragmentsComponent
+
+        comps.append(FragmentsComponent.from_dataset(recordings["fragments"]))
+    if "curves" in recordings:
+        from multiscale.diagnose.curves import CurvesComponent
+
+        comps.append(CurvesComponent.from_dataset(recordings["curves"], setup))
+    if "sieve" in recordings:
+        from multiscale.diagnose.sieve import SieveComponent
+
+        comps.append(SieveComponent.from_recordings(recordings, setup, simulation))
+    return comps
+
+
+def _fit_summary(components, fits: dict[str, Fit], comparisons) -> dict:
+    ll = sum(f.loglik for f in fits.values())
+    k = sum(f.n_parameters for f in fits.values())
+    n = sum(f.n_units for f in fits.values())
+    res = [abs(c.residual) for c in comparisons]
+    return {
+        "loglik": ll, "aic": 2 * k - 2 * ll, "bic": k * np.log(max(n, 1)) - 2 * ll,
+        "n_parameters": k, "n_units": n,
+        "n_located": int(sum(c.significant for c in comparisons)),
+        "max_abs_residual": max(res) if res else 0.0,
+        "per_data": {kind: {"loglik": f.loglik, "n_parameters": f.n_parameters,
+                            "aic": f.aic, "mechanism": f.mechanism or "base"}
+                     for kind, f in fits.items()},
+    }
+
+
+def _comparisons(components, fits: dict[str, Fit], seed: int, q: float):
+    out = []
+    for comp in components:
+        f = fits[comp.kind]
+        # same seed before and after: the randomized PIT of censored tests is comparable
+        rng = np.random.default_rng([seed, len(comp.kind)])
+        out.extend(comp.comparisons(f.base, f.ext, f.mechanism, rng))
+    return control_false_discoveries(out, q)
+
+
+def diagnose_components(
+    components: list[Component],
+    rng_seed: int = 0,
+    n_boot: int = 19,
+    k_folds: int = 5,
+    alpha: float = 0.05,
+    q: float = 0.05,
+    recordings: str = "",
+) -> DiagnosisReport:
+    """Locate, explain and report on already-built components (see :func:`diagnose`)."""
+    if not components:
+        raise MultiscaleError("no recordings to diagnose")
+    rng = np.random.default_rng(rng_seed)
+    res = run_catalogue(components, rng, n_boot=n_boot, k_folds=k_folds, alpha=alpha)
+    before = _comparisons(components, res.base_fits, rng_seed, q)
+    after_fits = dict(res.base_fits)
+    parameters: dict = {}
+    if res.winner is not None:
+        after_fits[res.winner.data] = res.winner.fit
+        params = CATALOGUE[res.winner.mechanism].parameters
+        parameters = {p.name: float(v) for p, v in zip(params, res.winner.fit.ext, strict=True)}
+    after = _comparisons(components, after_fits, rng_seed, q)
+    figure_data = {}
+    fig_comp = (next(c for c in components if c.kind == res.winner.data)
+                if res.winner is not None else components[0])
+    if hasattr(fig_comp, "figure"):
+        figure_data = fig_comp.figure(res.base_fits[fig_comp.kind],
+                                      res.winner.fit if res.winner is not None else None)
+    base_model = {}
+    for comp in components:
+        f = res.base_fits[comp.kind]
+        base_model[comp.kind] = comp.describe(f.base, f.ext, None)
+    return DiagnosisReport(
+        mechanism=res.winner.mechanism if res.winner is not None else "none",
+        data=res.winner.data if res.winner is not None else None,
+        parameters=parameters,
+        intervals=res.intervals,
+        fit_before=_fit_summary(components, res.base_fits, before),
+        fit_after=_fit_summary(components, after_fits, after),
+        located=[c.to_dict() for c in before if c.significant],
+        located_after=[c.to_dict() for c in after if c.significant],
+        comparisons_before=[c.to_dict() for c in before],
+        comparisons_after=[c.to_dict() for c in after],
+        candidates=[c.to_dict() for c in res.candidates],
+        calibration={"threshold": res.threshold, "bootstrap": res.bootstrap.tolist(),
+                     "family_p": res.family_p, "alpha": alpha, "q": q,
+                     "n_boot": int(res.bootstrap.size), "k_folds": k_folds,
+                     "control": "winner must exceed the (1 - alpha) quantile of the "
+                                "parametric-bootstrap max score over the catalogue under the "
+                                "base model, and gain on held-out units; located parts: "
+                                f"Benjamini-Hochberg at FDR {q}"},
+        base_model=base_model,
+        recordings=recordings,
+        seed=rng_seed,
+        figure_data=figure_data,
+    )
+
+
+def diagnose(
+    recordings_dir: Path,
+    simulation: Path | None = None,
+    rng_seed: int = 0,
+    n_boot: int = 19,
+    k_folds: int = 5,
+) -> DiagnosisReport:
+    """Locate a model-recording mismatch, name the missing mechanism, refit and report.
+
+    Parameters
+    ----------
+    recordings_dir : Path
+        Folder with any subset of ``crushing.csv``, ``curves.csv``, ``fragments.csv``,
+        ``sieve.csv``, ``bed_curve.csv`` and an optional ``recording.toml`` (DESIGN.md).
+    simulation : Path, optional
+        A study archive (netCDF); its sieve prediction is the base model of the sieve data.
+        Without it the base model is built from the recordings (fits + PBM).
+    rng_seed : int
+        Seed of every random draw (bootstrap, folds, randomized residuals).
+    n_boot : int
+        Parametric-bootstrap replicates of the catalogue's largest score (19: exact 5 % test).
+    k_folds : int
+        Folds of the held-out check (whole tests / particles / curves / samples).
+
+    Returns
+    -------
+    DiagnosisReport
+    """
+    from multiscale.recordings import read_recording_folder
+
+    recordings = read_recording_folder(recordings_dir)
+    sim = None
+    if simulation is not None:
+        from multiscale.archive import read_archive
+
+        sim, _ = read_archive(simulation)
+    comps = build_components(recordings, sim)
+    if not comps:
+        raise MultiscaleError(f"{recordings_dir}: no recording files (crushing.csv, curves.csv, "
+                              "fragments.csv, sieve.csv) to diagnose")
+    return diagnose_components(comps, rng_seed, n_boot, k_folds, recordings=str(recordings_dir))

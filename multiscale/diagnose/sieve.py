@@ -1,0 +1,345 @@
+"""Diagnosis component of sieve analyses before/after bed compression (``sieve.csv``).
+
+Base model: the population-balance model of :mod:`pbm` (one stage: every particle is loaded
+once to the bed stress, a single-break PBM) with the selection of
+:class:`multiscale.comminution.selection.Selection` (strength from the crushing tests when
+present) and the breakage function ``B = x^c`` (:class:`~multiscale.comminution.breakage.
+BreakageFunction`, ``c`` fitted to the products).  The feed of each sieved sample is its
+recorded ``before`` analysis; the prediction is compared with its ``after`` analysis by a
+Dirichlet-multinomial likelihood on the class mass fractions (pseudo-counts ``N p`` with
+``N = 1000``, concentration ``A`` fitted).  Units are sieved samples.
+
+Base parameters: ``c``, the stress multiplier ``lambda`` (bed stress ``lambda sigma_0``;
+``sigma_0`` = peak bed-curve force over the die area, or ``max_stress_Pa`` of
+``recording.toml``), ``A``.  When a smallest fragment ``d_min`` is set (``recording.toml``
+``smallest_fragment_mm`` or the simulation archive), mass below it is missing from the base
+prediction, as in a DEM that does not track it.
+
+Extensions:
+
+* ``secondary_breakage``: a fraction ``s`` of the fragments is loaded again:
+  ``rebroken = s T(d) (B broken)``, broken once more by ``B``;
+* ``wall_friction``: Janssen, sample at depth ``z`` sees ``lambda sigma_0 exp(-4 muK z / D)``
+  (``z`` from ``depth_mm``, or ``(layer - 1/2) H / L`` with ``layer`` 1 at the top, ``L``
+  layers, ``H`` = ``bed_height_mm``; ``D`` = ``die_diameter_mm``, default 40 mm);
+* ``fines_truncation``: mass below ``d_cut`` missing (fitted ``d_cut`` instead of the base's).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from multiscale.comminution.breakage import BreakageFunction
+from multiscale.comminution.selection import Selection
+from multiscale.comminution.strength import make_strength
+from multiscale.diagnose.locate import (
+    Comparison,
+    class_residuals,
+    dirichlet_multinomial_loglik,
+    trend_comparison,
+)
+from multiscale.diagnose.mechanisms import Parameter
+from multiscale.sieves import class_labels
+from pbm.compression import CompressionModel
+from pbm.grid import SizeGrid
+from pbm.stress import StressPath
+
+__all__ = ["SieveComponent"]
+
+_N_PSEUDO = 1000.0
+
+
+class _GridSelection:
+    """Selection tabulated once in ``sigma d^2`` (scale-family strength without size law)."""
+
+    def __init__(self, selection: Selection, d_ref: float):
+        self.d_ref = d_ref
+        self.log_s = np.linspace(np.log(1e1), np.log(1e10), 900)
+        self.p = np.asarray(selection.probability(d_ref, np.exp(self.log_s)), dtype=float)
+
+    def table(self, diameters: np.ndarray, stress: np.ndarray) -> np.ndarray:
+        """``(k, n + 1)`` table, pan column 0, for stresses ``(k,)``."""
+        arg = np.log(np.maximum(stress[:, None] * (diameters[None, :] / self.d_ref) ** 2, 1e-30))
+        out = np.zeros((stress.size, diameters.size + 1))
+        out[:, :-1] = np.interp(arg, self.log_s, self.p, left=0.0, right=self.p[-1])
+        return out
+
+
+class SieveComponent:
+    """PBM of sieved bed samples; units are sieved samples (tests)."""
+
+    kind = "sieve"
+    n_nuisance = 0
+
+    def __init__(self, apertures, before, after, covariates=None, setup=None, strength=None,
+                 sigma0: float = 1e6, dmax_ratio: float = 1.0, c0: float = 3.0,
+                 d_cut0: float = 0.0, simulated=None):
+        """
+        Parameters
+        ----------
+        apertures : ndarray, shape (a,)
+            Descending, pan (0) last (m).
+        before, after : ndarray, shape (t, a)
+            Mass retained (kg) per sample before/after compression.
+        covariates : dict[str, ndarray (t,)]
+        setup : dict
+            ``recording.toml`` (die_diameter_mm, bed_height_mm, ...).
+        strength : StrengthDistribution, optional
+            Default: the paper's peppercorn logistic shape (b = 3.57) at a = 1 N (the stress
+            multiplier absorbs the scale).
+        simulated : ndarray, shape (t, a) or (a,), optional
+            A simulation's predicted after-fractions, compared as well.
+        """
+        setup = setup or {}
+        self.apertures = np.asarray(apertures, dtype=float)
+        self.grid = SizeGrid.sieves(self.apertures)
+        self.before = np.nan_to_num(np.asarray(before, dtype=float))
+        after = np.nan_to_num(np.asarray(after, dtype=float))
+        self.after = after
+        self.fractions = after / after.sum(axis=1, keepdims=True)
+        self.counts = self.fractions * _N_PSEUDO
+        self.covariates = {k: np.asarray(v, dtype=float) for k, v in (covariates or {}).items()}
+        self.n_units = self.before.shape[0]
+        self.sigma0 = float(sigma0)
+        self.dmax_ratio = float(dmax_ratio)
+        self.c0 = float(c0)
+        self.d_cut0 = float(d_cut0)
+        self.die = float(setup.get("die_diameter_mm", 40.0)) * 1e-3
+        self.height = float(setup.get("bed_height_mm", 0.45 * self.die * 1e3)) * 1e-3
+        self.depth = self._depth()
+        strength = strength if strength is not None else make_strength("logistic", 1.0, 3.57)
+        d_ref = float(self.grid.diameters[0])
+        self._selection = _GridSelection(Selection(strength), d_ref)
+        self.strength = strength
+        self.simulated = None if simulated is None else np.broadcast_to(
+            np.asarray(simulated, dtype=float), self.fractions.shape)
+        self.base_parameters = (
+            Parameter("c", 0.3, 60.0, 1.0, "1", "breakage parameter c (Eq 4)"),
+            Parameter("stress_multiplier", 1e-4, 1e4, 1.0, "1", "bed stress / sigma_0"),
+            Parameter("concentration", 1.0, 1e6, 100.0, "1", "Dirichlet concentration"),
+        )
+        self._start = None
+        self._models: dict = {}
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_recordings(cls, recordings: dict, setup: dict, simulation=None) -> SieveComponent:
+        """From a :func:`multiscale.recordings.read_recording_folder` dict."""
+        ds = recordings["sieve"]
+        stages = list(ds["stage"].values)
+        if "before" not in stages or len(stages) < 2:
+            from multiscale.errors import MultiscaleError
+
+            raise MultiscaleError("sieve.csv needs a 'before' stage and a later stage")
+        i_b = stages.index("before")
+        i_a = stages.index("after") if "after" in stages else len(stages) - 1
+        mass = ds["mass_retained"].values
+        cov = {}
+        for k in ds.data_vars:
+            if k != "mass_retained" and ds[k].dims == ("test", "stage") and \
+                    ds[k].dtype.kind in "fiu":
+                cov[str(k)] = ds[k].values[:, i_a]
+        sigma0 = float(setup.get("max_stress_Pa", 0.0))
+        area = np.pi * (float(setup.get("die_diameter_mm", 40.0)) * 1e-3) ** 2 / 4
+        if "bed_curve" in recordings:
+            bc = recordings["bed_curve"]
+            tid = bc["test_id"].values
+            peaks = [bc["force"].values[tid == t].max() for t in np.unique(tid)]
+            sigma0 = float(np.median(peaks)) / area
+        elif not sigma0 and "max_force_N" in setup:
+            sigma0 = float(setup["max_force_N"]) / area
+        sigma0 = sigma0 or 1e6
+        strength = None
+        if "crushing" in recordings:
+            from multiscale.comminution.strength import fit_strength
+
+            cr = recordings["crushing"]
+            f = fit_strength(cr["crushing_force"].values, cr["broken"].values.astype(int),
+                             n_boot=0)
+            strength = f.distribution
+        dmax_ratio, c0 = 1.0, 3.0
+        if "fragments" in recordings:
+            from multiscale.comminution.breakage import fit_breakage
+
+            fr = recordings["fragments"]
+            bf = fit_breakage(fr["particle_id"].values, fr["parent_diameter"].values,
+                              fr["fragment_size"].values)
+            dmax_ratio, c0 = bf.dmax_ratio_mean, bf.c_mean
+        dmax_ratio = float(setup.get("dmax_ratio", dmax_ratio))
+        d_cut0 = float(setup.get("smallest_fragment_mm", 0.0)) * 1e-3
+        simulated = None
+        if simulation:
+            simulated, d_sim = _simulated_fractions(simulation, ds["aperture"].values)
+            if d_sim is not None:
+                d_cut0 = d_sim
+        return cls(ds["aperture"].values, mass[:, i_b, :], mass[:, i_a, :], cov, setup,
+                   strength, sigma0, dmax_ratio, c0, d_cut0, simulated)
+
+    def _depth(self) -> np.ndarray | None:
+        if "depth" in self.covariates:
+            return self.covariates["depth"]
+        if "layer" in self.covariates:
+            layer = self.covariates["layer"]
+            n = np.nanmax(layer)
+            return (layer - 0.5) / n * self.height
+        return None
+
+    # ------------------------------------------------------------------ protocol
+    def base_start(self) -> np.ndarray:
+        if self._start is None:
+            best = None
+            for lam in np.geomspace(1e-2, 1e2, 9):
+                b = np.array([self.c0, lam, 300.0])
+                ll = float(np.sum(self.loglik(b, np.zeros(0), None)))
+                if best is None or ll > best[0]:
+                    best = (ll, b)
+            self._start = best[1]
+        return self._start.copy()
+
+    def candidates(self) -> dict[str, str | None]:
+        depth_ok = self.depth is not None and np.ptp(self.depth[np.isfinite(self.depth)]) > 0
+        return {
+            "secondary_breakage": None,
+            "wall_friction": None if depth_ok else "no varying layer / depth_mm covariate",
+            "fines_truncation": None,
+        }
+
+    def _model(self, c: float, d_cut: float) -> tuple[CompressionModel, SizeGrid, bool]:
+        cut = 1e-7 < d_cut < self.apertures[-2]
+        key = (c, round(d_cut, 9) if cut else 0.0)
+        if key not in self._models:
+            grid = SizeGrid(np.concatenate([self.grid.edges, [d_cut]])) if cut else self.grid
+            if len(self._models) > 64:
+                self._models.clear()
+            self._models[key] = (CompressionModel(grid, self.strength_selection, BreakageFunction(
+                c, self.dmax_ratio)), grid, cut)
+        return self._models[key]
+
+    @property
+    def strength_selection(self):
+        return _SelectionProtocol(self._selection)
+
+    def predict(self, base, ext, mechanism) -> np.ndarray:
+        """Predicted after-fractions per sample, shape (t, a)."""
+        c, lam = float(base[0]), float(base[1])
+        d_cut = float(ext[0]) if mechanism == "fines_truncation" else self.d_cut0
+        model, grid, cut = self._model(c, d_cut)
+        stress = np.full(self.n_units, lam * self.sigma0)
+        if mechanism == "wall_friction":
+            stress = stress * np.exp(-4.0 * float(ext[0]) * self.depth / self.die)
+        table = self._selection.table(grid.diameters[:-1], stress)
+        out = np.empty((self.n_units, self.apertures.size))
+        path = StressPath(np.zeros(1), np.ones(1))
+        for i in range(self.n_units):
+            feed = np.concatenate([self.before[i], [0.0]]) if cut else self.before[i]
+            res = model.predict(feed, path, table=table[i:i + 1])
+            mass = res.mass[-1]
+            if mechanism == "secondary_breakage":
+                fragments = model.matrix @ res.broken[-1]
+                again = float(ext[0]) * table[i] * fragments
+                mass = mass - again + model.matrix @ again
+            if cut:
+                mass = np.concatenate([mass[:-2], [mass[-2]]])  # mass below d_cut is lost
+            out[i] = np.clip(mass, 0.0, None)
+        return out / out.sum(axis=1, keepdims=True)
+
+    def loglik(self, base, ext, mechanism) -> np.ndarray:
+        return dirichlet_multinomial_loglik(self.counts, self.predict(base, ext, mechanism),
+                                            float(base[2]))
+
+    def simulate(self, base, rng: np.random.Generator) -> SieveComponent:
+        p = self.predict(base, np.zeros(0), None)
+        sim = object.__new__(SieveComponent)
+        sim.__dict__.update(self.__dict__)
+        a = float(base[2])
+        frac = np.array([rng.dirichlet(np.maximum(a * q, 1e-9)) for q in p])
+        sim.fractions = frac
+        sim.counts = frac * _N_PSEUDO
+        sim._start = np.asarray(base, dtype=float).copy()
+        sim._models = {}
+        return sim
+
+    def comparisons(self, base, ext, mechanism, rng) -> list[Comparison]:
+        from scipy import stats
+
+        p = self.predict(base, ext, mechanism)
+        a = float(base[2])
+        labels = class_labels(self.apertures)
+        obs, exp, z = class_residuals(self.counts, p, a)
+        out = [Comparison("sieve_class", lab, self.kind, float(o), float(e), float(zz),
+                          float(2 * stats.norm.sf(abs(zz))))
+               for lab, o, e, zz in zip(labels, obs, exp, z, strict=True)]
+        if self.simulated is not None and mechanism is None:
+            obs, exp, z = class_residuals(self.counts, self.simulated, a)
+            out += [Comparison("sieve_class_vs_simulation", lab, self.kind, float(o), float(e),
+                               float(zz), float(2 * stats.norm.sf(abs(zz))))
+                    for lab, o, e, zz in zip(labels, obs, exp, z, strict=True)]
+        # per-sample breakage excess: fraction below the feed's smallest class, obs - model
+        fine = self._fine_mask()
+        excess = self.fractions[:, fine].sum(axis=1) - p[:, fine].sum(axis=1)
+        for name, values in self.covariates.items():
+            c = trend_comparison(excess, values, name, self.kind)
+            if c is not None:
+                out.append(c)
+        return out
+
+    def _fine_mask(self) -> np.ndarray:
+        fed = np.flatnonzero(self.before.sum(axis=0) > 0)
+        last = fed.max() if fed.size else 0
+        mask = np.zeros(self.apertures.size, dtype=bool)
+        mask[last + 1:] = True
+        return mask
+
+    def describe(self, base, ext, mechanism) -> dict:
+        return {"model": "PBM, single break", "c": float(base[0]),
+                "bed_stress_Pa": float(base[1]) * self.sigma0, "concentration": float(base[2]),
+                "dmax_ratio": self.dmax_ratio, "smallest_fragment_m": self.d_cut0,
+                "n_samples": self.n_units}
+
+    def figure(self, before, after) -> dict:
+        """Pooled after-compression mass fraction per sieve class."""
+        x = np.arange(self.apertures.size)
+        obs = self.fractions.mean(axis=0)
+        b = self.predict(before.base, before.ext, None).mean(axis=0)
+        a = None if after is None else self.predict(after.base, after.ext,
+                                                    after.mechanism).mean(axis=0)
+        return {"x": x, "observed": obs, "before": b, "after": a,
+                "xlabel": "sieve class (0 = top; " + ", ".join(class_labels(self.apertures))
+                + ")", "ylabel": "mass fraction after compression",
+                "title": "sieve: after-compression size distribution"}
+
+
+class _SelectionProtocol:
+    """Adapter: a :class:`_GridSelection` as ``pbm.SelectionFunction``."""
+
+    def __init__(self, grid_selection: _GridSelection):
+        self._g = grid_selection
+
+    def probability(self, diameter, stress):
+        d = np.atleast_1d(np.asarray(diameter, dtype=float)).ravel()
+        s = np.atleast_1d(np.asarray(stress, dtype=float)).ravel()
+        return self._g.table(d, s)[:, :-1]
+
+
+def _simulated_fractions(simulation: dict, apertures: np.ndarray):
+    """A simulation archive's predicted after-fractions on the recorded apertures, and its
+    smallest fragment (m) when recorded."""
+    for ds in simulation.values():
+        if "aperture" not in getattr(ds, "dims", {}):
+            continue
+        var = "mass_fraction" if "mass_fraction" in ds else (
+            "mass_retained" if "mass_retained" in ds else None)
+        if var is None:
+            continue
+        da = ds[var]
+        for dim in da.dims:
+            if dim != "aperture":
+                da = da.isel({dim: -1})
+        da = da.sel(aperture=apertures, method="nearest")
+        frac = da.values / da.values.sum()
+        d_min = None
+        for key in ("smallest_fragment", "smallest_fragment_m", "d_min"):
+            if key in ds.attrs:
+                d_min = float(ds.attrs[key])
+        return frac, d_min
+    return None, None
