@@ -370,3 +370,115 @@ def test_fuzz_column_permutation_keeps_values(tmp_path_factory, which, data):
     a, b = which(folder / "a.csv"), which(folder / "b.csv")
     for name in a.data_vars:
         xr.testing.assert_identical(a[name], b[name])
+
+
+# ----------------------------------------------------------------------------- built-in data
+
+# literal paper values: Table 2 size (mm); Table 3 max, min, mean, median, sd (N);
+# Table 5 c min, max, mean; fragment counts from the text; Table 6 E (Pa)
+PAPER = {
+    "mustard_seed": ((1.6, 2.6), (36.11, 5.91, 21.68, 20.83, 4.47), None, None, None),
+    "peppercorn": (
+        (3.4, 5.4),
+        (123.56, 12.31, 61.10, 56.45, 26.36),
+        (4.05, 13.99, 6.38),
+        (3, 5),
+        0.54e9,
+    ),
+    "cane_sugar": (
+        (0.8, 2.2),
+        (57.25, 1.13, 15.16, 14.09, 9.11),
+        (1.82, 4.03, 2.71),
+        (21, 65),
+        4.99e9,
+    ),
+    "cake_decoration": (
+        (1.2, 2.0),
+        (40.82, 5.23, 22.45, 22.29, 6.73),
+        (2.81, 9.06, 4.54),
+        (8, 111),
+        2.66e9,
+    ),
+}
+
+
+@pytest.mark.parametrize("material", sorted(PAPER))
+def test_builtin_crushing_reproduces_tables_2_and_3(material):
+    size, table3, *_ = PAPER[material]
+    rec = read_recording_folder(builtin_recordings(material))
+    ds = rec["crushing"]
+    assert "not measurements" in ds.attrs["provenance"]
+    assert rec["setup"]["reconstructed"] is True and rec["setup"]["material"] == material
+    f = ds.crushing_force.values
+    assert f.size == 100 and (ds.broken == 1).all()
+    stats = (f.max(), f.min(), f.mean(), np.median(f), f.std(ddof=1))
+    for got, want in zip(stats, table3, strict=True):
+        assert abs(got - want) < 0.005 + 1e-9  # equal at the printed precision
+    d_mm = ds.diameter.values * 1e3
+    assert d_mm.min() == pytest.approx(size[0]) and d_mm.max() == pytest.approx(size[1])
+
+
+@pytest.mark.parametrize("material", ["peppercorn", "cane_sugar", "cake_decoration"])
+def test_builtin_fragments_reproduce_table_5_and_counts(material):
+    from multiscale.comminution.breakage import fit_c
+
+    _, _, table5, counts, _ = PAPER[material]
+    ds = read_fragments(builtin_recordings(material) / "fragments.csv")
+    assert "not measurements" in ds.attrs["provenance"]
+    ids = np.unique(ds.particle_id)
+    assert ids.size == 10
+    c, n, n90 = [], [], []
+    for pid in ids:
+        sizes = ds.fragment_size.values[ds.particle_id.values == pid]
+        c.append(fit_c(sizes)[0])
+        n.append(sizes.size)
+        m = np.sort(sizes**3)[::-1]
+        n90.append(int(np.searchsorted(np.cumsum(m) / m.sum(), 0.9 - 1e-12)) + 1)
+    assert round(min(c), 2) == table5[0] and round(max(c), 2) == table5[1]
+    assert round(float(np.mean(c)), 2) == table5[2]
+    assert min(n) == counts[0] and max(n) == counts[1]
+    if material == "cane_sugar":  # 3 to 10 fragments carry 90 % of the mass
+        assert min(n90) >= 3 and max(n90) <= 10
+    parent = ds.parent_diameter.values
+    rel_sum = [
+        np.sum(
+            (
+                ds.fragment_size.values[ds.particle_id.values == p]
+                / parent[ds.particle_id.values == p][0]
+            )
+            ** 3
+        )
+        for p in ids
+    ]
+    assert min(rel_sum) > 1.0  # Eq 6 sums above unity for non-spherical fragments
+
+
+@pytest.mark.parametrize("material", sorted(PAPER))
+def test_builtin_curves_break_at_the_crushing_force(material):
+    from multiscale.curves import analyse_curves
+
+    rec = read_recording_folder(builtin_recordings(material))
+    out = analyse_curves(rec["curves"])
+    crushing = rec["crushing"].set_xindex("particle_id")
+    expect = crushing.crushing_force.sel(particle_id=out.particle_id.values).values
+    np.testing.assert_allclose(out.crushing_force, expect, rtol=1e-12)
+    assert (out.sudden_drop == (material != "mustard_seed")).all()
+    if PAPER[material][4]:
+        np.testing.assert_allclose(out.E, PAPER[material][4], rtol=0.05)
+
+
+def test_reconstruction_is_deterministic(tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "studies" / "reconstruct_recordings.py"
+    spec = importlib.util.spec_from_file_location("reconstruct_recordings", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    module.main(tmp_path)
+    for material in PAPER:
+        shipped = builtin_recordings(material)
+        names = sorted(p.name for p in shipped.iterdir())
+        assert names == sorted(p.name for p in (tmp_path / material).iterdir())
+        for name in names:
+            assert (tmp_path / material / name).read_bytes() == (shipped / name).read_bytes()
