@@ -52,7 +52,8 @@ N_FRAGMENTED = 10
 N_CURVES = 5
 
 # The paper's tables (Singh, McGlinchey & Crapper), hard-coded here so the output does not
-# depend on other package files; multiscale/data/paper_tables.toml holds the same numbers.
+# depend on other package files (multiscale/data/paper_tables.toml, when present, holds the
+# same numbers)
 # Table 2 size range (mm); Table 3 max, min, mean, median, sd (N); Table 5 c range, mean;
 # Table 6 E (GPa), Poisson ratio. Fragment counts from the text of "Breakage function".
 MATERIALS = {
@@ -294,13 +295,16 @@ def reconstruct_fragments(rng: np.random.Generator, material: str, spec: dict, s
     """Fragment Feret diameters (mm) of 10 particles hitting the per-particle c targets."""
     c_min, c_max, c_mean = spec["c"]
     targets = _target_c(rng, c_min, c_max, c_mean, N_FRAGMENTED)
-    # the Fig 5 particle (index 3) has many fragments: give it the smallest of the free targets
-    free = 2 + int(np.argmin(targets[2:]))
+    # the Fig 5 particle (index 3): the largest free target for the peppercorn (four fragments
+    # of nearly one size), the smallest for the many-fragment materials
+    pick = np.argmax if material == "peppercorn" else np.argmin
+    free = 2 + int(pick(targets[2:]))
     targets[[3, free]] = targets[[free, 3]]
     count_lo, count_hi = spec["count"]
     fig5_d, fig5_count, fig5_n90 = spec["fig5"]
     counts = rng.integers(count_lo, count_hi + 1, N_FRAGMENTED)
-    counts[1], counts[2] = count_lo, count_hi
+    counts[1] = count_lo
+    counts[2] = count_hi if fig5_count != count_hi else counts[2]  # Fig 5's may be the maximum
     counts[3] = fig5_count
     parents = np.round(rng.uniform(*size_mm, N_FRAGMENTED), 2)
     parents[3] = fig5_d
@@ -322,7 +326,7 @@ def reconstruct_fragments(rng: np.random.Generator, material: str, spec: dict, s
 
 def _fragments_hitting(rng, material, count, fig5, target, parent_mm, n90_range, n90_exact):
     for attempt in range(500):
-        bimodal = n90_exact is not None or attempt % 2 == 1
+        bimodal = n90_exact is not None or attempt % 2 == 0  # bimodal first
         family, (p_lo, p_hi) = _family(rng, material, int(count), fig5, n90_exact, bimodal)
         s_total = rng.uniform(1.15, 1.6)  # sum of m_rel > 1: the fragments are not spheres
 
