@@ -1,0 +1,175 @@
+"""The ``multiscale`` command line.
+
+Sub-commands
+------------
+``multiscale fit strength FILE``   strength distribution from ``crushing.csv`` (Eqs 1-3, Table 4)
+``multiscale fit breakage FILE``   breakage function from ``fragments.csv`` (Eqs 4-7, Table 5)
+``multiscale fit curve FILE``      modulus and crushing force from ``curves.csv`` (Table 6)
+``multiscale study NAME|FILE``     the main job: the study named by a built-in name or a TOML file
+``multiscale show ARCHIVE``        summary of a study archive, figures redrawn
+``multiscale diagnose DIR``        locate and explain a mismatch between simulation and recordings
+
+The CLI only parses arguments, calls the public API and prints; every computation lives in
+the modules it calls.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from multiscale import __version__
+from multiscale.errors import MultiscaleError
+
+
+def _fit_strength(args: argparse.Namespace) -> dict | str:
+    from multiscale import calibrate
+
+    result = calibrate.fit_strength_file(
+        args.file, form=args.form, method=args.method, seed=args.seed, output=args.output
+    )
+    if args.plot:
+        from multiscale import figures
+
+        figures.strength_figure(result, args.plot)
+    return result.to_json() if args.json else result.table()
+
+
+def _fit_breakage(args: argparse.Namespace) -> dict | str:
+    from multiscale import calibrate
+
+    result = calibrate.fit_breakage_file(args.file, output=args.output)
+    if args.plot:
+        from multiscale import figures
+
+        figures.breakage_figure(result, args.plot)
+    return result.to_json() if args.json else result.table()
+
+
+def _fit_curve(args: argparse.Namespace) -> dict | str:
+    from multiscale import calibrate
+
+    result = calibrate.fit_curve_file(args.file, output=args.output)
+    if args.plot:
+        from multiscale import figures
+
+        figures.curve_figure(result, args.plot)
+    return result.to_json() if args.json else result.table()
+
+
+def _study(args: argparse.Namespace) -> dict | str:
+    from multiscale import study
+
+    result = study.run_study(
+        args.study,
+        output=args.output,
+        quick=args.quick,
+        recordings=args.recordings,
+        realisations=args.realisations,
+        scheduler=args.scheduler,
+        seed=args.seed,
+    )
+    return result.to_json() if args.json else result.summary()
+
+
+def _show(args: argparse.Namespace) -> dict | str:
+    from multiscale import study
+
+    return study.show_archive(args.archive, figures_dir=args.figures)
+
+
+def _diagnose(args: argparse.Namespace) -> dict | str:
+    from multiscale.diagnose import diagnose
+
+    report = diagnose(Path(args.recordings), simulation=args.simulation, rng_seed=args.seed)
+    if args.output:
+        from multiscale.archive import write_dataset
+
+        write_dataset(report.to_dataset(), args.output)
+    if args.plot:
+        report.plot(args.plot)
+    return report.to_json_dict() if args.json else report.summary()
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="multiscale",
+        description="Particle breakage: comminution functions, DEM with breakage, PBM, diagnosis.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def common(p: argparse.ArgumentParser, *, plot: bool = True) -> None:
+        p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+        p.add_argument("--output", type=Path, help="write the result to this netCDF file")
+        if plot:
+            p.add_argument("--plot", type=Path, help="draw the paper-style figure to this PNG")
+        p.add_argument("--seed", type=int, default=20261212, help="seed of every random draw")
+
+    fit = sub.add_parser("fit", help="fit a comminution function or a curve from a recording")
+    fit_sub = fit.add_subparsers(dest="what", required=True)
+    p = fit_sub.add_parser("strength", help="strength distribution from crushing.csv")
+    p.add_argument("file", type=Path)
+    p.add_argument(
+        "--form", default="logistic", choices=["logistic", "weibull", "lognormal", "all"]
+    )
+    p.add_argument(
+        "--method", default="mle", choices=["mle", "lsq"],
+        help="mle honours censored tests (broken = 0); lsq is the paper's procedure",
+    )
+    common(p)
+    p.set_defaults(handler=_fit_strength)
+    p = fit_sub.add_parser("breakage", help="breakage function from fragments.csv")
+    p.add_argument("file", type=Path)
+    common(p)
+    p.set_defaults(handler=_fit_breakage)
+    p = fit_sub.add_parser("curve", help="modulus and crushing force from curves.csv")
+    p.add_argument("file", type=Path)
+    common(p)
+    p.set_defaults(handler=_fit_curve)
+
+    p = sub.add_parser("study", help="run a study (built-in name or TOML file)")
+    p.add_argument("study", help="built-in study name (e.g. peppercorn) or a TOML file")
+    p.add_argument("--output", type=Path, help="output directory (default results/<study>/)")
+    p.add_argument("--quick", action="store_true", help="a small, fast variant")
+    p.add_argument("--recordings", type=Path, help="recording folder replacing the built-in one")
+    p.add_argument("--realisations", type=int, default=1, help="DEM seeds run in parallel (dask)")
+    p.add_argument("--scheduler", help="address of an existing dask scheduler")
+    p.add_argument("--seed", type=int, default=None, help="override the study's seed")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(handler=_study)
+
+    p = sub.add_parser("show", help="summarise a study archive and redraw its figures")
+    p.add_argument("archive", type=Path)
+    p.add_argument("--figures", type=Path, help="directory for the redrawn figures")
+    p.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
+    p.set_defaults(handler=_show)
+
+    p = sub.add_parser("diagnose", help="locate and explain a simulation/recording mismatch")
+    p.add_argument("recordings", type=Path, help="folder of recording files")
+    p.add_argument("--simulation", type=Path, help="a study archive to compare with")
+    common(p)
+    p.set_defaults(handler=_diagnose)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the process exit code (2 for bad input)."""
+    args = _parser().parse_args(argv)
+    try:
+        out = args.handler(args)
+    except MultiscaleError as err:
+        print(f"multiscale: error: {err}", file=sys.stderr)
+        return 2
+    if isinstance(out, dict):
+        print(json.dumps(out, indent=None, default=float))
+    elif out:
+        print(out)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
