@@ -467,7 +467,8 @@ def test_builtin_curves_break_at_the_crushing_force(material):
         np.testing.assert_allclose(out.E, PAPER[material][4], rtol=0.05)
 
 
-def test_reconstruction_is_deterministic(tmp_path):
+@pytest.fixture(scope="module")
+def reconstruction():
     import importlib.util
     from pathlib import Path
 
@@ -475,10 +476,34 @@ def test_reconstruction_is_deterministic(tmp_path):
     spec = importlib.util.spec_from_file_location("reconstruct_recordings", script)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    module.main(tmp_path)
+    return module
+
+
+def test_reconstruction_is_deterministic(tmp_path, reconstruction):
+    reconstruction.main(tmp_path)
     for material in PAPER:
         shipped = builtin_recordings(material)
         names = sorted(p.name for p in shipped.iterdir())
         assert names == sorted(p.name for p in (tmp_path / material).iterdir())
         for name in names:
             assert (tmp_path / material / name).read_bytes() == (shipped / name).read_bytes()
+
+
+def test_reconstruction_tables_match_package_tables(reconstruction):
+    import tomllib
+    from pathlib import Path
+
+    import multiscale
+
+    path = Path(multiscale.__file__).parent / "data" / "paper_tables.toml"
+    tables = tomllib.loads(path.read_text(encoding="utf-8"))["materials"]
+    for material, spec in reconstruction.MATERIALS.items():
+        t = tables[material]
+        assert tuple(t["size_mm"]) == spec["size_mm"]
+        f = t["crushing_force_N"]
+        assert (f["maximum"], f["minimum"], f["mean"], f["median"], f["std"]) == spec["table3"]
+        if spec["fragments"]:
+            b = t["breakage"]
+            assert (b["c_min"], b["c_max"], b["c_mean"]) == spec["fragments"]["c"]
+            assert tuple(t["fragment_count"]) == spec["fragments"]["count"]
+            assert t["elastic"]["youngs_modulus_GPa"] == spec["E_GPa"]
