@@ -220,21 +220,23 @@ def hertz_stiffness(e_star: float, r_star: float) -> float:
 
 @njit
 def _normal_force(delta, vn, kn_c, cn_c):
-    """Hertz normal force with delta^(1/4) damping. Returns (F_n, sqrt(delta)).
+    """Hertz normal force with delta^(1/4) damping. Returns (F_n, sqrt(delta), delta^(1/4)).
 
     delta > 0 overlap (m), vn normal relative velocity (m/s, < 0 approaching),
     kn_c = 4/3 E* sqrt(R*), cn_c = alpha sqrt(kn_c m*).
     """
     sd = math.sqrt(delta)
-    return kn_c * delta * sd - cn_c * math.sqrt(sd) * vn, sd
+    q = math.sqrt(sd)
+    return kn_c * delta * sd - cn_c * q * vn, sd, q
 
 
 @njit
-def _tangential_force(hist, row, vt0, vt1, vt2, e0, e1, e2, sd, kt_c, ct_c, limit, dt):
+def _tangential_force(hist, row, vt0, vt1, vt2, e0, e1, e2, sd, q, kt_c, ct_c, limit, dt):
     """Mindlin tangential force with Coulomb limit; updates shear history ``hist[row]``.
 
-    vt: tangential relative velocity at the contact point; e: unit normal; sd = sqrt(delta);
-    kt = kt_c sd, gamma_t = ct_c sqrt(sd); limit = mu |F_n|. Returns (F_t0, F_t1, F_t2) on i.
+    vt: tangential relative velocity at the contact point; e: unit normal; sd = sqrt(delta),
+    q = delta^(1/4); kt = kt_c sd, gamma_t = ct_c q; limit = mu |F_n|.
+    Returns (F_t0, F_t1, F_t2), the force on i.
     """
     s0 = hist[row, 0] + vt0 * dt
     s1 = hist[row, 1] + vt1 * dt
@@ -258,7 +260,7 @@ def _tangential_force(hist, row, vt0, vt1, vt2, e0, e1, e2, sd, kt_c, ct_c, limi
             s1 = -f1 / kt
             s2 = -f2 / kt
     else:
-        ct = ct_c * math.sqrt(sd)
+        ct = ct_c * q
         f0 -= ct * vt0
         f1 -= ct * vt1
         f2 -= ct * vt2

@@ -51,9 +51,13 @@ N_IPARAMS = 11
 
 
 @njit
-def _pair_forces(n, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, coord,
+def _pair_forces(n, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, want_mean,
                  pair_i, pair_j, pair_c, pair_h, n_pairs, mu_roll, use_family, hist_dt, err):
-    """Particle-particle contact forces over the flat pair list. Returns 0 or 4 (overlap)."""
+    """Particle-particle contact forces over the flat pair list. Returns 0 or 4 (overlap).
+
+    Per particle: max_fn = largest compressive normal force; if ``want_mean`` also the sum
+    and count of compressive normal forces (for the mean-force break criterion).
+    """
     status = 0
     for k in range(n_pairs):
         i = pair_i[k]
@@ -90,7 +94,7 @@ def _pair_forces(n, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, c
         vr1 = v[i, 1] - v[j, 1]
         vr2 = v[i, 2] - v[j, 2]
         vn = vr0 * e0 + vr1 * e1 + vr2 * e2
-        fn, sd = _normal_force(delta, vn, pair_c[k, 1], pair_c[k, 2])
+        fn, sd, q = _normal_force(delta, vn, pair_c[k, 1], pair_c[k, 2])
         ri = radius[i]
         rj = radius[j]
         wx = ri * w[i, 0] + rj * w[j, 0]
@@ -99,7 +103,7 @@ def _pair_forces(n, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, c
         vt0 = vr0 - vn * e0 - (wy * e2 - wz * e1)
         vt1 = vr1 - vn * e1 - (wz * e0 - wx * e2)
         vt2 = vr2 - vn * e2 - (wx * e1 - wy * e0)
-        ft0, ft1, ft2 = _tangential_force(pair_h, k, vt0, vt1, vt2, e0, e1, e2, sd,
+        ft0, ft1, ft2 = _tangential_force(pair_h, k, vt0, vt1, vt2, e0, e1, e2, sd, q,
                                           pair_c[k, 3], pair_c[k, 4], pair_c[k, 5] * abs(fn),
                                           hist_dt)
         fx = fn * e0 + ft0
@@ -129,22 +133,38 @@ def _pair_forces(n, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, c
             tq[j, 0] -= m0
             tq[j, 1] -= m1
             tq[j, 2] -= m2
-        coord[i] += 1
-        coord[j] += 1
         if fn > 0.0:
             if fn > max_fn[i]:
                 max_fn[i] = fn
             if fn > max_fn[j]:
                 max_fn[j] = fn
-            sum_fn[i] += fn
-            sum_fn[j] += fn
-            n_fn[i] += 1
-            n_fn[j] += 1
+            if want_mean:
+                sum_fn[i] += fn
+                sum_fn[j] += fn
+                n_fn[i] += 1
+                n_fn[j] += 1
     return status
 
 
 @njit
-def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, coord,
+def _coordination(n, x, pair_i, pair_j, pair_c, n_pairs, family, coord):
+    """Number of touching non-sibling neighbours of each particle (walls excluded)."""
+    for i in range(n):
+        coord[i] = 0
+    for k in range(n_pairs):
+        i = pair_i[k]
+        j = pair_j[k]
+        d0 = x[i, 0] - x[j, 0]
+        d1 = x[i, 1] - x[j, 1]
+        d2 = x[i, 2] - x[j, 2]
+        if d0 * d0 + d1 * d1 + d2 * d2 < pair_c[k, 0] * pair_c[k, 0]:
+            if family[i] < 0 or family[i] != family[j]:
+                coord[i] += 1
+                coord[j] += 1
+
+
+@njit
+def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn,
                     pw_c, pair_i, pair_j, pair_c, pair_h, n_pairs, wall_kind, wall_geom,
                     wall_vel, wall_h, wall_force, consts, fparams, iparams, hist_dt, err):
     """Gravity + all contact forces and torques at the current positions. Returns a status."""
@@ -162,12 +182,12 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
         max_fn[i] = 0.0
         sum_fn[i] = 0.0
         n_fn[i] = 0
-        coord[i] = 0
     use_family = iparams[I_NFAMILY] > 0
     if use_family:
         for i in range(n):
             sib[i] = 0
-    s1 = _pair_forces(n, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, coord,
+    s1 = _pair_forces(n, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
+                      iparams[I_BREAK_MODE] == 2,
                       pair_i, pair_j, pair_c, pair_h, n_pairs, consts[0, 5], use_family,
                       hist_dt, err)
     s2 = _wall_forces(n, x, v, w, f, tq, radius, pw_c, max_fn, sum_fn, n_fn, wall_kind,
@@ -208,14 +228,14 @@ def _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h, pa
 
 @njit
 def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, strength, damage,
-             family, sib, max_fn, sum_fn, n_fn, coord, x_ref, pw_c, pair_i, pair_j, pair_c,
+             family, sib, max_fn, sum_fn, n_fn, x_ref, pw_c, pair_i, pair_j, pair_c,
              pair_h, pair_start, wall_kind, wall_geom, wall_vel, wall_h, wall_force,
              wall_force_sum, box, consts, fparams, iparams, break_idx, err):
     """Advance up to ``n_steps`` velocity-Verlet steps; return a status code (module doc).
 
     Shapes (cap = particle capacity, n = iparams[I_N] active, P pair capacity, W walls):
     x, v, w, f, tq, x_ref (cap, 3); radius, mass, inv_mass, inv_inertia, strength, damage,
-    max_fn, sum_fn (cap,); family, sib, n_fn, coord, break_idx (cap,) int64; pw_c (cap, 4);
+    max_fn, sum_fn (cap,); family, sib, n_fn, break_idx (cap,) int64; pw_c (cap, 4);
     pair_i, pair_j (P,) int64; pair_c (P, 8); pair_h (P, 3); pair_start (cap + 1,) int64;
     wall_kind (W,); wall_geom (W, 8); wall_vel, wall_force, wall_force_sum (W, 3);
     wall_h (cap * W, 3); box (2, 3); consts (2, 8); fparams (8,); iparams (11,); err (2,).
@@ -235,7 +255,7 @@ def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, stren
             return st
     if iparams[I_FORCES_VALID] == 0:
         st = _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
-                             n_fn, coord, pw_c, pair_i, pair_j, pair_c, pair_h,
+                             n_fn, pw_c, pair_i, pair_j, pair_c, pair_h,
                              iparams[I_NPAIRS], wall_kind, wall_geom, wall_vel, wall_h,
                              wall_force, consts, fparams, iparams, 0.0, err)
         iparams[I_FORCES_VALID] = 1
@@ -277,7 +297,7 @@ def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, stren
                     iparams[I_REBUILD] = 1
                 return st
         st = _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
-                             n_fn, coord, pw_c, pair_i, pair_j, pair_c, pair_h,
+                             n_fn, pw_c, pair_i, pair_j, pair_c, pair_h,
                              iparams[I_NPAIRS], wall_kind, wall_geom, wall_vel, wall_h,
                              wall_force, consts, fparams, iparams, dt, err)
         vmax2 = 0.0

@@ -113,15 +113,23 @@ def _wall_forces(n, x, v, w, f, tq, radius, pw_c, max_fn, sum_fn, n_fn,
             else:
                 px = x[i, 0] - wall_geom[k, 0]
                 py = x[i, 1] - wall_geom[k, 1]
-                rho = math.sqrt(px * px + py * py)
-                delta = rho + ri - wall_geom[k, 6]
-                if rho > 0.0:
-                    e0 = -px / rho
-                    e1 = -py / rho
-                else:
-                    e0 = 1.0
+                rho2 = px * px + py * py
+                lim = wall_geom[k, 6] - ri
+                if lim > 0.0 and rho2 < lim * lim:  # cheap rejection without a square root
+                    delta = -1.0
+                    e0 = 0.0
                     e1 = 0.0
-                e2 = 0.0
+                    e2 = 0.0
+                else:
+                    rho = math.sqrt(rho2)
+                    delta = rho + ri - wall_geom[k, 6]
+                    if rho > 0.0:
+                        e0 = -px / rho
+                        e1 = -py / rho
+                    else:
+                        e0 = 1.0
+                        e1 = 0.0
+                    e2 = 0.0
             if delta <= 0.0:
                 wall_h[row, 0] = 0.0
                 wall_h[row, 1] = 0.0
@@ -137,7 +145,7 @@ def _wall_forces(n, x, v, w, f, tq, radius, pw_c, max_fn, sum_fn, n_fn,
             vr1 = v[i, 1] - wall_vel[k, 1]
             vr2 = v[i, 2] - wall_vel[k, 2]
             vn = vr0 * e0 + vr1 * e1 + vr2 * e2
-            fn, sd = _normal_force(delta, vn, pw_c[i, 0], pw_c[i, 1])
+            fn, sd, q = _normal_force(delta, vn, pw_c[i, 0], pw_c[i, 1])
             # tangential velocity at the contact point: vr - vn e - r w x e
             wx = ri * w[i, 0]
             wy = ri * w[i, 1]
@@ -145,7 +153,7 @@ def _wall_forces(n, x, v, w, f, tq, radius, pw_c, max_fn, sum_fn, n_fn,
             vt0 = vr0 - vn * e0 - (wy * e2 - wz * e1)
             vt1 = vr1 - vn * e1 - (wz * e0 - wx * e2)
             vt2 = vr2 - vn * e2 - (wx * e1 - wy * e0)
-            ft0, ft1, ft2 = _tangential_force(wall_h, row, vt0, vt1, vt2, e0, e1, e2, sd,
+            ft0, ft1, ft2 = _tangential_force(wall_h, row, vt0, vt1, vt2, e0, e1, e2, sd, q,
                                               pw_c[i, 2], pw_c[i, 3], mu * abs(fn), hist_dt)
             fx = fn * e0 + ft0
             fy = fn * e1 + ft1
