@@ -150,7 +150,7 @@ def sieve_analysis(
         raise MultiscaleError("fines_mass must be finite and >= 0")
     # index of the largest aperture <= d in the descending series
     index = a.size - np.searchsorted(a[::-1], d, side="right")
-    retained = np.bincount(index, weights=m, minlength=a.size)
+    retained = np.bincount(index, weights=m, minlength=a.size).astype(float)  # int if n == 0
     retained[-1] += fines_mass
     mass = xr.DataArray(retained, dims="aperture")
     ds = _fractions(mass).assign_coords(_coords(a))

@@ -100,3 +100,9 @@ def test_fractions_of_a_recorded_sieve(tmp_path):
     coarse = sieve_fractions(read_sieve(path), apertures=[3.35e-3, 0])
     np.testing.assert_allclose(coarse.mass_retained.sel(test=1, stage="after"), [14e-3, 2e-3])
     np.testing.assert_allclose(coarse.mass_retained.sel(test=1, stage="before"), [15e-3, 1e-3])
+
+
+def test_empty_population_keeps_the_fines():
+    ds = sieve_analysis([], [], fines_mass=1.5)
+    assert ds.mass_retained.dtype == float
+    assert ds.mass_retained.values[-1] == 1.5 and ds.mass_retained.sum().item() == 1.5
