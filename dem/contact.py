@@ -21,10 +21,13 @@ Two damping sub-models choose alpha from the target restitution e:
     target e (up to the time-integration error, < 0.5 % at 50 steps per contact).
 ``"liggghts"``
     LIGGGHTS 3.8 ``model hertz``: gamma_n = -2 sqrt(5/6) beta sqrt(S_n m*), S_n = 2 E* sqrt(R*
-    delta), beta = ln e / sqrt(ln^2 e + pi^2), i.e. alpha = sqrt(5) |beta|. beta is the
-    linear-spring (Hooke) relation; used with Hertz stiffness it gives a rebound e that
-    differs from the target (e.g. 0.3 -> 0.39, 0.5 -> 0.57, see :func:`restitution_of_alpha`).
-    Use it for like-for-like comparisons with LIGGGHTS.
+    delta), beta = ln e / sqrt(ln^2 e + pi^2), i.e. alpha = sqrt(5) |beta| in closed form.
+    beta is the linear-spring (Hooke) relation, commonly said to be only approximate for Hertz;
+    integrating the oscillator shows it is not: sqrt(5)|beta(e)| equals the calibrated alpha(e)
+    to 1e-10 relative for e in [0.01, 0.95] (tests/test_dem_contact.py), so both sub-models give
+    the target e. ``"restitution"`` stays the default because it is derived from the contact
+    law itself (it would stay exact if the damping exponent changed); ``"liggghts"`` is used for
+    like-for-like comparisons with LIGGGHTS (identical up to rounding).
 
 Tangential force (Mindlin, as LIGGGHTS ``tangential history``): the shear displacement s is
 integrated from the tangential relative velocity at the contact point and projected onto the
