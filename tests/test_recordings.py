@@ -507,3 +507,33 @@ def test_reconstruction_tables_match_package_tables(reconstruction):
             assert (b["c_min"], b["c_max"], b["c_mean"]) == spec["fragments"]["c"]
             assert tuple(t["fragment_count"]) == spec["fragments"]["count"]
             assert t["elastic"]["youngs_modulus_GPa"] == spec["E_GPa"]
+
+
+@given(data=st.data())
+def test_sieve_round_trip_random_grids(tmp_path_factory, data):
+    from multiscale.sieves import DEFAULT_APERTURES
+
+    n_test = data.draw(st.integers(1, 3))
+    stages = data.draw(st.sampled_from([["before", "after"], ["0", "2.5", "5"], ["after"]]))
+    keep = data.draw(st.lists(st.booleans(), min_size=9, max_size=9))
+    apertures = np.array([a for a, k in zip(DEFAULT_APERTURES, keep, strict=True) if k] or [0.0])
+    shape = (n_test, len(stages), apertures.size)
+    mass = data.draw(
+        st.lists(st.floats(0, 10), min_size=int(np.prod(shape)), max_size=int(np.prod(shape)))
+    )
+    mass = np.array(mass).reshape(shape) * 1e-3
+    holes = data.draw(st.lists(st.booleans(), min_size=mass.size, max_size=mass.size))
+    mass[np.array(holes).reshape(shape)] = np.nan
+    mass[0] = np.nan_to_num(mass[0])  # the first test has every stage and sieve
+    mass[:, :, 0] = np.nan_to_num(mass[:, :, 0])  # every (test, stage) has a row
+    ds = xr.Dataset(
+        {"mass_retained": (("test", "stage", "aperture"), mass, {"units": "kg"})},
+        coords={"test": np.arange(1, n_test + 1), "stage": stages, "aperture": apertures},
+        attrs={"recording_kind": "sieve", "material": "peppercorn"},
+    )
+    path = tmp_path_factory.mktemp("sieve") / "sieve.csv"
+    write_csv(ds, path)
+    back = read_sieve(path)
+    assert back.stage.values.tolist() == stages
+    np.testing.assert_allclose(back.aperture, apertures)
+    np.testing.assert_allclose(back.mass_retained, mass, rtol=1e-11, atol=1e-15)
