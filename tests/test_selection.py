@@ -99,3 +99,21 @@ def test_is_a_pbm_selection_function_and_validates():
         ContactForceModel(alpha=0.0)
     with pytest.raises(MultiscaleError):
         EmpiricalForce([0.0, 0.5, 0.4], [0.0, 1.0, 2.0])
+
+
+def test_unloaded_particles_never_break_in_either_quadrature():
+    """An empirical force table with 30 % zeros (particles carrying no load) caps the selection
+    at 0.7 however high the stress, and the convolution agrees with direct quadrature."""
+    from multiscale.comminution.selection import ContactForceModel, EmpiricalForce, Selection
+    from multiscale.comminution.strength import Logistic
+
+    rng = np.random.default_rng(3)
+    forces = np.concatenate([np.zeros(300), rng.exponential(1.0, 700)])
+    model = ContactForceModel(alpha=2.0, shape=EmpiricalForce.from_samples(forces))
+    d = np.full(4, 4e-3)
+    stress = np.array([1e5, 1e6, 3e6, 1e9])
+    direct = Selection(Logistic(50.0, 3.5), model, method="direct").probability(d, stress)
+    conv = Selection(Logistic(50.0, 3.5), model, method="convolution").probability(d, stress)
+    np.testing.assert_allclose(conv, direct, atol=2e-3)
+    assert direct[-1] == pytest.approx(0.7, abs=5e-3)
+    assert conv[-1] == pytest.approx(0.7, abs=5e-3)

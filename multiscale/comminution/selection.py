@@ -187,8 +187,9 @@ class EmpiricalForce:
     def log_weights(self, step: float) -> tuple[float, np.ndarray]:
         """Probability of each bin ``[v - step/2, v + step/2)`` of ``ln x``, ``v = v0 + k step``.
 
-        Mass at ``x = 0`` (never breaks a particle) is dropped; the grid is shifted so the
-        binned distribution has unit mean.  Returns ``(v0, w)``.
+        The atom at ``x = 0`` (particles that carry no load never break) has no bin: the
+        weights sum to ``1 - P(X = 0)``, and the grid is shifted so that the whole
+        distribution, zeros included, has unit mean.  Returns ``(v0, w)``.
         """
         pos = self.force > 0
         x_lo = self.force[pos][0] if np.any(pos) else self.force[-1]
@@ -199,8 +200,11 @@ class EmpiricalForce:
         w = np.diff(self.cdf(edges))
         w[0] += self.cdf(edges[0]) - self.cdf(0.0)  # below the first bin: lump into it
         w = np.maximum(w, 0.0)
-        mean = np.dot(w, np.exp(v)) / w.sum()
-        return float(v[0] - np.log(mean)), w / w.sum()
+        zero = self.probability[self.force <= 0]
+        loaded = 1.0 - (float(zero.max()) if zero.size else 0.0)
+        w *= loaded / w.sum()
+        mean = np.dot(w, np.exp(v))
+        return float(v[0] - np.log(mean)), w
 
 
 @dataclass(frozen=True)
