@@ -1,0 +1,187 @@
+"""The multiscale link: contact-force statistics of a DEM bed become the PBM's force model.
+
+Single-particle recordings give the strength distribution and the breakage function; a DEM
+run of the bed tells how the platen stress reaches each particle. This module reads that
+second piece from a DEM run and hands it to the PBM:
+
+1. For every output record of the compression (per-particle *largest* normal contact force
+   ``F``, the DEM's break criterion, and the particle diameter ``d``), the platen stress
+   ``sigma = F_platen / A`` at that moment.
+2. The load factor ``alpha = sum F / sum(sigma d^2)`` over the loaded part of the path
+   (``sigma`` at least ``min_stress_fraction`` of its final value): the mean largest contact
+   force is ``alpha sigma d^2`` (:class:`~multiscale.comminution.selection.ContactForceModel`).
+3. The shape of the normalised force ``X = F / (alpha sigma d^2)`` (unit mean), zeros
+   included (particles that carry no load), as an
+   :class:`~multiscale.comminution.selection.EmpiricalForce` quantile table.
+
+The same statistics per size class and along the displacement are kept in a Dataset
+(``mean_force``, ``alpha`` on ``displacement x size_class``) so that a study can show where the
+single ``alpha sigma d^2`` law holds and where it does not (e.g. a size exponent other than 2,
+or a load factor that drifts as the bed densifies).
+
+This is an *equivalence* between scales in the sense of Kalman et al. (2009): the DEM's
+force network is reduced to one distribution that the PBM's selection integrates against the
+strength distribution.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import xarray as xr
+
+from multiscale.comminution.selection import ContactForceModel, EmpiricalForce
+from multiscale.errors import MultiscaleError
+
+__all__ = ["ForceStatistics", "contact_force_statistics"]
+
+
+@dataclass(frozen=True)
+class ForceStatistics:
+    """Contact-force statistics of a DEM bed compression (see module docstring).
+
+    Attributes
+    ----------
+    alpha : float
+        Mean largest contact force over ``sigma d^2`` on the loaded path.
+    shape : EmpiricalForce
+        Distribution of ``X = F / (alpha sigma d^2)``.
+    size_exponent : float
+        Least-squares slope of ``ln(mean F / sigma)`` against ``ln d`` over the size classes
+        (2 when the ``alpha sigma d^2`` law holds exactly).
+    fraction_unloaded : float
+        Share of records with no contact force (they never break).
+    dataset : xarray.Dataset
+        ``mean_force`` (N), ``alpha`` (1) and ``n_records`` on ``displacement x size_class``;
+        ``stress`` (Pa) on ``displacement``.
+    """
+
+    alpha: float
+    shape: EmpiricalForce
+    size_exponent: float
+    fraction_unloaded: float
+    dataset: xr.Dataset
+
+    def force_model(self) -> ContactForceModel:
+        """The PBM's force model: ``F = X alpha sigma d^2`` with the measured shape of ``X``."""
+        return ContactForceModel(alpha=self.alpha, shape=self.shape)
+
+
+def _interp_series(series: xr.Dataset, name: str, t: np.ndarray) -> np.ndarray:
+    return np.interp(t, series["time"].values, series[name].values)
+
+
+def contact_force_statistics(
+    contacts: xr.Dataset,
+    series: xr.Dataset,
+    die_diameter: float,
+    size_edges: np.ndarray | None = None,
+    min_stress_fraction: float = 0.05,
+    n_displacement: int = 12,
+) -> ForceStatistics:
+    """Force model of the PBM from one DEM bed compression.
+
+    Parameters
+    ----------
+    contacts : xarray.Dataset
+        Per-particle records on dim ``record`` with ``time`` (s), ``diameter`` (m) and
+        ``max_normal_force`` (N) (``dem.Simulation.contact_statistics()``).
+    series : xarray.Dataset
+        The DEM time series with ``time`` (s), ``platen_force`` (N) and ``displacement`` (m,
+        platen travel after first contact).
+    die_diameter : float
+        Inner diameter of the die (m); ``sigma = F_platen / (pi D^2 / 4)``.
+    size_edges : ndarray, optional
+        Size-class edges (m, ascending) for the per-class statistics; default 5 classes
+        spanning the recorded diameters.
+    min_stress_fraction : float
+        Records with platen stress below this fraction of the largest are left out of
+        ``alpha`` and the shape (the platen is still levelling the top).
+    n_displacement : int
+        Displacement bins of the per-class Dataset.
+
+    Returns
+    -------
+    ForceStatistics
+    """
+    for name in ("time", "diameter", "max_normal_force"):
+        if name not in contacts:
+            raise MultiscaleError(f"contact statistics lack {name!r}")
+    for name in ("time", "platen_force", "displacement"):
+        if name not in series.variables:
+            raise MultiscaleError(f"DEM time series lacks {name!r}")
+    if not (die_diameter > 0):
+        raise MultiscaleError(f"die diameter must be > 0 m, got {die_diameter}")
+    area = math.pi * die_diameter**2 / 4.0
+    t = contacts["time"].values
+    t_series = series["time"].values
+    inside = (t >= t_series[0]) & (t <= t_series[-1])
+    t, d = t[inside], contacts["diameter"].values[inside]
+    force = contacts["max_normal_force"].values[inside]
+    stress = _interp_series(series, "platen_force", t) / area
+    disp = _interp_series(series, "displacement", t)
+    if stress.size == 0 or stress.max() <= 0:
+        raise MultiscaleError("no contact records during a loaded compression")
+    loaded = stress >= min_stress_fraction * stress.max()
+    denom = stress[loaded] * d[loaded] ** 2
+    alpha = float(force[loaded].sum() / denom.sum())
+    x = force[loaded] / (alpha * denom)
+    shape = EmpiricalForce.from_samples(x)
+    unloaded = float(np.mean(force[loaded] <= 0))
+
+    if size_edges is None:
+        size_edges = np.linspace(d.min(), d.max() * (1 + 1e-9), 6)
+    size_edges = np.asarray(size_edges, dtype=float)
+    n_cls = size_edges.size - 1
+    cls = np.clip(np.searchsorted(size_edges, d, side="right") - 1, 0, n_cls - 1)
+    d_edges = np.linspace(disp[loaded].min(), disp[loaded].max() * (1 + 1e-12), n_displacement + 1)
+    dbin = np.clip(np.searchsorted(d_edges, disp, side="right") - 1, 0, n_displacement - 1)
+    mean_force = np.full((n_displacement, n_cls), np.nan)
+    alpha_cls = np.full((n_displacement, n_cls), np.nan)
+    count = np.zeros((n_displacement, n_cls), dtype=np.int64)
+    stress_bin = np.full(n_displacement, np.nan)
+    for i in range(n_displacement):
+        in_bin = loaded & (dbin == i)
+        if in_bin.any():
+            stress_bin[i] = float(stress[in_bin].mean())
+        for j in range(n_cls):
+            sel = in_bin & (cls == j)
+            count[i, j] = int(sel.sum())
+            if count[i, j]:
+                mean_force[i, j] = float(force[sel].mean())
+                alpha_cls[i, j] = float(force[sel].sum() / (stress[sel] * d[sel] ** 2).sum())
+    centres = np.sqrt(size_edges[:-1] * size_edges[1:])
+    per_class = np.array([force[loaded & (cls == j)].sum()
+                          / max(stress[loaded & (cls == j)].sum(), 1e-300) for j in range(n_cls)])
+    ok = per_class > 0
+    size_exponent = (float(np.polyfit(np.log(centres[ok]), np.log(per_class[ok]), 1)[0])
+                     if ok.sum() >= 2 else math.nan)
+    ds = xr.Dataset(
+        {
+            "mean_force": (("displacement", "size_class"), mean_force,
+                           {"units": "N", "long_name": "mean largest normal contact force"}),
+            "alpha": (("displacement", "size_class"), alpha_cls,
+                      {"units": "1", "long_name": "load factor F / (sigma d^2)"}),
+            "n_records": (("displacement", "size_class"), count,
+                          {"units": "1", "long_name": "particle records in the bin"}),
+            "stress": (("displacement",), stress_bin,
+                       {"units": "Pa", "long_name": "mean platen stress in the bin"}),
+            "shape_probability": (("quantile",), shape.probability,
+                                  {"units": "1", "long_name": "cumulative probability of X"}),
+            "shape_force": (("quantile",), shape.force,
+                            {"units": "1", "long_name": "normalised largest contact force X"}),
+        },
+        coords={
+            "displacement": ("displacement", 0.5 * (d_edges[:-1] + d_edges[1:]),
+                             {"units": "m", "long_name": "platen travel after first contact"}),
+            "size_class": ("size_class", centres,
+                           {"units": "m", "long_name": "size class (geometric centre)"}),
+        },
+        attrs={"alpha": alpha, "size_exponent": size_exponent,
+               "fraction_unloaded": unloaded, "min_stress_fraction": min_stress_fraction,
+               "die_diameter_m": die_diameter,
+               "method": "multiscale.coupling.contact_force_statistics"},
+    )
+    return ForceStatistics(alpha, shape, size_exponent, unloaded, ds)
