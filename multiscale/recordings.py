@@ -39,7 +39,6 @@ import csv
 import io
 import math
 import os
-import tempfile
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,6 +46,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from multiscale.archive import atomic_write
 from multiscale.errors import MultiscaleError, RecordingError
 
 __all__ = [
@@ -846,22 +846,6 @@ def builtin_recordings(material: str) -> Path:
 # --------------------------------------------------------------------------- writers
 
 
-def _atomic_write(path: Path, write) -> None:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-
-
 def _format(value) -> str:
     if isinstance(value, float | np.floating):
         return "" if math.isnan(value) else format(float(value), ".12g")
@@ -946,12 +930,12 @@ def write_csv(ds: xr.Dataset, path: str | os.PathLike, kind: str | None = None) 
         with open(tmp, "w", encoding="utf-8", newline="") as fh:
             fh.write(text)
 
-    _atomic_write(Path(path), write)
+    atomic_write(path, write)
 
 
 def write_netcdf(ds: xr.Dataset, path: str | os.PathLike) -> None:
     """Write a Dataset to netCDF atomically (temporary file in the same folder, then rename)."""
-    _atomic_write(Path(path), lambda tmp: ds.to_netcdf(tmp))
+    atomic_write(path, lambda tmp: ds.to_netcdf(tmp))
 
 
 def read_netcdf(path: str | os.PathLike) -> xr.Dataset:
