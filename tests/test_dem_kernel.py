@@ -1,0 +1,163 @@
+"""The compiled kernels against a slow NumPy reference of the same contact law, on random
+configurations; the neighbour list against brute force."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dem import kernel as K
+from dem.contact import ContactModel
+from dem.particles import Particles
+from dem.simulation import Simulation
+from dem.walls import Cylinder, floor
+
+DT = 1e-6
+
+
+def _random_config(seed):
+    rng = np.random.default_rng(seed)
+    n_side = 4
+    r0 = 1e-3
+    grid = np.stack(np.meshgrid(*[np.arange(n_side)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    x = (grid - (n_side - 1) / 2) * 1.96 * r0
+    x[:, 2] += n_side * r0 - 0.1 * r0
+    x += rng.normal(0, 0.02 * r0, x.shape)
+    r = rng.uniform(0.97, 1.03, len(x)) * r0
+    p = Particles(len(x))
+    p.add(x, r, density=1200.0, v=rng.normal(0, 0.05, x.shape), omega=rng.normal(0, 30, x.shape))
+    walls = [floor(0.0, "base"), Cylinder(5.13 * r0, name="cyl")]
+    contact = ContactModel(restitution_pp=rng.uniform(0.2, 0.9),
+                           restitution_pw=rng.uniform(0.2, 0.9))
+    sim = Simulation(p, walls, contact, dt=DT, gravity=(0, 0, -9.81), overlap_fraction=1.0)
+    sim._call_kernel(0)  # build pairs, forces
+    npairs = int(sim.iparams[K.I_NPAIRS])
+    sim.pair_h[:npairs] = rng.normal(0, 2e-7, (npairs, 3)) * (rng.random((npairs, 1)) < 0.7)
+    sim.wall_h[: p.n * 2] = rng.normal(0, 2e-7, (p.n * 2, 3))
+    return sim
+
+
+def _tangential(h, vt, en, sd, q, kt_c, ct_c, limit):
+    s = h + vt * DT
+    s -= np.sum(s * en, axis=1, keepdims=True) * en
+    kt = (kt_c * sd)[:, None]
+    ft = -kt * s
+    mag = np.linalg.norm(ft, axis=1)
+    slide = mag > limit
+    ratio = np.where(slide, limit / np.where(mag > 0, mag, 1.0), 1.0)[:, None]
+    ft_slide = ft * ratio
+    ft_stick = ft - (ct_c * q)[:, None] * vt
+    ft_out = np.where(slide[:, None], ft_slide, ft_stick)
+    s_out = np.where(slide[:, None], -ft_slide / kt, s)
+    return ft_out, s_out
+
+
+def _reference(sim):
+    """Forces, torques, wall forces and new histories by the contact law, in NumPy."""
+    p = sim.particles
+    n = p.n
+    x, v, w, r, m = p.x[:n], p.v[:n], p.omega[:n], p.radius[:n], p.mass[:n]
+    c = sim.consts
+    f = m[:, None] * sim.fparams[K.F_GX:K.F_GZ + 1][None, :]
+    tq = np.zeros((n, 3))
+    npairs = int(sim.iparams[K.I_NPAIRS])
+    pi, pj = sim.pair_i[:npairs], sim.pair_j[:npairs]
+    h_new = sim.pair_h[:npairs].copy()
+    dx = x[pi] - x[pj]
+    d = np.linalg.norm(dx, axis=1)
+    delta = r[pi] + r[pj] - d
+    on = delta > 0
+    h_new[~on] = 0.0
+    i, j, dx, d, delta = pi[on], pj[on], dx[on], d[on], delta[on]
+    en = dx / d[:, None]
+    rs = r[i] * r[j] / (r[i] + r[j])
+    ms = m[i] * m[j] / (m[i] + m[j])
+    kn_c = 4 / 3 * c[0, 0] * np.sqrt(rs)
+    kt_c = 8 * c[0, 1] * np.sqrt(rs)
+    sd, q = np.sqrt(delta), delta**0.25
+    vr = v[i] - v[j]
+    vn = np.sum(vr * en, axis=1)
+    fn = kn_c * delta**1.5 - c[0, 2] * np.sqrt(kn_c * ms) * q * vn
+    vt = vr - vn[:, None] * en - np.cross(r[i][:, None] * w[i] + r[j][:, None] * w[j], en)
+    ft, s = _tangential(sim.pair_h[:npairs][on], vt, en, sd, q, kt_c,
+                        c[0, 3] * np.sqrt(kt_c * ms), c[0, 4] * np.abs(fn))
+    h_new[on] = s
+    fij = fn[:, None] * en + ft
+    np.add.at(f, i, fij)
+    np.add.at(f, j, -fij)
+    tor = np.cross(en, ft)
+    np.add.at(tq, i, -r[i][:, None] * tor)
+    np.add.at(tq, j, -r[j][:, None] * tor)
+    # walls: base plane z = 0 (normal +z) and cylinder
+    wall_force = np.zeros((2, 3))
+    wh = sim.wall_h[: n * 2].reshape(n, 2, 3).copy()
+    rc = sim.walls[1].radius
+    rho = np.hypot(x[:, 0], x[:, 1])
+    geo = [(r - x[:, 2], np.tile([0.0, 0.0, 1.0], (n, 1))),
+           (rho + r - rc, -np.column_stack([x[:, 0] / rho, x[:, 1] / rho, np.zeros(n)]))]
+    for k, (dl, e) in enumerate(geo):
+        onw = dl > 0
+        wh[~onw, k] = 0.0
+        ii = np.nonzero(onw)[0]
+        e, dl = e[ii], dl[ii]
+        kn = 4 / 3 * c[1, 0] * np.sqrt(r[ii])
+        kt = 8 * c[1, 1] * np.sqrt(r[ii])
+        vn = np.sum(v[ii] * e, axis=1)
+        fn = kn * dl**1.5 - c[1, 2] * np.sqrt(kn * m[ii]) * dl**0.25 * vn
+        vt = v[ii] - vn[:, None] * e - np.cross(r[ii][:, None] * w[ii], e)
+        ft, s = _tangential(wh[ii, k], vt, e, np.sqrt(dl), dl**0.25, kt,
+                            c[1, 3] * np.sqrt(kt * m[ii]), c[1, 4] * np.abs(fn))
+        wh[ii, k] = s
+        fw = fn[:, None] * e + ft
+        f[ii] += fw
+        tq[ii] -= r[ii][:, None] * np.cross(e, ft)
+        wall_force[k] = -fw.sum(axis=0)
+    return f, tq, wall_force, h_new, wh.reshape(-1, 3)
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_forces_match_numpy_reference(seed):
+    sim = _random_config(seed)
+    f_ref, tq_ref, wf_ref, h_ref, wh_ref = _reference(sim)
+    p = sim.particles
+    n = p.n
+    npairs = int(sim.iparams[K.I_NPAIRS])
+    assert np.sum(np.linalg.norm(p.x[sim.pair_i[:npairs]] - p.x[sim.pair_j[:npairs]], axis=1)
+                  < sim.pair_c[:npairs, 0]) > n  # a well-connected configuration
+    st_ = K._compute_forces(n, p.x, p.v, p.omega, p.f, p.torque, p.radius, p.mass, p.family,
+                            p.sibling_flag, p.max_normal_force, p.sum_normal_force, p.n_normal,
+                            sim.pw_c, sim.pair_i, sim.pair_j, sim.pair_c, sim.pair_h, npairs,
+                            sim.wall_kind, sim.wall_geom, sim.wall_vel, sim.wall_h,
+                            sim.wall_force, sim.consts, sim.fparams, sim.iparams, DT, sim.err)
+    assert st_ == 0
+    scale = np.abs(f_ref).max()
+    np.testing.assert_allclose(p.f[:n], f_ref, rtol=1e-9, atol=1e-12 * scale)
+    np.testing.assert_allclose(p.torque[:n], tq_ref, rtol=1e-9,
+                               atol=1e-12 * np.abs(tq_ref).max())
+    np.testing.assert_allclose(sim.wall_force, wf_ref, rtol=1e-9, atol=1e-12 * scale)
+    np.testing.assert_allclose(sim.pair_h[:npairs], h_ref, rtol=1e-9, atol=1e-18)
+    np.testing.assert_allclose(sim.wall_h[: 2 * n], wh_ref, rtol=1e-9, atol=1e-18)
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), skin=st.floats(1e-5, 2e-3))
+def test_pair_list_equals_brute_force(seed, skin):
+    rng = np.random.default_rng(seed)
+    n = 150
+    r = rng.uniform(0.5e-3, 2.5e-3, n)  # 1 mm fragments beside 5 mm parents
+    x = rng.uniform(-0.01, 0.01, (n, 3))
+    p = Particles(n)
+    p.add(x, r, density=1200.0)
+    sim = Simulation(p, [], ContactModel(), dt=1e-7, skin=skin, overlap_fraction=1.0)
+    sim.iparams[K.I_BREAK_MODE] = 0
+    sim._call_kernel(0)
+    npairs = int(sim.iparams[K.I_NPAIRS])
+    got = set(zip(sim.pair_i[:npairs].tolist(), sim.pair_j[:npairs].tolist(), strict=True))
+    d = np.linalg.norm(x[:, None] - x[None], axis=2)
+    cut = r[:, None] + r[None] + skin
+    want = {(i, j) for i in range(n) for j in range(i + 1, n) if d[i, j] < cut[i, j]}
+    assert got == want
+    # CSR grouping by the first particle
+    starts = sim.pair_start[: n + 1]
+    for i in range(n):
+        assert np.all(sim.pair_i[starts[i]:starts[i + 1]] == i)
