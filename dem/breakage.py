@@ -181,52 +181,88 @@ class BreakageModel:
 
 
 # ------------------------------------------------------------------------------ energy
+def _sphere_energy(sim, xk, rk: float, others: np.ndarray) -> float:
+    """Hertz energy (J) of a sphere at ``xk`` (3,) of radius ``rk`` in contact with the
+    particles selected by the boolean mask ``others`` (n,) and with the walls."""
+    p = sim.particles
+    n = p.n
+    e_pp = effective_modulus(sim.contact.particle, sim.contact.particle)
+    e_pw = effective_modulus(sim.contact.particle, sim.contact.wall)
+    energy = 0.0
+    j = np.flatnonzero(others)
+    if j.size:
+        rj = p.radius[:n][j]
+        delta = rk + rj - np.linalg.norm(p.x[:n][j] - xk, axis=1)
+        hit = delta > 0
+        if np.any(hit):
+            rs = rk * rj[hit] / (rk + rj[hit])
+            energy += float(np.sum(0.4 * 4.0 / 3.0 * e_pp * np.sqrt(rs) * delta[hit] ** 2.5))
+    for k in range(len(sim.walls)):
+        g = sim.wall_geom[k]
+        if sim.wall_kind[k] == PLANE:
+            dw = rk - float((xk - g[0:3]) @ g[3:6])
+        elif sim.wall_kind[k] == CYLINDER:
+            dw = rk - (g[6] - math.hypot(xk[0] - g[0], xk[1] - g[1]))
+        else:  # pragma: no cover - no other wall kinds
+            continue
+        if dw > 0:
+            energy += 0.4 * 4.0 / 3.0 * e_pw * math.sqrt(rk) * dw**2.5
+    return energy
+
+
 def contact_energy(sim, indices, exclude_family: bool = True) -> float:
     """Hertz elastic energy (J) stored in the contacts of particles ``indices`` (array indices).
 
     Sum over their contacts with every other particle (each pair once, pairs inside the set
     included once) and with the walls of ``2/5 k delta^2.5``, ``k = 4/3 E* sqrt(R*)``
-    (paper Eq 8-9). Overlapping siblings (same family >= 0) exert no force and store nothing.
+    (paper Eqs 8-9). Overlapping siblings (same family >= 0) exert no force and store nothing.
     Brute force over all particles: meant for a handful of indices per event.
     """
     p = sim.particles
     n = p.n
     idx = np.asarray(indices, dtype=np.int64)
-    if idx.size == 0:
-        return 0.0
-    x = p.x[:n]
-    r = p.radius[:n]
     fam = p.family[:n]
-    e_pp = effective_modulus(sim.contact.particle, sim.contact.particle)
-    e_pw = effective_modulus(sim.contact.particle, sim.contact.wall)
-    energy = 0.0
     in_set = np.zeros(n, dtype=bool)
     in_set[idx] = True
+    energy = 0.0
     for i in idx:
-        d = np.linalg.norm(x - x[i], axis=1)
-        delta = r + r[i] - d
-        touch = delta > 0
-        touch[i] = False
+        others = np.ones(n, dtype=bool)
+        others[i] = False
+        others &= ~(in_set & (np.arange(n) < i))  # pairs inside the set: once
         if exclude_family and fam[i] >= 0:
-            touch &= fam != fam[i]
-        # pairs inside the set: count once (from the smaller index)
-        touch &= ~(in_set & (np.arange(n) < i))
-        j = np.flatnonzero(touch)
-        if j.size:
-            rs = r[i] * r[j] / (r[i] + r[j])
-            energy += float(np.sum(0.4 * 4.0 / 3.0 * e_pp * np.sqrt(rs) * delta[j] ** 2.5))
-        for k in range(len(sim.walls)):
-            g = sim.wall_geom[k]
-            if sim.wall_kind[k] == PLANE:
-                dw = r[i] - float((x[i] - g[0:3]) @ g[3:6])
-            elif sim.wall_kind[k] == CYLINDER:
-                rho = math.hypot(x[i, 0] - g[0], x[i, 1] - g[1])
-                dw = r[i] - (g[6] - rho)
-            else:  # pragma: no cover - no other wall kinds
-                continue
-            if dw > 0:
-                energy += 0.4 * 4.0 / 3.0 * e_pw * math.sqrt(r[i]) * dw**2.5
+            others &= fam != fam[i]
+        energy += _sphere_energy(sim, p.x[i], float(p.radius[i]), others)
     return energy
+
+
+def _limit_release(sim, parent: int, family: int, centre, positions, radii, masses,
+                   speed: float) -> int:
+    """Move fragments towards the parent centre until each one's contact energy with
+    non-siblings and walls is at most ``1/2 m_k speed^2`` (bisection on the fraction of the
+    way). Containment in the parent is kept. Returns the number of fragments moved."""
+    p = sim.particles
+    n = p.n
+    others = np.ones(n, dtype=bool)
+    others[parent] = False
+    if family >= 0:
+        others &= p.family[:n] != family
+    moved = 0
+    for k in range(positions.shape[0]):
+        cap = 0.5 * masses[k] * speed**2
+        rk = float(radii[k])
+        start = positions[k].copy()
+        if _sphere_energy(sim, start, rk, others) <= cap:
+            continue
+        lo, hi = 0.0, 1.0  # fraction of the way from the centre to the placed position
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            if _sphere_energy(sim, centre + mid * (start - centre), rk, others) <= cap:
+                lo = mid
+            else:
+                hi = mid
+        positions[k] = centre + lo * (start - centre)
+        moved += 1
+    return moved
 
 
 def _momentum(p) -> np.ndarray:
@@ -548,3 +584,78 @@ class BreakageHandler:
                               {"units": "kg", "long_name": "particle mass at the start"})
         ds.attrs = {k: v for k, v in self.dataset_attrs().items()}
         return ds
+
+
+# ------------------------------------------------------------------------------ single break
+def crush_until_break(model: BreakageModel, diameter: float, contact=None, speed: float = 0.05,
+                      dt: float | None = None, gap: float = 1.0e-5, after: float = 5.0e-5,
+                      max_travel: float | None = None, gravity: float = 9.81) -> dict:
+    """One sphere on a fixed base under a platen descending at ``speed`` until it breaks
+    (paper Fig 7-9 set-up); the run stops ``after`` seconds past the first (primary) break.
+
+    Parameters
+    ----------
+    model : BreakageModel
+        Its seed drives the strength, the fragments and their placement.
+    diameter : float
+        Parent diameter (m).
+    contact : dem.contact.ContactModel, optional
+        Particle material (E, nu, density) and walls; default peppercorn on steel.
+    speed, gap, after : float
+        Platen speed (m/s), initial gap above the sphere (m), time run after the break (s).
+    dt : float, optional
+        Initial time step; default 0.2 x the parent's Rayleigh time (the handler reduces it
+        for the fragments).
+    max_travel : float, optional
+        Platen travel (m) after which the run ends unbroken; default 0.5 x diameter.
+
+    Returns
+    -------
+    dict
+        ``handler``, ``sim``, ``strength`` (N, drawn), ``broken`` (bool), ``break_time`` (s),
+        ``break_force`` (criterion force, N), ``platen_force_at_break`` (N, force on the
+        platen in the break step), ``break_displacement`` (platen travel after geometric
+        first contact, m),
+        ``diameters``/``masses`` of the particles at the end and ``fines_mass`` (kg).
+    """
+    from dem.contact import ContactModel
+    from dem.particles import Particles
+    from dem.simulation import Simulation
+    from dem.walls import floor, platen
+
+    contact = contact or ContactModel()
+    r = 0.5 * float(diameter)
+    p = Particles(16)
+    p.add([[0.0, 0.0, r]], r, density=contact.particle.density)
+    if dt is None:
+        dt = 0.2 * rayleigh_time(r, contact.particle)
+    box = np.array([[-3 * diameter, -3 * diameter, -diameter],
+                    [3 * diameter, 3 * diameter, 3 * diameter]])
+    sim = Simulation(p, [floor(0.0, "base"), platen(diameter + gap, speed, "platen")], contact,
+                     dt=dt, gravity=(0.0, 0.0, -gravity), box=box)
+    handler = BreakageHandler(model).attach(sim)
+    info = {"handler": handler, "sim": sim, "strength": float(p.strength[0]), "broken": False,
+            "break_time": math.nan, "break_force": math.nan,
+            "platen_force_at_break": math.nan, "break_displacement": math.nan}
+    k_platen = sim.wall_index("platen")
+
+    def on_break(s, indices):
+        if not info["broken"]:
+            info["broken"] = True
+            info["break_time"] = s.time
+            info["platen_force_at_break"] = float(s.wall_force[k_platen, 2])
+            info["break_displacement"] = float(diameter + gap - s.wall_geom[k_platen, 2]) - gap
+            s.schedule(s.time + after, lambda ev: s.stop(), CONTROL, "stop after break")
+        handler(s, indices)
+        if info["break_force"] != info["break_force"]:
+            info["break_force"] = float(handler.events["break_force"][0])
+
+    sim.break_handler = on_break
+    travel = 0.5 * diameter if max_travel is None else max_travel
+    sim.run((gap + travel) / speed)
+    n = p.n
+    info["diameters"] = 2.0 * p.radius[:n].copy()
+    info["masses"] = p.mass[:n].copy()
+    info["fines_mass"] = handler.fines_mass
+    return info
+

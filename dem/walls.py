@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dem._jit import njit
-from dem.contact import _normal_force, _tangential_force
+from dem.contact import _normal_force, _rolling_torque, _tangential_force
 from dem.errors import DemInputError
 
 PLANE = 0
@@ -164,6 +164,11 @@ def _wall_forces(n, x, v, w, f, tq, radius, pw_c, max_fn, sum_fn, n_fn,
             tq[i, 0] -= ri * (e1 * ft2 - e2 * ft1)
             tq[i, 1] -= ri * (e2 * ft0 - e0 * ft2)
             tq[i, 2] -= ri * (e0 * ft1 - e1 * ft0)
+            if consts[1, 5] > 0.0:
+                m0, m1, m2 = _rolling_torque(w[i, 0], w[i, 1], w[i, 2], fn, ri, consts[1, 5])
+                tq[i, 0] += m0
+                tq[i, 1] += m1
+                tq[i, 2] += m2
             wall_force[k, 0] -= fx
             wall_force[k, 1] -= fy
             wall_force[k, 2] -= fz
