@@ -127,3 +127,145 @@ def curve_figure(report, path: str | os.PathLike, poisson: float = 0.252) -> Pat
     ax.set_title("force-displacement curves, Hertz fits dashed (Fig 3)")
     ax.legend(frameon=False, fontsize=7)
     return save(fig, path)
+
+
+def fragment_distribution_figure(ratios_by_material: dict, path: str | os.PathLike) -> Path:
+    """Fig 9: cumulative fragment mass against d/d_max in the DEM, beside B = x^c.
+
+    Parameters
+    ----------
+    ratios_by_material : dict
+        ``label -> (x, mass, c)``: the fragments' ``d/d_max`` (pooled over breaks), their
+        masses, and the breakage parameter used.
+    """
+    n = len(ratios_by_material)
+    fig, axes = plt.subplots(1, n, figsize=(3.6 * n, 3.4), squeeze=False)
+    for ax, (label, (x, mass, c)) in zip(axes[0], ratios_by_material.items(), strict=True):
+        order = np.argsort(x)
+        cum = np.cumsum(np.asarray(mass)[order]) / np.sum(mass)
+        ax.step(np.asarray(x)[order], cum, where="post", color="C0", label="DEM fragments")
+        xx = np.linspace(0, 1, 200)
+        ax.plot(xx, xx ** c, "k--", label=f"B = x^{c:.2f}")
+        ax.set_title(label)
+        ax.set_xlabel("d / d_max")
+        ax.set_xlim(0, 1.02)
+        ax.set_ylim(0, 1.02)
+    axes[0][0].set_ylabel("cumulative mass fraction")
+    axes[0][0].legend(frameon=False, fontsize=8, loc="upper left")
+    fig.suptitle("fragment mass distribution after breakage in the DEM (Fig 9)")
+    return save(fig, path)
+
+
+def size_distribution_figure(populations: dict, path: str | os.PathLike) -> Path:
+    """Fig 11: initial (cumulative, by mass) size distributions of the beds.
+
+    Parameters
+    ----------
+    populations : dict
+        ``label -> (sizes (m), cumulative mass fraction)``: either a particle population
+        (diameters and masses: cumulated here) marked by ``("particles", d, m)`` or a sieve
+        analysis ``("sieve", aperture, cumulative_passing)``.
+    """
+    fig, ax = plt.subplots(figsize=(5.2, 3.6))
+    for label, (kind, a, b) in populations.items():
+        if kind == "particles":
+            order = np.argsort(a)
+            ax.step(np.asarray(a)[order] * 1e3, np.cumsum(np.asarray(b)[order]) / np.sum(b),
+                    where="post", label=label)
+        else:
+            keep = np.asarray(a) > 0
+            ax.plot(np.asarray(a)[keep] * 1e3, np.asarray(b)[keep], "o-", label=label)
+    ax.set_xlabel("particle size (mm)")
+    ax.set_ylabel("cumulative mass fraction finer")
+    ax.set_ylim(0, 1.02)
+    ax.set_title("initial size distribution (Fig 11)")
+    ax.legend(frameon=False, fontsize=8)
+    return save(fig, path)
+
+
+def _side_view(ax, x, z, d, colours, title):
+    from matplotlib.collections import EllipseCollection
+
+    coll = EllipseCollection(d * 1e3, d * 1e3, np.zeros_like(d), offsets=np.c_[x, z] * 1e3,
+                             units="xy", offset_transform=ax.transData,
+                             facecolors=colours, edgecolors="0.3", linewidths=0.3)
+    ax.add_collection(coll)
+    ax.set_aspect("equal")
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("x (mm)")
+
+
+def bed_figure(before: dict, after: dict, path: str | os.PathLike,
+               die_radius: float = 0.020) -> Path:
+    """Fig 12: side view of the bed before and after compression, broken particles marked.
+
+    Parameters
+    ----------
+    before, after : dict
+        ``position`` (n, 3) m, ``diameter`` (n,) m and ``broken`` (n,) bool (before: the
+        particles that will break; after: fragments).
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(8.5, 4.2), sharey=True)
+    for ax, state, title in ((axes[0], before, "before compression"),
+                             (axes[1], after, "after compression")):
+        pos, d, broken = state["position"], state["diameter"], np.asarray(state["broken"])
+        order = np.argsort(pos[:, 1])  # draw back to front
+        colours = np.where(broken[order, None], [[0.1, 0.1, 0.1, 1.0]], [[1.0, 1.0, 1.0, 1.0]])
+        _side_view(ax, pos[order, 0], pos[order, 2], d[order], colours, title)
+        ax.set_xlim(-die_radius * 1e3, die_radius * 1e3)
+        for xw in (-die_radius, die_radius):
+            ax.axvline(xw * 1e3, color="k", lw=1)
+    top = max(float(np.max(before["position"][:, 2] + before["diameter"])), 1e-3)
+    axes[0].set_ylim(0, top * 1e3 * 1.05)
+    axes[0].set_ylabel("z (mm)")
+    fig.suptitle("bed (side view): broken particles and their fragments black (Fig 12)")
+    return save(fig, path)
+
+
+def sieve_figure(comparison, path: str | os.PathLike) -> Path:
+    """Fig 13: mass fraction per size class of every source (bars; DEM spread as error bars).
+
+    Parameters
+    ----------
+    comparison : xarray.Dataset
+        From :func:`multiscale.compare.sieve_comparison`.
+    """
+    labels = [str(s) for s in comparison["size_class"].values]
+    sources = [str(s) for s in comparison["source"].values]
+    fig, ax = plt.subplots(figsize=(1.1 * len(labels) + 2.5, 3.8))
+    width = 0.8 / len(sources)
+    xpos = np.arange(len(labels))
+    for k, src in enumerate(sources):
+        frac = comparison["mass_fraction"].sel(source=src).values * 100
+        sd = comparison["mass_fraction_sd"].sel(source=src).values * 100
+        ax.bar(xpos + (k - (len(sources) - 1) / 2) * width, frac, width, label=src,
+               yerr=None if np.all(np.isnan(sd)) else np.nan_to_num(sd), capsize=2)
+    ax.set_xticks(xpos, labels)
+    ax.set_xlabel("size class (mm)")
+    ax.set_ylabel("mass (%)")
+    ax.set_title("size distribution after compression (Fig 13)")
+    ax.legend(frameon=False, fontsize=8)
+    return save(fig, path)
+
+
+def bed_curve_figure(curves, path: str | os.PathLike) -> Path:
+    """Platen force against displacement after first contact, every source (band: +-1 sd).
+
+    Parameters
+    ----------
+    curves : xarray.Dataset
+        From :func:`multiscale.compare.curve_comparison`.
+    """
+    fig, ax = plt.subplots(figsize=(5.4, 3.8))
+    x = curves["displacement"].values * 1e3
+    for src in curves["source"].values:
+        f = curves["force"].sel(source=src).values
+        sd = curves["force_sd"].sel(source=src).values
+        (line,) = ax.plot(x, f, label=str(src))
+        if np.isfinite(sd).any():
+            ax.fill_between(x, f - sd, f + sd, color=line.get_color(), alpha=0.25, lw=0)
+    ax.set_xlabel("platen displacement after first contact (mm)")
+    ax.set_ylabel("platen force (N)")
+    ax.set_title("bed compression")
+    ax.legend(frameon=False, fontsize=8)
+    return save(fig, path)
