@@ -101,7 +101,7 @@ _EVENT_FIELDS = ("time", "parent_id", "parent_generation", "parent_diameter", "p
                  "break_force", "parent_strength", "parent_damage", "n_fragments", "fines_mass",
                  "kinetic_energy_before", "kinetic_energy_after", "parent_kinetic_energy",
                  "fragments_kinetic_energy", "elastic_energy_before", "elastic_energy_after",
-                 "max_sibling_overlap", "dt")
+                 "max_sibling_overlap", "n_fragments_moved", "dt")
 
 
 @dataclass(frozen=True)
@@ -136,6 +136,12 @@ class BreakageModel:
         reduced to ``rayleigh_fraction * T_R``.
     placement_iterations : int
         Repulsion sweeps of :func:`dem.fragmentation.place_fragments`.
+    release_speed : float
+        Bound (m/s) on the speed a fragment can gain from the elastic energy of its contacts
+        with neighbours and walls right after insertion: a fragment whose contact energy
+        exceeds ``1/2 m_k release_speed^2`` is moved towards the parent centre until it does
+        not (``inf`` = keep the placement). An ASSUMPTION (the paper does not say how BGU-DEM
+        avoids exploding fragments); default 0.5 m/s, ten times the platen speed.
     """
 
     strength: StrengthSampler
@@ -150,6 +156,7 @@ class BreakageModel:
     rayleigh_fraction: float = 0.4
     max_rayleigh_fraction: float = MAX_RAYLEIGH_FRACTION
     placement_iterations: int = 200
+    release_speed: float = 0.5
 
     def __post_init__(self) -> None:
         if not isinstance(self.strength, StrengthSampler):
@@ -162,6 +169,8 @@ class BreakageModel:
             raise DemInputError(f"criterion must be one of {CRITERIA}, got {self.criterion!r}")
         if self.fatigue is not None and not hasattr(self.fatigue, "apply"):
             raise DemInputError("fatigue must have apply(force, strength, damage)")
+        if not self.release_speed > 0:
+            raise DemInputError("release_speed must be > 0 m/s (inf = unbounded)")
         if not self.fatigue_interval > 0:
             raise DemInputError("fatigue_interval must be > 0 s")
         if not (0 < self.rayleigh_fraction <= self.max_rayleigh_fraction
@@ -177,6 +186,7 @@ class BreakageModel:
                 "breakage_secondary": int(self.secondary),
                 "breakage_size_scaling": int(self.size_scaling),
                 "breakage_fatigue": repr(self.fatigue),
+                "breakage_release_speed_m_s": self.release_speed,
                 "breakage_seed": self.seed if isinstance(self.seed, int) else repr(self.seed)}
 
 
@@ -431,6 +441,12 @@ class BreakageHandler:
                                  float(fines_volume), iterations=model.placement_iterations)
         k = placed.n_fragments
         frag_mass = np.array(placed.masses)
+        new_family = family if family >= 0 else pid
+        positions = np.array(placed.positions)
+        n_moved = 0
+        if k and math.isfinite(model.release_speed):
+            n_moved = _limit_release(sim, i, family, xp, positions, np.asarray(placed.radii),
+                                     frag_mass, model.release_speed)
         fines_mass = mass - float(frag_mass.sum())
         if fines_mass < 0.0:  # rounding only (volume balance checked by place_fragments)
             frag_mass *= mass / float(frag_mass.sum())
@@ -451,11 +467,10 @@ class BreakageHandler:
 
         strengths = (self.draw_strengths(np.asarray(placed.radii) * 2.0) if model.secondary
                      else np.full(k, np.inf))
-        new_family = family if family >= 0 else pid
         sim.remove_particles([i])
         new_ids = np.zeros(0, dtype=np.int64)
         if k:
-            idx = sim.add_particles(placed.positions, placed.radii, mass=frag_mass, v=vel,
+            idx = sim.add_particles(positions, placed.radii, mass=frag_mass, v=vel,
                                     omega=placed.angular_velocities, strength=strengths,
                                     generation=generation + 1,
                                     family=np.full(k, new_family, dtype=np.int64))
@@ -489,6 +504,7 @@ class BreakageHandler:
                             ("elastic_energy_before", elastic_before),
                             ("elastic_energy_after", elastic_after),
                             ("max_sibling_overlap", placed.max_sibling_overlap),
+                            ("n_fragments_moved", n_moved),
                             ("dt", sim.dt)):
             ev[name].append(value)
         ev["position"].append(xp)
@@ -546,6 +562,8 @@ class BreakageHandler:
                                      "Hertz energy in the fragments' contacts"),
             "max_sibling_overlap": (col("max_sibling_overlap"), "1",
                                     "largest sibling overlap / smaller radius"),
+            "n_fragments_moved": (col("n_fragments_moved", np.int64), "1",
+                                  "fragments moved inwards to bound their release speed"),
             "event_dt": (col("dt"), "s", "time step after the event"),
         }
         out = {name: (("event",), v, {"units": u, "long_name": ln})
@@ -616,7 +634,9 @@ def crush_until_break(model: BreakageModel, diameter: float, contact=None, speed
         ``break_force`` (criterion force, N), ``platen_force_at_break`` (N, force on the
         platen in the break step), ``break_displacement`` (platen travel after geometric
         first contact, m),
-        ``diameters``/``masses`` of the particles at the end and ``fines_mass`` (kg).
+        ``diameters``/``masses`` of the particles at the end and ``fines_mass`` (kg),
+        ``kinetic_energy_at_break`` and ``max_kinetic_energy_after`` (J, largest total kinetic
+        energy sampled 50 times in the window ``after`` the break).
     """
     from dem.contact import ContactModel
     from dem.particles import Particles
@@ -646,11 +666,23 @@ def crush_until_break(model: BreakageModel, diameter: float, contact=None, speed
             info["platen_force_at_break"] = float(s.wall_force[k_platen, 2])
             info["break_displacement"] = float(diameter + gap - s.wall_geom[k_platen, 2]) - gap
             s.schedule(s.time + after, lambda ev: s.stop(), CONTROL, "stop after break")
+            info["kinetic_energy_at_break"] = s.kinetic_energy()
+            info["max_kinetic_energy_after"] = 0.0
+            t_break = s.time
+
+            def watch(ev):  # largest kinetic energy in the window after the break
+                info["max_kinetic_energy_after"] = max(info["max_kinetic_energy_after"],
+                                                       s.kinetic_energy())
+                if ev.time + watch_every < t_break + after:
+                    s.schedule(ev.time + watch_every, watch, CONTROL, "watch")
+
+            s.schedule(s.time + watch_every, watch, CONTROL, "watch")
         handler(s, indices)
         if info["break_force"] != info["break_force"]:
             info["break_force"] = float(handler.events["break_force"][0])
 
     sim.break_handler = on_break
+    watch_every = after / 50.0
     travel = 0.5 * diameter if max_travel is None else max_travel
     sim.run((gap + travel) / speed)
     n = p.n
