@@ -36,7 +36,8 @@ gamma_t = sqrt(2/3) alpha sqrt(k_t m*) (= LIGGGHTS's 2 sqrt(5/6)|beta| sqrt(S_t 
 |k_t s| > mu |F_n| the force is scaled to the Coulomb limit, s is reset to -F_t/k_t and the
 damping term is dropped (sliding). History is zeroed when the contact opens.
 
-Rolling resistance (optional, ``rolling_friction > 0``, pairs and walls): constant directional torque
+Rolling resistance (optional, ``rolling_friction > 0``, pairs and walls): constant directional
+torque
 M_r = -mu_r |F_n| R* w_rel/|w_rel| (EPSD-type, LIGGGHTS ``rolling_friction cdt``).
 
 The friction coefficient is not given in the paper: the default 0.5 (particle-particle and

@@ -242,7 +242,7 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
         insertion_bottom: float = 0.022, insertion_speed: float = 0.5,
         compression: float = 5.0e-3, speed: float = DEFAULT_SPEED, gap: float = 2.0e-4,
         margin: float = 3.0e-4, dt: float = 2.0e-6, contact: ContactModel | None = None,
-        seed: int = 0, settle_ke_ratio: float = 1e-6, settle_min: float = 0.1,
+        seed: int = 0, settle_ke_ratio: float = 1e-5, settle_min: float = 0.1,
         settle_max: float = 1.0, settle_check: float = 1e-3, output_interval: float = 1e-4,
         skin: float | None = None, record_contacts: bool = False,
         progress: bool | None = None, vtk_dir=None):

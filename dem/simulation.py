@@ -417,18 +417,18 @@ class Simulation:
         bar = None
         if progress or (progress is None and est > 3.0):
             from tqdm import tqdm
-            bar = tqdm(total=until - self.time, unit="s", unit_scale=True, leave=False,
-                       desc="dem")
+            bar = tqdm(total=int(round((until - self.time) / self.dt)), unit="step",
+                       unit_scale=True, leave=False, desc="dem")
         self._running = True
         try:
             while self._running:
                 t_next = self.scheduler.peek()
                 if not math.isfinite(t_next):
                     break
-                t_before = self.time
+                s_before = int(self.iparams[K.I_STEP])
                 self.advance_to(t_next)
                 if bar is not None:
-                    bar.update(self.time - t_before)
+                    bar.update(int(self.iparams[K.I_STEP]) - s_before)
                 self.scheduler.step()
         finally:
             self._running = False

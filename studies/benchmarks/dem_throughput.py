@@ -1,0 +1,161 @@
+"""DEM throughput on the default 300-particle bed (no breakage), one core.
+
+Prints particle-steps per second for the settling and the compression phase (kernel CPU time),
+the whole scenario's wall time, the JIT compile time on a cold cache (a fresh NUMBA_CACHE_DIR in
+a subprocess) and the peak resident memory. ``--json`` prints one JSON object with keys
+settle_particle_steps_per_s, compress_particle_steps_per_s, wall_s, compile_s, peak_rss_mb.
+``--liggghts`` also runs LIGGGHTS 3.8 on the same scenario (``liggghts_rate.measure_liggghts``)
+and prints the ratio per phase. ``--scaling`` prints the cost per particle-step for 300, 2700
+and 30 000 particles (tiles of the settled LIGGGHTS packing in a larger box, under a platen).
+
+    python studies/benchmarks/dem_throughput.py [--json] [--liggghts] [--scaling]
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+PACKING = HERE.parents[1] / "tests" / "data" / "liggghts" / "settled_bed_seed49979687.csv"
+
+COLD_SNIPPET = """
+import time
+t = time.perf_counter()
+from dem.scenarios import single_particle
+single_particle(travel=2e-6, gap=0.0, output_every=1)
+print(time.perf_counter() - t)
+"""
+
+
+def compile_seconds() -> float:
+    """Import + first tiny run with an empty numba cache, in a subprocess (s)."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        out = subprocess.run([sys.executable, "-c", COLD_SNIPPET], env=env, check=True,
+                             capture_output=True, text=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def warm_up() -> None:
+    from dem.scenarios import single_particle
+
+    single_particle(travel=2e-6, gap=0.0, output_every=1)
+
+
+def run_bed() -> dict:
+    from dem.scenarios import bed
+
+    t0 = time.perf_counter()
+    ds = bed(progress=False)
+    wall = time.perf_counter() - t0
+    a = ds.attrs
+    return {
+        "settle_particle_steps_per_s": a["settle_particle_steps"] / a["settle_kernel_s"],
+        "compress_particle_steps_per_s": a["compress_particle_steps"] / a["compress_kernel_s"],
+        "wall_s": wall,
+        "settle_time_s": a["settle_time_s"],
+        "packing_fraction": a["packing_fraction"],
+        "bed_height_m": a["bed_height_m"],
+        "platen_force_at_5mm_N": float(np.interp(5e-3, ds.displacement.values,
+                                                 ds.platen_force.values)),
+    }
+
+
+def scaling(tiles=(1, 3, 10), steps=2000) -> list[dict]:
+    """Cost per particle-step for k x k tiles of the settled packing (42 mm apart) in a box."""
+    from dem.particles import Particles
+    from dem.scenarios import load_packing
+    from dem.simulation import Simulation
+    from dem.walls import Plane, floor, platen
+
+    pk = load_packing(PACKING)
+    out = []
+    for k in tiles:
+        shifts = [(0.042 * (a - (k - 1) / 2), 0.042 * (b - (k - 1) / 2))
+                  for a in range(k) for b in range(k)]
+        x = np.concatenate([pk["x"] + [sx, sy, 0.0] for sx, sy in shifts])
+        r = np.tile(pk["radius"], k * k)
+        m = np.tile(pk["mass"], k * k)
+        p = Particles(len(r))
+        p.add(x, r, mass=m)
+        h = 0.021 * k + 0.005
+        top = float(np.max(x[:, 2] + r))
+        walls = [floor(0.0, "base"), platen(top + 2e-5, 0.05),
+                 Plane((-h, 0, 0), (1, 0, 0), name="x0"), Plane((h, 0, 0), (-1, 0, 0), name="x1"),
+                 Plane((0, -h, 0), (0, 1, 0), name="y0"), Plane((0, h, 0), (0, -1, 0), name="y1")]
+        sim = Simulation(p, walls, dt=2e-6, speed_limit=50.0,
+                         box=[[-h - 1e-3, -h - 1e-3, -1e-3], [h + 1e-3, h + 1e-3, top + 5e-3]])
+        sim.run(1e-4, progress=False)  # build lists, first steps
+        c0, s0 = sim.kernel_seconds, sim.particle_steps
+        sim.run(sim.time + steps * sim.dt, progress=False)
+        ns = (sim.kernel_seconds - c0) / (sim.particle_steps - s0) * 1e9
+        out.append({"n_particles": p.n, "ns_per_particle_step": ns})
+    return out
+
+
+def measure_liggghts() -> dict:
+    spec = importlib.util.spec_from_file_location("liggghts_rate", HERE / "liggghts_rate.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.measure_liggghts()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--liggghts", action="store_true")
+    ap.add_argument("--scaling", action="store_true")
+    args = ap.parse_args(argv)
+    result = {"compile_s": compile_seconds()}
+    warm_up()
+    result.update(run_bed())
+    result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    if args.liggghts:
+        lig = measure_liggghts()
+        result["liggghts"] = {k: lig[k] for k in ("settle_particle_steps_per_s",
+                                                  "compress_particle_steps_per_s", "wall_s")}
+        result["ratio_settle"] = (result["settle_particle_steps_per_s"]
+                                  / lig["settle_particle_steps_per_s"])
+        result["ratio_compress"] = (result["compress_particle_steps_per_s"]
+                                    / lig["compress_particle_steps_per_s"])
+    if args.scaling:
+        sc = scaling()
+        result["scaling"] = sc
+        result["scaling_cost_ratio"] = (sc[-1]["ns_per_particle_step"]
+                                        / sc[0]["ns_per_particle_step"])
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print(f"settling     {result['settle_particle_steps_per_s']:.3g} particle-steps/s")
+    print(f"compression  {result['compress_particle_steps_per_s']:.3g} particle-steps/s")
+    print(f"wall time    {result['wall_s']:.1f} s (settled after {result['settle_time_s']:.3f} s,"
+          f" packing fraction {result['packing_fraction']:.3f})")
+    print(f"compile      {result['compile_s']:.1f} s (cold cache)")
+    print(f"peak memory  {result['peak_rss_mb']:.0f} MB")
+    if args.liggghts:
+        lg = result["liggghts"]
+        print(f"LIGGGHTS     settling {lg['settle_particle_steps_per_s']:.3g}, compression "
+              f"{lg['compress_particle_steps_per_s']:.3g} particle-steps/s")
+        print(f"ratio        settling {result['ratio_settle']:.2f}x, compression "
+              f"{result['ratio_compress']:.2f}x")
+    if args.scaling:
+        for row in result["scaling"]:
+            print(f"N = {row['n_particles']:6d}: "
+                  f"{row['ns_per_particle_step']:.1f} ns/particle-step")
+        print(f"cost ratio 30000/300: {result['scaling_cost_ratio']:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
