@@ -6,9 +6,13 @@ measured and printed:
 
 * ``crushing.csv`` - 100 crushing forces whose maximum, minimum, mean, median and standard
   deviation (sample, ddof=1) equal Table 3 at its printed precision (2 decimals; forces are
-  written in 0.01 N, so the checks are exact), and diameters uniform in the Table 2 range
-  with both range ends present (Vernier calliper, 0.01 mm). Forces and diameters are paired
-  at random: the paper gives no size-strength data. All tests broke (``broken = 1``).
+  written in 0.01 N, so the checks are exact), drawn as a smooth S-shaped empirical
+  distribution: a five-parameter smooth monotone quantile function solved for the five
+  statistics and taken at jittered plotting positions (:func:`reconstruct_forces`), so the
+  shape comes from Table 3 alone, never from Table 4's fitted logistic; and diameters
+  uniform in the Table 2 range with both range ends present (Vernier calliper, 0.01 mm).
+  Forces and diameters are paired at random: the paper gives no size-strength data. All
+  tests broke (``broken = 1``).
 * ``fragments.csv`` (peppercorn, cane sugar, cake decoration) - the Feret diameters of the
   fragments of 10 broken particles whose per-particle c (least squares of B = x^c to the
   cumulative normalised mass, Eqs 4, 6, 7; :func:`multiscale.comminution.breakage.fit_c`)
@@ -37,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
-from scipy import optimize
+from scipy import optimize, stats
 
 from multiscale.comminution.breakage import fit_c
 from multiscale.curves import synthetic_curve
@@ -134,70 +138,77 @@ def force_statistics(forces: np.ndarray) -> tuple[float, float, float, float, fl
 # ----------------------------------------------------------------------------- strength
 
 
-def reconstruct_forces(rng: np.random.Generator, table3, n: int = N_TESTS) -> np.ndarray:
-    """n forces (N, 0.01 N steps, random order) with Table 3's five statistics.
+def _quantile_function(z: np.ndarray, params) -> np.ndarray:
+    """Smooth monotone quantile function in the standard-normal score z.
 
-    Sorted values y: y[0] = min, y[-1] = max, (y[n/2-1] + y[n/2]) / 2 = median; the lower and
-    upper interior values are power transforms of sorted uniform draws between min and the
-    median and between the median and max, with the two exponents solved for the mean and the
-    standard deviation; then whole cents are moved until the rounded statistics are exact.
+    ``Q(z) = xi + int_0^z exp(c0 + c1 u + c2 u^2 + c3 u^3) du`` (five parameters
+    ``xi, c0..c3``): the normal for ``c1 = c2 = c3 = 0`` (sd ``exp(c0)``), lognormal-like skew
+    through ``c1``, tail weight through ``c2`` and tail asymmetry through ``c3``. Increasing
+    and infinitely differentiable for any parameters. The integral is a 40-point
+    Gauss-Legendre rule on [0, z] (exact to rounding for these smooth integrands).
+
+    Parameters
+    ----------
+    z : ndarray, shape (n,)
+        Normal scores of the plotting positions.
+    params : sequence of 5 floats
+        ``xi, c0, c1, c2, c3``.
+
+    Returns
+    -------
+    ndarray, shape (n,)
     """
-    mx, mn, mean, med, sd = (round(v * 100) for v in table3)  # in cents
-    sd_target = table3[4] * 100
+    xi, c0, c1, c2, c3 = params
+    nodes, weights = np.polynomial.legendre.leggauss(40)
+    u = z[:, None] * (nodes + 1.0) / 2.0
+    return xi + z / 2.0 * (np.exp(c0 + c1 * u + c2 * u**2 + c3 * u**3) @ weights)
+
+
+def reconstruct_forces(rng: np.random.Generator, table3, n: int = N_TESTS) -> np.ndarray:
+    """n forces (N, 0.01 N steps, random order) with Table 3's five statistics, smooth shape.
+
+    The sorted forces are a smooth quantile function (:func:`_quantile_function`, five
+    parameters) at Blom's plotting positions ``(i - 3/8) / (n + 1/4)``, i = 1..n (close to the
+    expected order statistics; the extremes are the expected minimum and maximum of n draws),
+    the n - 2 interior positions jittered by a seeded uniform ±0.3 of a step so the sample is
+    not perfectly regular. The five parameters are solved so that the maximum, minimum, mean,
+    median and sample sd (ddof=1) of these n values equal Table 3 (five equations, five
+    unknowns: no model fitted to Table 4 enters). The values are then rounded to 0.01 N; the
+    upper middle value is set so the median is exact, and the fewest interior values whose
+    rounding was closest to a half cent move by one cent so the mean is exact.
+    """
+    table3 = np.asarray(table3, dtype=float)
+    mx, mn, mean, med = (round(v * 100) for v in table3[:4])  # in cents
+    sd = float(table3[4])
+    jitter = np.concatenate([[0.0], rng.uniform(-0.3, 0.3, n - 2), [0.0]])
+    z = stats.norm.ppf((np.arange(1, n + 1) - 0.375 + jitter) / (n + 0.25))
+
+    def residual(params):
+        return (np.array(force_statistics(_quantile_function(z, params))) - table3) / sd
+
+    sol = optimize.least_squares(
+        residual, x0=[table3[3], np.log(sd), 0.0, 0.0, 0.0], xtol=1e-15, ftol=1e-15, gtol=1e-15
+    )
+    smooth = _quantile_function(z, sol.x)
+    if np.max(np.abs(residual(sol.x))) * sd > 1e-6 or np.any(np.diff(smooth) <= 0.01):
+        raise RuntimeError(f"no smooth quantile function for Table 3 {tuple(table3)}")
+    cents = np.round(smooth * 100).astype(np.int64)
     half = n // 2
-    gap = int(rng.integers(1, 8))
-    lo_med, hi_med = med - gap, med + gap
-    t_lo = np.sort(rng.uniform(size=half - 2))
-    t_hi = np.sort(rng.uniform(size=half - 2))
-
-    def build(q):
-        p_lo, p_hi = np.exp(q)
-        lower = mn + (lo_med - mn) * t_lo**p_lo
-        upper = hi_med + (mx - hi_med) * t_hi**p_hi
-        return np.concatenate([[mn], lower, [lo_med, hi_med], upper, [mx]])
-
-    def residual(q):
-        y = build(q)
-        return [(y.mean() - mean) / sd_target, (y.std(ddof=1) - sd_target) / sd_target]
-
-    sol = optimize.least_squares(residual, x0=[0.0, 0.0], bounds=([-4, -4], [4, 4]))
-    cents = np.round(build(sol.x)).astype(np.int64)
-    # interior values that may move: keep them inside [min, lower median] / [upper median, max]
-    lower = np.arange(1, half - 1)
-    upper = np.arange(half + 1, n - 1)
-    bounds = {i: (mn, lo_med) for i in lower} | {i: (hi_med, mx) for i in upper}
-    movable = np.concatenate([lower, upper])
-
-    def sd_of(c):
-        return float(np.std(c / 100.0, ddof=1)) * 100
-
-    for _ in range(100000):
-        excess = int(cents.sum()) - mean * n
-        if excess != 0:  # fix the sum one cent at a time, at random movable values
-            i = int(rng.choice(movable))
-            step = -1 if excess > 0 else 1
-            if bounds[i][0] <= cents[i] + step <= bounds[i][1]:
-                cents[i] += step
-            continue
-        err = sd_of(cents) - sd_target
-        if abs(err) < 0.1:  # 0.001 N: well inside the printed 0.005 N
-            break
-        # move a pair apart (raise sd) or together (lower sd), keeping the sum
-        i, j = (int(k) for k in rng.choice(movable, 2, replace=False))
-        if cents[i] < cents[j]:
-            i, j = j, i
-        step = 1 if err < 0 else -1
-        if (
-            bounds[i][0] <= cents[i] + step <= bounds[i][1]
-            and bounds[j][0] <= cents[j] - step <= bounds[j][1]
-        ):
-            cents[i] += step
-            cents[j] -= step
-    forces = rng.permutation(cents) / 100.0
-    got = force_statistics(forces)
-    if [round(v, 2) for v in got] != [round(v, 2) for v in table3]:
-        raise RuntimeError(f"reconstruction missed Table 3: {got} vs {table3}")
-    return forces
+    cents[0], cents[-1] = mn, mx
+    cents[half] = 2 * med - cents[half - 1]  # median (cents[half-1] + cents[half]) / 2 exact
+    excess = int(cents.sum()) - mean * n
+    movable = np.setdiff1d(np.arange(1, n - 1), [half - 1, half])
+    residue = (smooth * 100 - cents)[movable]  # > 0: rounded down
+    order = np.argsort(residue if excess > 0 else -residue, kind="stable")
+    cents[movable[order[: abs(excess)]]] -= int(np.sign(excess))
+    got = force_statistics(cents / 100.0)
+    if (
+        np.any(np.diff(cents) < 0)
+        or [round(v, 2) for v in got] != [round(v, 2) for v in table3]
+        or abs(got[4] - sd) > 1e-3
+    ):
+        raise RuntimeError(f"reconstruction missed Table 3: {got} vs {tuple(table3)}")
+    return rng.permutation(cents) / 100.0
 
 
 def reconstruct_diameters(rng: np.random.Generator, size_mm, n: int = N_TESTS) -> np.ndarray:
@@ -382,7 +393,8 @@ def _crushing_dataset(material, spec, diameters_mm, forces):
     attrs = _attrs(material, spec, "single-particle crushing forces (paper Tables 2, 3)")
     attrs["statistics"] = (
         "max, min, mean, median and sample standard deviation (ddof=1) equal "
-        "Table 3 to 0.01 N; diameters uniform in Table 2's range"
+        "Table 3 to 0.01 N (smooth quantile function solved for the five statistics, at "
+        "jittered Blom plotting positions); diameters uniform in Table 2's range"
     )
     attrs["pairing"] = "diameters and forces paired at random (no size-strength data published)"
     if not spec["sudden_drop"]:
@@ -495,11 +507,13 @@ def _toml(material: str, spec: dict, files: list[str]) -> str:
 def reconstruct(material: str, out_dir: Path) -> dict:
     """Write one material's folder; return the achieved summary numbers."""
     spec = MATERIALS[material]
-    rng = np.random.default_rng(spec["seed"])
+    # one independent stream per part: changing how one part is drawn leaves the others as
+    # they were (the curves use the forces and diameters, so they follow those)
+    rng_forces, rng_sizes, rng_fragments, rng_curves = np.random.default_rng(spec["seed"]).spawn(4)
     folder = out_dir / material
     folder.mkdir(parents=True, exist_ok=True)
-    forces = reconstruct_forces(rng, spec["table3"])
-    diameters = reconstruct_diameters(rng, spec["size_mm"])
+    forces = reconstruct_forces(rng_forces, spec["table3"])
+    diameters = reconstruct_diameters(rng_sizes, spec["size_mm"])
     if material == "peppercorn":
         diameters[0] = 4.14  # the particle of Fig 3 (curve 1)
     write_csv(
@@ -508,7 +522,7 @@ def reconstruct(material: str, out_dir: Path) -> dict:
     files = ["crushing.csv", "curves.csv"]
     summary = {"table3": force_statistics(forces), "size_mm": (diameters.min(), diameters.max())}
     if spec["fragments"]:
-        rows = reconstruct_fragments(rng, material, spec["fragments"], spec["size_mm"])
+        rows = reconstruct_fragments(rng_fragments, material, spec["fragments"], spec["size_mm"])
         write_csv(_fragments_dataset(material, spec, rows), folder / "fragments.csv", "fragments")
         files.append("fragments.csv")
         c = np.array([fit_c(s)[0] for _, _, s in rows])
@@ -518,7 +532,9 @@ def reconstruct(material: str, out_dir: Path) -> dict:
             "n90": [n90(s) for _, _, s in rows],
         }
     write_csv(
-        _curves_dataset(material, spec, rng, diameters, forces), folder / "curves.csv", "curves"
+        _curves_dataset(material, spec, rng_curves, diameters, forces),
+        folder / "curves.csv",
+        "curves",
     )
     (folder / "recording.toml").write_text(_toml(material, spec, files), encoding="utf-8")
     return summary

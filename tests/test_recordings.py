@@ -489,6 +489,52 @@ def test_reconstruction_is_deterministic(tmp_path, reconstruction):
             assert (tmp_path / material / name).read_bytes() == (shipped / name).read_bytes()
 
 
+# Table 4 (logistic a in N, b, R^2, least squares), fitted by the paper to the 100 measured
+# forces; the reconstruction never uses it, so it is an independent check of the shape.
+TABLE4 = {
+    "mustard_seed": (21.19, 8.99, 0.9919),
+    "peppercorn": (56.44, 3.57, 0.9962),
+    "cane_sugar": (13.42, 2.75, 0.9904),
+    "cake_decoration": (21.77, 5.71, 0.9971),
+}
+
+
+@pytest.mark.parametrize("material", sorted(TABLE4))
+def test_reconstructed_forces_have_a_smooth_s_shaped_distribution(material):
+    """A smooth S-curve like the measured one, not a pile-up near the median plus outliers.
+
+    The measured forces gave logistic R^2 > 0.99 (Table 4); a reconstruction concentrated at
+    the median with a few far values to reach max/min/sd gives R^2 ~ 0.96 and b far above
+    Table 4. Table 4's a and b must lie in the bootstrap 95 % interval of our fit.
+    """
+    from multiscale.comminution.strength import fit_strength
+
+    a, b, _ = TABLE4[material]
+    ds = read_recording_folder(builtin_recordings(material))["crushing"]
+    fit = fit_strength(
+        ds.crushing_force.values, method="lsq", n_boot=200, rng=np.random.default_rng(0)
+    )
+    assert fit.r2 > 0.985
+    lo, hi = fit.intervals["a"]
+    assert lo <= a <= hi
+    lo, hi = fit.intervals["b"]
+    assert lo <= b <= hi
+
+
+def test_reconstruct_forces_hits_table_3_for_any_seed(reconstruction):
+    """The five statistics are exact (0.01 N) whatever the jitter, and the order is smooth."""
+    for material, spec in reconstruction.MATERIALS.items():
+        for seed in range(5):
+            f = reconstruction.reconstruct_forces(np.random.default_rng(seed), spec["table3"])
+            got = reconstruction.force_statistics(f)
+            assert [round(v, 2) for v in got] == [round(v, 2) for v in spec["table3"]], material
+            np.testing.assert_allclose(f * 100, np.round(f * 100), atol=1e-6)  # 0.01 N steps
+            gaps = np.diff(np.sort(f))
+            # no pile-up: 10 consecutive sorted values span more than 0.05 sd (at the mode of a
+            # normal, 10 of 100 span 0.1 sqrt(2 pi) = 0.25 sd; the peaked shape had ~0.01)
+            assert np.min(np.convolve(gaps, np.ones(9), "valid")) > 0.05 * spec["table3"][4]
+
+
 def test_reconstruction_tables_match_package_tables(reconstruction):
     import tomllib
     from pathlib import Path
