@@ -631,7 +631,8 @@ def crush_until_break(model: BreakageModel, diameter: float, contact=None, speed
     -------
     dict
         ``handler``, ``sim``, ``strength`` (N, drawn), ``broken`` (bool), ``break_time`` (s),
-        ``break_force`` (criterion force, N), ``platen_force_at_break`` (N, force on the
+        ``dt_at_break`` (s, the step that broke it), ``break_force`` (criterion force, N),
+        ``platen_force_at_break`` (N, force on the
         platen in the break step), ``break_displacement`` (platen travel after geometric
         first contact, m),
         ``diameters``/``masses`` of the particles at the end and ``fines_mass`` (kg),
@@ -663,6 +664,7 @@ def crush_until_break(model: BreakageModel, diameter: float, contact=None, speed
         if not info["broken"]:
             info["broken"] = True
             info["break_time"] = s.time
+            info["dt_at_break"] = s.dt
             info["platen_force_at_break"] = float(s.wall_force[k_platen, 2])
             info["break_displacement"] = float(diameter + gap - s.wall_geom[k_platen, 2]) - gap
             s.schedule(s.time + after, lambda ev: s.stop(), CONTROL, "stop after break")

@@ -147,7 +147,7 @@ def test_single_particle_breaks_at_its_strength(criterion):
         assert info["broken"]
         s, f = info["strength"], info["break_force"]
         sim = info["sim"]
-        step = 1.5 * s / info["break_displacement"] * 0.05 * info["handler"].events["dt"][0]
+        step = 1.5 * s / info["break_displacement"] * 0.05 * info["dt_at_break"]
         weight = info["handler"].initial_mass * 9.81
         assert s <= f <= s + step + weight
         # the platen feels it: one contact of two, the other the base
