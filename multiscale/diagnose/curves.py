@@ -85,7 +85,6 @@ class CurvesComponent:
             })
         self.n_units = len(self.curves)
         self.diameter = np.array([c["d"] for c in self.curves])
-        self._cache: dict = {}
 
     @classmethod
     def from_dataset(cls, ds: xr.Dataset, setup: dict | None = None) -> CurvesComponent:
@@ -116,11 +115,11 @@ class CurvesComponent:
             return contact_force(c["x"] - th[0], c["d"], e_star, p_y) - c["f"]
 
         span = c["x_break"] - c["x0"]
-        key = (id(c), round(np.log(p_y), 2) if np.isfinite(p_y) else None)
-        th0 = self._cache.get(key, np.array([c["x0"], np.log(c["E"])]))
+        # always from the Hertz analysis of the curve: the profile is then a deterministic,
+        # smooth function of p_y (warm starts from other p_y made it rugged)
+        th0 = np.array([c["x0"], np.log(c["E"])])
         res = optimize.least_squares(resid, th0, x_scale=[0.05 * span, 0.1], method="lm",
                                      xtol=1e-8)
-        self._cache[key] = res.x
         return float(res.x[0]), float(np.exp(res.x[1])), res.fun
 
     def loglik(self, base, ext, mechanism) -> np.ndarray:
@@ -135,7 +134,6 @@ class CurvesComponent:
     def simulate(self, base, rng: np.random.Generator) -> CurvesComponent:
         sim = object.__new__(CurvesComponent)
         sim.__dict__.update(self.__dict__)
-        sim._cache = {}
         sim.curves = []
         for c in self.curves:
             x0, e, r = self._fit_curve(c, np.inf)

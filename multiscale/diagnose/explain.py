@@ -4,12 +4,13 @@ Order of operations of :func:`run_catalogue` (components already built from the 
 
 1. fit each component's base model (maximum likelihood);
 2. for every applicable (mechanism, component) candidate: fit, likelihood-ratio gain ``G``,
-   score ``T = -log p_chi2(G)``, AIC and BIC changes, K-fold held-out gain over whole units;
+   score ``T = -log p_chi2(G)``, AIC and BIC changes;
 3. calibrate: parametric bootstrap of ``max T`` over the whole catalogue under the fitted
    base models (:func:`multiscale.diagnose.fitting.bootstrap_max_score`); the threshold is
    its ``1 - alpha`` quantile (with 19 replicates and alpha = 0.05: the largest of 19, an
    exact 5 % level test of the family);
-4. the winner is the candidate of largest ``T`` among those with ``T`` above the threshold
+4. K-fold held-out gain over whole units for the candidates above the threshold;
+   the winner is the candidate of largest ``T`` among those with ``T`` above the threshold
    and a positive held-out gain; otherwise ``"none"``;
 5. profile-likelihood intervals of the winner's parameters.
 """
@@ -90,10 +91,8 @@ def run_catalogue(
                 continue
             f1 = fitting.fit(comp, mech, start=f0.base)
             g, t = fitting.score(f0, f1)
-            cv = fitting.held_out_gain(comp, mech, rng, k_folds, f0)
             candidates.append(Candidate(mech, comp.kind, True, fit=f1, gain=g, score=t,
-                                        delta_aic=f1.aic - f0.aic, delta_bic=f1.bic - f0.bic,
-                                        held_out_gain=cv))
+                                        delta_aic=f1.aic - f0.aic, delta_bic=f1.bic - f0.bic))
     applicable = [c for c in candidates if c.applicable]
     boot = (fitting.bootstrap_max_score(components, [base_fits[c.kind] for c in components],
                                         rng, n_boot)
@@ -104,6 +103,12 @@ def run_catalogue(
         threshold = float("inf")
     best_t = max((c.score for c in applicable), default=0.0)
     family_p = float((1 + np.sum(boot >= best_t)) / (boot.size + 1)) if boot.size else 1.0
+    # the held-out check, for every candidate above the threshold (it only decides those)
+    by_kind = {c.kind: c for c in components}
+    for c in applicable:
+        if c.score > threshold:
+            c.held_out_gain = fitting.held_out_gain(by_kind[c.data], c.mechanism, rng, k_folds,
+                                                    base_fits[c.data])
     winner = None
     for c in sorted(applicable, key=lambda c: -c.score):
         if c.score <= threshold:

@@ -111,9 +111,30 @@ def _ext_starts(params: tuple[Parameter, ...]) -> list[np.ndarray]:
     hi = np.array([b[1] for b in _free_bounds(params)])
     null = _to_free(np.array([p.null for p in params]), params)
     starts = [np.clip(null, lo, hi)]
-    for f in (0.2, 0.5, 0.8):
+    for f in (0.25, 0.75):
         starts.append(lo + f * (hi - lo))
     return starts
+
+
+def _grid_start(nll, ub, eparams, free_idx, nb, fixed) -> np.ndarray:
+    """Best point of a coarse grid over the extension parameters (base held at ``ub``).
+
+    Likelihood surfaces of the extensions can be flat far from the truth (a yield pressure
+    above every break, a damage rate that breaks every particle), where a local optimizer
+    started at the null or mid-range never moves; the grid finds the basin.
+    """
+    bounds = _free_bounds(eparams)
+    n = 41 if len(eparams) == 1 else 7
+    axes = [np.linspace(lo, hi, n) for lo, hi in bounds]
+    mesh = np.meshgrid(*axes, indexing="ij")
+    pts = np.stack([m.ravel() for m in mesh], axis=1)
+    best, best_val = pts[0], np.inf
+    for p in pts:
+        u = np.concatenate([ub, p])
+        val = nll(u[free_idx])
+        if val < best_val:
+            best, best_val = p, val
+    return best
 
 
 def fit(
@@ -165,14 +186,19 @@ def fit(
         return Fit(mechanism, b, e, -nll(np.zeros(0)), 0, int(m.sum()))
     ustarts = []
     ub = _to_free(b0, bparams)
-    for es in (_ext_starts(eparams) if eparams else [np.zeros(0)]):
+    starts = _ext_starts(eparams) if eparams else [np.zeros(0)]
+    if eparams:
+        starts = starts[:1] + [_grid_start(nll, ub, eparams, free_idx, nb, fixed)] + starts[1:]
+    for es in starts:
         u = np.concatenate([ub, es])
         ustarts.append(u[free_idx])
     bnds = [bounds_all[i] for i in free_idx]
     best = None
     for u0 in ustarts:
         u0 = np.clip(u0, [b[0] for b in bnds], [b[1] for b in bnds])
-        res = optimize.minimize(nll, u0, method="L-BFGS-B", bounds=bnds)
+        # SLSQP: L-BFGS-B stalled on the first line search of badly scaled problems
+        res = optimize.minimize(nll, u0, method="SLSQP", bounds=bnds,
+                                options={"ftol": 1e-10, "maxiter": 300})
         if best is None or res.fun < best.fun:
             best = res
     b, e = unpack(best.x)
@@ -184,7 +210,8 @@ def score(base_fit: Fit, ext_fit: Fit) -> tuple[float, float]:
     """Likelihood-ratio gain ``G`` and score ``T = -log p`` (nominal chi-square p-value)."""
     g = max(0.0, 2.0 * (ext_fit.loglik - base_fit.loglik))
     df = max(ext_fit.n_parameters - base_fit.n_parameters, 1)
-    return g, float(-stats.chi2.logsf(g, df))
+    t = float(-stats.chi2.logsf(g, df))
+    return g, t if np.isfinite(t) else g / 2.0  # -log p ~ G/2 in the far tail
 
 
 def _folds(n_units: int, rng: np.random.Generator, k: int = 5) -> list[np.ndarray]:

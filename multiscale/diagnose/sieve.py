@@ -17,8 +17,9 @@ prediction, as in a DEM that does not track it.
 
 Extensions:
 
-* ``secondary_breakage``: a fraction ``s`` of the fragments is loaded again:
-  ``rebroken = s T(d) (B broken)``, broken once more by ``B``;
+* ``secondary_breakage``: a fraction ``s`` of the fresh fragments (mass) breaks once more
+  by ``B``, ``rebroken = s (B broken)`` (they sit in the force chain that broke their
+  parent, so their selection is not the fresh-particle selection);
 * ``wall_friction``: Janssen, sample at depth ``z`` sees ``lambda sigma_0 exp(-4 muK z / D)``
   (``z`` from ``depth_mm``, or ``(layer - 1/2) H / L`` with ``layer`` 1 at the top, ``L``
   layers, ``H`` = ``bed_height_mm``; ``D`` = ``die_diameter_mm``, default 40 mm);
@@ -236,7 +237,8 @@ class SieveComponent:
             mass = res.mass[-1]
             if mechanism == "secondary_breakage":
                 fragments = model.matrix @ res.broken[-1]
-                again = float(ext[0]) * table[i] * fragments
+                again = float(ext[0]) * fragments
+                again[-1] = 0.0  # the pan is a sink
                 mass = mass - again + model.matrix @ again
             if cut:
                 mass = np.concatenate([mass[:-2], [mass[-2]]])  # mass below d_cut is lost

@@ -20,13 +20,17 @@ World (peppercorn, paper Tables 2-6):
   broken = 0 at the 294.3 N load-cell limit;
 * fragments: mass-space tiling of B (the sampler of
   :meth:`~multiscale.comminution.breakage.BreakageFunction.fragments`, here for any B),
-  c = 6.38, d_max/d_p = 0.63, Feret diameters = sphere diameters x lognormal(0, 0.05);
+  d_max/d_p = 0.63, fragments below 0.2 mm not seen, Feret diameters = sphere diameters x
+  lognormal(0, 0.05).  Breakage parameter c = 2.71 (Table 5, cane sugar) rather than the
+  peppercorn 6.38: with c = 6.38 fragments below the 1.18 mm sieve carry under 0.5 % of
+  the broken mass, so no fines mechanism has a signature at these sizes (run
+  ``--breakage-c 6.38`` to see it); the strength, sizes and bed are the peppercorn's;
   bimodal_breakage: B = (1 - w) x^c + w x^c_f, w ~ U(0.15, 0.3), c_f ~ U(0.8, 1.5);
 * curves: Hertz (E = 0.54 GPa +- 10 %, nu 0.252, steel platens), noise 0.02 N, 500 Hz at
   1 mm/s; elastoplastic_contact: Thornton branch above p_y ~ U(40, 80) MPa;
 * beds: 100 particles 3.34-5.15 mm per layer sample, single-break PBM at the bed stress
   that breaks ~15 % of the mass, Dirichlet noise (concentration 400) on the after fractions;
-  secondary_breakage: a fraction s ~ U(0.4, 0.9) of the fragments is loaded again;
+  secondary_breakage: a fraction s ~ U(0.3, 0.8) of the fresh fragments breaks again by B;
   wall_friction: stress exp(-4 muK z / D), muK ~ U(0.2, 0.5), D = 40 mm, H = 18 mm;
   fines_truncation: mass below d_cut ~ U(0.5, 1.0) mm lost from the pan.
 
@@ -59,7 +63,9 @@ MECHANISMS = ("null", "size_effect", "fatigue", "non_breaking_fraction", "bimoda
               "fines_truncation", "elastoplastic_contact", "secondary_breakage", "wall_friction")
 KINDS = ("crushing", "fragments", "curves", "sieve")
 
-A, B_SHAPE, C_BREAK, DMAX_RATIO = 56.44, 3.57, 6.38, 0.63
+A, B_SHAPE, DMAX_RATIO = 56.44, 3.57, 0.63
+#: breakage parameter of the world; 2.71 is Table 5's cane sugar (see the module docstring)
+C_BREAK = 2.71
 E_P, NU = 0.54e9, 0.252
 SIZE_RANGE = (3.4e-3, 5.4e-3)
 BED_RANGE = (3.34e-3, 5.15e-3)
@@ -80,7 +86,7 @@ def draw_truth(rng: np.random.Generator, mechanism: str) -> dict:
         "bimodal_breakage": {"chip_fraction": u(0.15, 0.3), "chip_exponent": u(0.8, 1.5)},
         "fines_truncation": {"cut_diameter": u(0.5e-3, 1.0e-3)},
         "elastoplastic_contact": {"yield_pressure": u(40e6, 80e6)},
-        "secondary_breakage": {"rebreak_fraction": u(0.4, 0.9)},
+        "secondary_breakage": {"rebreak_fraction": u(0.3, 0.8)},
         "wall_friction": {"janssen_coefficient": u(0.2, 0.5)},
     }[mechanism]
 
@@ -248,9 +254,9 @@ def _bed_world(feed, grid, selection, stress, mech, truth):
     res = model.predict(f, path)
     mass = res.mass[-1].copy()
     if mech == "secondary_breakage":
-        t = model.table(path)[0]
         frag = model.matrix @ res.broken[-1]
-        again = truth["rebreak_fraction"] * t * frag
+        again = truth["rebreak_fraction"] * frag
+        again[-1] = 0.0
         mass = mass - again + model.matrix @ again
     if cut:
         mass = np.concatenate([mass[:-2], [mass[-2]]])
@@ -360,15 +366,19 @@ def generate(out: Path, replicates: int, seed: int, mechanisms=MECHANISMS,
 
 
 def main(argv=None) -> None:
+    global C_BREAK
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("out", type=Path)
     p.add_argument("--replicates", type=int, default=10)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--mechanisms", nargs="*", default=list(MECHANISMS))
     p.add_argument("--kinds", nargs="*", default=list(KINDS))
+    p.add_argument("--breakage-c", type=float, default=2.71,
+                   help="breakage parameter c of the world (default 2.71)")
     p.add_argument("--null-factor", type=int, default=2,
                    help="null folders per replicate (more nulls: a sharper false-positive rate)")
     a = p.parse_args(argv)
+    C_BREAK = a.breakage_c
     generate(a.out, a.replicates, a.seed, a.mechanisms, a.kinds, a.null_factor)
 
 
