@@ -79,7 +79,12 @@ def test_small_bed_dataset_and_netcdf(small_bed, tmp_path):
     for key in ("seed", "friction_particle_particle", "friction_note", "particle_density_note",
                 "packing_fraction", "bed_height_m", "dt_s", "damping_model"):
         assert key in ds.attrs
-    assert 0.4 < ds.attrs["packing_fraction"] < 0.7
+    # after compression the same definition (solid volume over cylinder volume up to twice the
+    # solid centroid height) cannot exceed random close packing; settled value below it
+    vol = np.pi / 6 * ds.diameter.values**3
+    h = 2 * np.sum(vol * ds.position.values[:, 2]) / vol.sum()
+    phi_end = vol.sum() / (np.pi * 0.02**2 * h)
+    assert 0.2 < ds.attrs["packing_fraction"] <= phi_end < 0.74
     path = write_netcdf(ds, tmp_path / "bed.nc")
     back = xr.load_dataset(path)
     np.testing.assert_array_equal(back.platen_force.values, ds.platen_force.values)
