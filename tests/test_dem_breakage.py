@@ -165,41 +165,61 @@ def test_break_log_is_bit_identical_for_a_seed():
     assert not np.array_equal(a.fragment_diameters.values, c.fragment_diameters.values)
 
 
-def _pooled_cdf(events, dmax_ratio, grid):
-    """Mass-weighted cumulative distribution of x = d / (dmax_ratio d_p), fines below."""
+def _pooled_cdf(parents, dmax_ratio, points):
+    """Mass-weighted pooled CDF of x = d / (dmax_ratio d_p) at ``points``; fines at x = 0."""
     masses, xs = [], []
-    for d_p, frags, fines in events:
-        masses += list((frags / d_p) ** 3) + [fines]
-        xs += list(frags / (dmax_ratio * d_p)) + [0.0]
+    for d_p, frags, fines in parents:
+        masses += list((np.asarray(frags) / d_p) ** 3) + [fines / d_p**3]
+        xs += list(np.asarray(frags) / (dmax_ratio * d_p)) + [0.0]
     masses, xs = np.asarray(masses), np.asarray(xs)
-    return np.array([masses[xs <= g].sum() for g in grid]) / masses.sum()
+    return np.array([masses[xs <= g].sum() for g in points]) / masses.sum()
 
 
-def test_single_particle_fragments_follow_the_sampler_small():
-    """Fig 9 (small version; the 200-break runs are in studies/dem_breakage_validation.py):
-    the DEM's pooled fragment mass distribution equals the sampler's for the same parents
-    within a two-sample Kolmogorov allowance, and stays within the sampler's documented
-    accuracy 0.2 dmax_ratio^3 (+ allowance) of x^c."""
-    mat = get_material("cake_decoration")
+def _fig9(material, n_runs):
+    """DEM and sampler pooled CDFs for the same ``n_runs`` parents (sizes over Table 2)."""
+    mat = get_material(material)
     bf = mat.breakage()
-    n_runs = 30
-    dem_events, ref_events = [], []
-    rng = np.random.default_rng(99)
+    d_min = 1e-3 if material == "peppercorn" else 2e-4
+    rng_d, rng_ref = np.random.default_rng(7), np.random.default_rng(99)
+    dem_parents, ref_parents = [], []
     for seed in range(n_runs):
-        info = _crush("cake_decoration", seed, 2e-4, after=1e-4)
-        d_p = float(np.mean(mat.size_range))
-        frags = info["diameters"]
-        vol_fines = info["fines_mass"] / info["handler"].initial_mass * d_p**3
-        dem_events.append((d_p, frags, vol_fines))
-        f, fines_v = bf.fragments(rng, d_p, 2e-4)
-        ref_events.append((d_p, f, fines_v / (math.pi / 6)))
-    grid = np.linspace(0.0, 1.0, 201)
-    dem_cdf = _pooled_cdf(dem_events, bf.dmax_ratio, grid)
-    ref_cdf = _pooled_cdf(ref_events, bf.dmax_ratio, grid)
-    allowance = 1.36 * math.sqrt(2.0 / n_runs)
-    assert np.max(np.abs(dem_cdf - ref_cdf)) <= allowance
-    assert np.max(np.abs(dem_cdf - grid**bf.c)) <= 0.2 * bf.dmax_ratio**3 + 1.36 / math.sqrt(
+        d_p = float(rng_d.uniform(*mat.size_range))
+        model = BreakageModel(mat.strength(), bf, d_min=d_min, seed=seed)
+        info = crush_until_break(model, d_p, ContactModel(particle=mat.elastic()), after=1e-4)
+        assert info["broken"]
+        fines_v = info["fines_mass"] / info["handler"].initial_mass * d_p**3
+        dem_parents.append((d_p, info["diameters"], fines_v))
+        f, v = bf.fragments(rng_ref, d_p, d_min)
+        ref_parents.append((d_p, f, v / (math.pi / 6)))
+    jumps = np.concatenate([f / (bf.dmax_ratio * d) for d, f, _ in dem_parents + ref_parents])
+    pts = np.unique(np.clip(np.concatenate([np.linspace(0, 1, 501), jumps, jumps - 1e-12]),
+                            0, 1))
+    return (bf, pts, _pooled_cdf(dem_parents, bf.dmax_ratio, pts),
+            _pooled_cdf(ref_parents, bf.dmax_ratio, pts))
+
+
+def _check_fig9(material, n_runs):
+    """The DEM's pooled fragment mass distribution equals the sampler's for the same parents
+    within a two-sample Kolmogorov allowance 1.36 sqrt(2/n) (the DEM does not distort the
+    sampler), and lies within the sampler's documented accuracy 0.2 dmax_ratio^3 (+ 1.36 /
+    sqrt(n)) of x^c (Fig 9)."""
+    bf, pts, dem_cdf, ref_cdf = _fig9(material, n_runs)
+    assert np.max(np.abs(dem_cdf - ref_cdf)) <= 1.36 * math.sqrt(2.0 / n_runs)
+    assert np.max(np.abs(dem_cdf - pts**bf.c)) <= 0.2 * bf.dmax_ratio**3 + 1.36 / math.sqrt(
         n_runs)
+
+
+@pytest.mark.parametrize("material", ["peppercorn", "cane_sugar", "cake_decoration"])
+def test_single_particle_fragments_follow_the_sampler_small(material):
+    """Fig 9, 25 breaks per material (the 200-break version is marked slow)."""
+    _check_fig9(material, 25)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("material", ["peppercorn", "cane_sugar", "cake_decoration"])
+def test_single_particle_fragments_follow_the_sampler_200(material):
+    """Fig 9 with 200 breaks per material (studies/dem_breakage_validation.py reports it)."""
+    _check_fig9(material, 200)
 
 
 def test_fatigue_breaks_a_particle_loaded_below_its_strength():
