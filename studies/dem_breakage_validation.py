@@ -41,6 +41,7 @@ import numpy as np
 
 from dem.breakage import BreakageHandler, BreakageModel, crush_until_break
 from dem.contact import ContactModel
+from dem.events import CONTROL
 from dem.particles import Particles
 from dem.scenarios import (
     _bed_simulation,
@@ -197,7 +198,7 @@ def bed_with_breakage(seed: int = 0, packing: dict | None = None, compression: f
                 s.stop()
 
         sim.add_output(1e-3, callback=check)
-        sim.run(settle_max)
+        sim.run(settle_max, progress=False)
         sim.scheduler = type(sim.scheduler)()
         sim.scheduler.now = sim.time
     settle_seconds = time.perf_counter() - t_start
@@ -212,11 +213,12 @@ def bed_with_breakage(seed: int = 0, packing: dict | None = None, compression: f
     snaps = []
     t0 = sim.time
 
-    def snapshot(s):
-        snaps.append((s.time, 2 * p.radius[: p.n].copy(), p.mass[: p.n].copy(),
-                       handler.fines_mass))
+    def snapshot(ev):  # a plain event: an extra output would disturb the force record
+        snaps.append((sim.time, 2 * p.radius[: p.n].copy(), p.mass[: p.n].copy(),
+                      handler.fines_mass))
+        sim.schedule(ev.time + 10 * output_interval, snapshot, CONTROL, "snapshot")
 
-    sim.add_output(10 * output_interval, start=t0, callback=snapshot)
+    sim.schedule(t0, snapshot, CONTROL, "snapshot")
     k0 = sim.kernel_seconds
     ps0 = sim.particle_steps
     t_c = time.perf_counter()
