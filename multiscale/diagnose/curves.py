@@ -3,10 +3,11 @@
 Base model, Region B of Fig 3 (contact to primary break): the Hertz law of a sphere between
 two platens (paper Eqs 8-9, :func:`multiscale.curves.hertz_force`),
 ``F = F0 + 4/3 E* sqrt(R) alpha^1.5`` with ``alpha = (delta - delta0)_+ / 2`` per contact.
-Per curve the contact point ``delta0`` and the modulus ``E`` are profiled out (least squares),
-the noise variance too, so each curve contributes the Gaussian profile log-likelihood
-``-n/2 (log(2 pi RSS/n) + 1)``; the load-cell offset ``F0`` and the break come from
-:func:`multiscale.curves.analyse_curve`.  Units are curves (whole curves are held out).
+Per curve the modulus ``E`` is profiled out (least squares), the noise variance too, so each
+curve contributes the Gaussian profile log-likelihood ``-n/2 (log(2 pi RSS/n) + 1)``; the
+contact point ``delta0``, the load-cell offset ``F0`` and the break come from
+:func:`multiscale.curves.analyse_curve` (its Hertz fit).  Units are curves (whole curves
+are held out).
 
 Extension ``elastoplastic_contact`` (Thornton 1997): above the yield pressure ``p_y`` the
 contact deforms plastically,
@@ -108,19 +109,23 @@ class CurvesComponent:
                 "fewer than two curves with a break and a diameter"}
 
     def _fit_curve(self, c: dict, p_y: float) -> tuple[float, float, np.ndarray]:
-        """Least squares of (delta0, log E) for one curve; returns (delta0, E, residuals)."""
-        def resid(th):
-            e_star = effective_modulus(np.exp(th[1]), self.poisson, self.wall_modulus,
-                                       self.wall_poisson)
-            return contact_force(c["x"] - th[0], c["d"], e_star, p_y) - c["f"]
+        """Profile ``E`` of one curve (Brent in log E; contact point from the Hertz analysis).
 
-        span = c["x_break"] - c["x0"]
-        # always from the Hertz analysis of the curve: the profile is then a deterministic,
-        # smooth function of p_y (warm starts from other p_y made it rugged)
-        th0 = np.array([c["x0"], np.log(c["E"])])
-        res = optimize.least_squares(resid, th0, x_scale=[0.05 * span, 0.1], method="lm",
-                                     xtol=1e-8)
-        return float(res.x[0]), float(np.exp(res.x[1])), res.fun
+        Returns ``(delta0, E, residuals)``; residuals = model - recorded (N).
+        """
+        delta = c["x"] - c["x0"]
+
+        def rss(log_e):
+            e_star = effective_modulus(np.exp(log_e), self.poisson, self.wall_modulus,
+                                       self.wall_poisson)
+            return float(np.sum((contact_force(delta, c["d"], e_star, p_y) - c["f"]) ** 2))
+
+        lo = np.log(c["E"])
+        res = optimize.minimize_scalar(rss, bounds=(lo - 2.5, lo + 2.5), method="bounded",
+                                       options={"xatol": 1e-5})
+        e = float(np.exp(res.x))
+        e_star = effective_modulus(e, self.poisson, self.wall_modulus, self.wall_poisson)
+        return c["x0"], e, contact_force(delta, c["d"], e_star, p_y) - c["f"]
 
     def loglik(self, base, ext, mechanism) -> np.ndarray:
         p_y = float(ext[0]) if mechanism == "elastoplastic_contact" else np.inf

@@ -1,38 +1,52 @@
 """Diagnosis component of fragment sizes of broken particles (``fragments.csv``).
 
 Base model: the breakage function ``B(x) = x^c`` of :mod:`multiscale.comminution.breakage`
-(paper Eq 4) with ``x = d_f / (r d_p)`` and ``r`` the mean sphere-equivalent largest-fragment
-ratio of :func:`~multiscale.comminution.breakage.fit_breakage`.  Each broken particle is one
-unit: its normalised fragment masses (Eqs 6-7) are pooled into fixed classes of ``x`` and
-scored with a Dirichlet-multinomial likelihood (pseudo-counts = number of fragments times
-the class mass fractions; one concentration parameter ``A`` fitted in every model), see
-:mod:`multiscale.diagnose.locate`.
+(paper Eq 4), ``x = d_f / d_max`` with ``d_max`` each particle's largest fragment (as in the
+paper's Fig 9).  ``B`` is a *mass* distribution; the *number* density of fragment sizes that
+carries it is ``n(x) ~ B'(x) / x^3`` (a fragment of size ``x`` holds a volume ~ ``x^3``;
+this is the density the volume-conserving sampler
+:meth:`~multiscale.comminution.breakage.BreakageFunction.fragments` draws from).  Every
+fragment of a particle except its largest (at ``x = 1`` by definition) is taken as a draw from
+``n(x)`` on ``[x_det, 1]``, where ``x_det = d_det / d_max`` and ``d_det`` 1.25 times the
+smallest recorded fragment of the file (the detection limit, with a margin so that the record
+is complete above it; smaller fragments are left out).  Units
+are broken particles (whole particles are held out).
 
-Extensions:
+    n(x) = b(x) x^-3 / Z,   Z = int_{x_det}^1 b(x) x^-3 dx,   b = dB/dx
 
-* ``bimodal_breakage``: ``B(x) = (1 - w) x^c + w x^c_f`` (chipping plus body breakage);
-* ``fines_truncation``: mass below ``d_cut`` not recorded, the rest renormalised (Eq 7):
-  ``B_t(x) = (B(x) - B(x_t))_+ / (1 - B(x_t))``, ``x_t = d_cut / (r d_p)``.
+Extension ``bimodal_breakage`` (chipping plus body breakage):
+``B(x) = (1 - w) x^c + w x^c_f``, so ``b = (1 - w) c x^(c-1) + w c_f x^(c_f-1)``.
+
+``fines_truncation`` is not scored on fragments: mass below the detection limit is part of
+the base model, and mass lost above it cannot be told from Eq-7-normalised fragments (their
+relative masses sum to more than one for non-spherical fragments anyway); it is scored on
+sieve analyses.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import xarray as xr
+from scipy import stats
 
-from multiscale.comminution.breakage import BreakageFunction, fit_breakage, normalised_mass
-from multiscale.diagnose.locate import (
-    Comparison,
-    class_residuals,
-    dirichlet_multinomial_loglik,
-    trend_comparison,
-)
+from multiscale.comminution.breakage import BreakageFunction, fit_breakage
+from multiscale.diagnose.locate import Comparison, trend_comparison
 from multiscale.diagnose.mechanisms import Parameter
 
 __all__ = ["FragmentsComponent"]
 
-#: class edges as cumulative mass quantiles of the initial fit: x_k = q_k^(1/c0)
-_MASS_QUANTILES = (0.01, 0.05, 0.15, 0.35, 0.6)
+#: classes of x = d_f / d_max for the located comparisons (geometric, 8 classes)
+_N_CLASSES = 8
+#: the detection limit is taken this far above the smallest recorded fragment, so that the
+#: record is complete above it (near the limit, size-measurement scatter thins the record)
+_DETECTION_MARGIN = 1.25
+
+
+def _power_integral(p: float, lo: np.ndarray) -> np.ndarray:
+    """``int_lo^1 x^p dx`` (vectorised in ``lo``)."""
+    if abs(p + 1.0) < 1e-9:
+        return -np.log(lo)
+    return (1.0 - lo ** (p + 1.0)) / (p + 1.0)
 
 
 class FragmentsComponent:
@@ -47,37 +61,31 @@ class FragmentsComponent:
     kind = "fragments"
     n_nuisance = 0
 
-    def __init__(self, particle_id, parent_diameter, fragment_size, edges=None):
+    def __init__(self, particle_id, parent_diameter, fragment_size):
         pid = np.asarray(particle_id)
         d_p = np.asarray(parent_diameter, dtype=float)
         size = np.asarray(fragment_size, dtype=float)
-        self._raw = (pid, d_p, size)
-        fit = fit_breakage(pid, d_p, size)
-        self.c0 = float(fit.c_mean)
-        self.r = float(fit.dmax_ratio_mean)
-        ids = np.unique(pid)
-        self.ids = ids
-        self.parent = np.array([d_p[pid == i][0] for i in ids])
-        self.n_units = ids.size
-        if edges is None:
-            edges = np.array(_MASS_QUANTILES) ** (1.0 / self.c0)
-        self.edges = np.asarray(edges, dtype=float)
-        k = self.edges.size + 1
-        self.fractions = np.zeros((self.n_units, k))
-        self.n_fragments = np.zeros(self.n_units)
-        for u, i in enumerate(ids):
-            sel = pid == i
-            m = normalised_mass(size[sel], d_p[sel])
-            x = np.minimum(size[sel] / (self.r * d_p[sel][0]), 1.0)
-            cls = np.searchsorted(self.edges, x, side="right")
-            self.fractions[u] = np.bincount(cls, weights=m, minlength=k)
-            self.n_fragments[u] = sel.sum()
-        self.counts = self.fractions * self.n_fragments[:, None]
+        self._fit = fit_breakage(pid, d_p, size)
+        self.c0 = float(self._fit.c_mean)
+        self.ids = np.unique(pid)
+        self.n_units = self.ids.size
+        self.d_detect = _DETECTION_MARGIN * float(size.min())
+        self.parent = np.array([d_p[pid == i][0] for i in self.ids])
+        self.x, self.unit = [], []
+        self.x_det = np.empty(self.n_units)
+        for u, i in enumerate(self.ids):
+            s = np.sort(size[pid == i])
+            self.x_det[u] = min(self.d_detect / s[-1], 0.999)
+            small = s[:-1][s[:-1] >= self.d_detect]
+            self.x.append(small / s[-1])
+            self.unit.append(np.full(small.size, u))
+        self.x = np.concatenate(self.x)
+        self.unit = np.concatenate(self.unit)
+        self.n_small = np.bincount(self.unit, minlength=self.n_units)
+        self._edges = np.geomspace(max(float(self.x_det.min()), 1e-3) * 1.2, 1.0, _N_CLASSES + 1)
         self.base_parameters = (
             Parameter("c", 0.05, 100.0, 1.0, "1", "breakage parameter c (Eq 4)"),
-            Parameter("concentration", 0.05, 1e4, 10.0, "1", "Dirichlet concentration"),
         )
-        self._start = None
 
     @classmethod
     def from_dataset(cls, ds: xr.Dataset) -> FragmentsComponent:
@@ -87,87 +95,103 @@ class FragmentsComponent:
 
     # ------------------------------------------------------------------ protocol
     def base_start(self) -> np.ndarray:
-        if self._start is None:
-            self._start = np.array([self.c0, 10.0])
-        return self._start.copy()
+        return np.array([self.c0])
 
     def candidates(self) -> dict[str, str | None]:
-        return {"bimodal_breakage": None, "fines_truncation": None}
+        few = self.n_small.sum() < 5
+        return {"bimodal_breakage": "fewer than 5 fragments besides the largest" if few else None,
+                "fines_truncation": "scored on sieve analyses: below the detection limit the "
+                                    "fragment record is truncated by the base model already"}
 
-    def _cumulative(self, base, ext, mechanism, x: np.ndarray) -> np.ndarray:
-        """Model cumulative mass below ``x`` for every particle, shape (n_units, len(x))."""
+    def _terms(self, base, ext, mechanism) -> list[tuple[float, float]]:
+        """``b(x) = sum_j weight_j * c_j x^(c_j - 1)`` as (weight*c_j, c_j) pairs."""
         c = float(base[0])
-        bx = BreakageFunction(c, 1.0).cumulative(x)
-        out = np.broadcast_to(bx, (self.n_units, x.size)).copy()
         if mechanism == "bimodal_breakage":
             w, cf = float(ext[0]), float(ext[1])
-            out = (1.0 - w) * out + w * BreakageFunction(cf, 1.0).cumulative(x)
-        elif mechanism == "fines_truncation":
-            xt = np.minimum(float(ext[0]) / (self.r * self.parent), 1.0 - 1e-9)
-            bt = BreakageFunction(c, 1.0).cumulative(xt)[:, None]
-            out = np.clip(out - bt, 0.0, None) / (1.0 - bt)
-        return out
+            return [((1.0 - w) * c, c), (w * cf, cf)]
+        return [(c, c)]
 
-    def probs(self, base, ext, mechanism) -> np.ndarray:
-        """Class probabilities per particle, shape (n_units, k)."""
-        cum = self._cumulative(base, ext, mechanism, self.edges)
-        cum = np.concatenate([np.zeros((self.n_units, 1)), cum,
-                              np.ones((self.n_units, 1))], axis=1)
-        return np.diff(cum, axis=1)
+    def _log_density(self, base, ext, mechanism, x, x_det_unit) -> np.ndarray:
+        terms = self._terms(base, ext, mechanism)
+        num = sum(k * x ** (cj - 4.0) for k, cj in terms)
+        z = sum(k * _power_integral(cj - 4.0, x_det_unit) for k, cj in terms)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.log(num) - np.log(z)
 
     def loglik(self, base, ext, mechanism) -> np.ndarray:
-        return dirichlet_multinomial_loglik(self.counts, self.probs(base, ext, mechanism),
-                                            float(base[1]))
+        ld = self._log_density(base, ext, mechanism, self.x, self.x_det[self.unit])
+        ld = np.where(np.isfinite(ld), ld, -1e300)
+        return np.bincount(self.unit, weights=ld, minlength=self.n_units)
+
+    def _cdf(self, base, ext, mechanism, x, x_det_unit) -> np.ndarray:
+        """Number fraction of the small fragments below ``x`` (same shapes)."""
+        terms = self._terms(base, ext, mechanism)
+        lo = np.minimum(x, 1.0)
+        part = sum(k * (_power_integral(cj - 4.0, x_det_unit) - _power_integral(cj - 4.0,
+                                                                                np.maximum(lo,
+                                                                                x_det_unit)))
+                   for k, cj in terms)
+        z = sum(k * _power_integral(cj - 4.0, x_det_unit) for k, cj in terms)
+        return np.clip(part / z, 0.0, 1.0)
 
     def simulate(self, base, rng: np.random.Generator) -> FragmentsComponent:
-        """Class fractions per particle drawn from the Dirichlet-multinomial of the base."""
-        p = self.probs(base, np.zeros(0), None)
+        """Same particles and fragment counts, sizes drawn from the base number density."""
         sim = object.__new__(FragmentsComponent)
         sim.__dict__.update(self.__dict__)
-        counts = np.zeros_like(self.counts)
-        a = float(base[1])
+        x = np.empty_like(self.x)
         for u in range(self.n_units):
-            q = rng.dirichlet(np.maximum(a * p[u], 1e-9))
-            counts[u] = q * self.n_fragments[u]
-        sim.counts = counts
-        sim.fractions = counts / self.n_fragments[:, None]
-        sim._start = np.asarray(base, dtype=float).copy()
+            sel = self.unit == u
+            grid = np.geomspace(self.x_det[u], 1.0, 400)
+            cdf = self._cdf(base, np.zeros(0), None, grid, np.full(grid.size, self.x_det[u]))
+            x[sel] = np.interp(rng.random(sel.sum()), cdf, grid)
+        sim.x = x
         return sim
 
-    def _labels(self) -> list[str]:
-        e = np.concatenate([[0.0], self.edges, [1.0]])
-        return [f"x = d_f/d_max in [{lo:.2f}, {hi:.2f})" for lo, hi in zip(e[:-1], e[1:],
-                                                                        strict=True)]
-
     def comparisons(self, base, ext, mechanism, rng) -> list[Comparison]:
-        p = self.probs(base, ext, mechanism)
-        obs, exp, z = class_residuals(self.counts, p, float(base[1]))
-        from scipy import stats
-
-        out = [Comparison("fragment_class", lab, self.kind, float(o), float(e), float(zz),
-                          float(2 * stats.norm.sf(abs(zz))))
-               for lab, o, e, zz in zip(self._labels(), obs, exp, z, strict=True)]
-        # per-particle fines excess (mass in the two finest classes, observed - model)
-        excess = self.fractions[:, :2].sum(axis=1) - p[:, :2].sum(axis=1)
-        c = trend_comparison(excess, self.parent * 1e3, "parent_diameter", self.kind, "mm")
+        e = self._edges
+        cdf_hi = np.stack([self._cdf(base, ext, mechanism, np.full(self.n_units, v), self.x_det)
+                           for v in e], axis=1)
+        expected = (np.diff(cdf_hi, axis=1) * self.n_small[:, None]).sum(axis=0)
+        observed = np.histogram(self.x, e)[0].astype(float)
+        out = []
+        for j in range(e.size - 1):
+            z = (observed[j] - expected[j]) / np.sqrt(max(expected[j], 1e-9))
+            out.append(Comparison("fragment_class", f"d_f/d_max in [{e[j]:.3f}, {e[j + 1]:.3f})",
+                                  self.kind, observed[j], float(expected[j]), float(z),
+                                  float(2 * stats.norm.sf(abs(z)))))
+        # per-particle PIT mean: fines excess of each particle, trend with its size
+        u = self._cdf(base, ext, mechanism, self.x, self.x_det[self.unit])
+        score = np.bincount(self.unit, weights=stats.norm.ppf(np.clip(u, 1e-9, 1 - 1e-9)),
+                            minlength=self.n_units) / np.maximum(self.n_small, 1)
+        c = trend_comparison(score, self.parent * 1e3, "parent_diameter", self.kind, "mm")
         if c is not None:
             out.append(c)
         return out
 
     def describe(self, base, ext, mechanism) -> dict:
-        return {"c": float(base[0]), "dmax_ratio": self.r, "concentration": float(base[1]),
-                "n_particles": self.n_units, "c_mean_table5_method": self.c0}
+        return {"c": float(base[0]), "n_particles": self.n_units,
+                "n_fragments": int(self.n_small.sum() + self.n_units),
+                "detection_limit_m": self.d_detect, "c_mean_table5_method": self.c0,
+                "dmax_ratio": float(self._fit.dmax_ratio_mean)}
 
     def figure(self, before, after) -> dict:
-        """Pooled cumulative normalised mass against x = d_f / d_max (Fig 6 / Fig 9 style)."""
-        x = np.concatenate([self.edges, [1.0]])
-        obs = np.cumsum(self.fractions.mean(axis=0))[:-1]
-        obs = np.concatenate([obs, [1.0]])
+        """Pooled cumulative normalised mass against x = d_f / d_max (Fig 9 style)."""
+        x = np.geomspace(max(self.x_det.min(), 1e-3), 1.0, 40)
+        d3 = (self.x ** 3)
+        tot = np.bincount(self.unit, weights=d3, minlength=self.n_units) + 1.0  # + largest
+        w = d3 / tot[self.unit]
+        obs = np.array([w[self.x <= v].sum() for v in x]) / self.n_units
+        obs[-1] = 1.0
 
         def model(f):
-            return self._cumulative(f.base, f.ext, f.mechanism, x).mean(axis=0)
+            terms = self._terms(f.base, f.ext, f.mechanism)
+            return sum(k / cj * x**cj for k, cj in terms)  # B(x) = sum w_j x^c_j
 
         return {"x": x, "observed": obs, "before": model(before),
                 "after": None if after is None else model(after),
                 "xlabel": "x = d_f / d_max", "ylabel": "cumulative normalised mass B",
                 "title": "fragments: breakage function"}
+
+    def function(self, base) -> BreakageFunction:
+        """The fitted base breakage function."""
+        return BreakageFunction(float(base[0]), float(self._fit.dmax_ratio_mean))

@@ -43,7 +43,6 @@ from multiscale.diagnose.mechanisms import Parameter
 from multiscale.sieves import class_labels
 from pbm.compression import CompressionModel
 from pbm.grid import SizeGrid
-from pbm.stress import StressPath
 
 __all__ = ["SieveComponent"]
 
@@ -229,20 +228,16 @@ class SieveComponent:
         if mechanism == "wall_friction":
             stress = stress * np.exp(-4.0 * float(ext[0]) * self.depth / self.die)
         table = self._selection.table(grid.diameters[:-1], stress)
-        out = np.empty((self.n_units, self.apertures.size))
-        path = StressPath(np.zeros(1), np.ones(1))
-        for i in range(self.n_units):
-            feed = np.concatenate([self.before[i], [0.0]]) if cut else self.before[i]
-            res = model.predict(feed, path, table=table[i:i + 1])
-            mass = res.mass[-1]
-            if mechanism == "secondary_breakage":
-                fragments = model.matrix @ res.broken[-1]
-                again = float(ext[0]) * fragments
-                again[-1] = 0.0  # the pan is a sink
-                mass = mass - again + model.matrix @ again
-            if cut:
-                mass = np.concatenate([mass[:-2], [mass[-2]]])  # mass below d_cut is lost
-            out[i] = np.clip(mass, 0.0, None)
+        feed = np.concatenate([self.before, np.zeros((self.n_units, 1))], axis=1) if cut \
+            else self.before
+        mass = _one_stage(feed, model.matrix, table)
+        if mechanism == "secondary_breakage":
+            again = float(ext[0]) * ((feed * table) @ model.matrix.T)
+            again[:, -1] = 0.0  # the pan is a sink
+            mass = mass - again + again @ model.matrix.T
+        if cut:  # mass below d_cut is lost; [d_cut, finest aperture) is the recorded pan
+            mass = mass[:, :-1]
+        out = np.clip(mass, 0.0, None)
         return out / out.sum(axis=1, keepdims=True)
 
     def loglik(self, base, ext, mechanism) -> np.ndarray:
@@ -309,6 +304,18 @@ class SieveComponent:
                 "xlabel": "sieve class (0 = top; " + ", ".join(class_labels(self.apertures))
                 + ")", "ylabel": "mass fraction after compression",
                 "title": "sieve: after-compression size distribution"}
+
+
+def _one_stage(feed: np.ndarray, matrix: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """One PBM stage for many samples at once: ``m = f - T f + B (T f)``.
+
+    ``feed`` (t, n + 1), ``matrix`` the PBM breakage matrix (n + 1, n + 1), ``table`` the
+    cumulative selection (t, n + 1).  For a single stage from an unloaded feed this is what
+    :meth:`pbm.compression.CompressionModel.predict` computes (the tests check it equal);
+    vectorised over samples because it sits inside the likelihood.
+    """
+    broken = feed * table
+    return feed - broken + broken @ matrix.T
 
 
 class _SelectionProtocol:

@@ -32,7 +32,7 @@ World (peppercorn, paper Tables 2-6):
   that breaks ~15 % of the mass, Dirichlet noise (concentration 400) on the after fractions;
   secondary_breakage: a fraction s ~ U(0.3, 0.8) of the fresh fragments breaks again by B;
   wall_friction: stress exp(-4 muK z / D), muK ~ U(0.2, 0.5), D = 40 mm, H = 18 mm;
-  fines_truncation: mass below d_cut ~ U(0.5, 1.0) mm lost from the pan.
+  fines_truncation: mass below d_cut ~ U(0.8, 1.1) mm (the DEM's 1 mm) lost from the pan.
 
 Usage::
 
@@ -84,7 +84,7 @@ def draw_truth(rng: np.random.Generator, mechanism: str) -> dict:
         "fatigue": {"damage_rate": u(0.03, 0.08)},
         "non_breaking_fraction": {"fraction": u(0.1, 0.25)},
         "bimodal_breakage": {"chip_fraction": u(0.15, 0.3), "chip_exponent": u(0.8, 1.5)},
-        "fines_truncation": {"cut_diameter": u(0.5e-3, 1.0e-3)},
+        "fines_truncation": {"cut_diameter": u(0.8e-3, 1.1e-3)},
         "elastoplastic_contact": {"yield_pressure": u(40e6, 80e6)},
         "secondary_breakage": {"rebreak_fraction": u(0.3, 0.8)},
         "wall_friction": {"janssen_coefficient": u(0.2, 0.5)},
