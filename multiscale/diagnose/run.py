@@ -33,10 +33,14 @@ def build_components(recordings: dict, simulation=None) -> list[Component]:
         from multiscale.diagnose.crushing import CrushingComponent
 
         comps.append(CrushingComponent.from_dataset(recordings["crushing"]))
+    breakage = None
     if "fragments" in recordings:
+        from multiscale.diagnose.fitting import fit
         from multiscale.diagnose.fragments import FragmentsComponent
 
-        comps.append(FragmentsComponent.from_dataset(recordings["fragments"]))
+        frag = FragmentsComponent.from_dataset(recordings["fragments"])
+        comps.append(frag)
+        breakage = (float(fit(frag).base[0]), float(frag.describe([1.0], [], None)["dmax_ratio"]))
     if "curves" in recordings:
         from multiscale.diagnose.curves import CurvesComponent
 
@@ -44,7 +48,7 @@ def build_components(recordings: dict, simulation=None) -> list[Component]:
     if "sieve" in recordings:
         from multiscale.diagnose.sieve import SieveComponent
 
-        comps.append(SieveComponent.from_recordings(recordings, setup, simulation))
+        comps.append(SieveComponent.from_recordings(recordings, setup, simulation, breakage))
     return comps
 
 

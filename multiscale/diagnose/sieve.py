@@ -6,10 +6,14 @@ once to the bed stress, a single-break PBM) with the selection of
 present) and the breakage function ``B = x^c`` (:class:`~multiscale.comminution.breakage.
 BreakageFunction`, ``c`` fitted to the products).  The feed of each sieved sample is its
 recorded ``before`` analysis; the prediction is compared with its ``after`` analysis by a
-Dirichlet-multinomial likelihood on the class mass fractions (pseudo-counts ``N p`` with
-``N = 1000``, concentration ``A`` fitted).  Units are sieved samples.
+Dirichlet-multinomial likelihood on the class mass fractions of the before mass, plus the
+mass unaccounted for (before - after; pseudo-counts ``N p`` with ``N = 1000``, concentration
+``A`` fitted).  Units are sieved samples.
 
-Base parameters: ``c``, the stress multiplier ``lambda`` (bed stress ``lambda sigma_0``;
+Base parameters: ``c`` and the largest-fragment ratio ``d_max/d_p`` (taken from the fragments
+when ``fragments.csv`` is there, else fitted), the selection's strength shape ``b`` (started
+from the crushing fit), the stress
+multiplier ``lambda`` (bed stress ``lambda sigma_0`` per unit strength scale;
 ``sigma_0`` = peak bed-curve force over the die area, or ``max_stress_Pa`` of
 ``recording.toml``), ``A``.  When a smallest fragment ``d_min`` is set (``recording.toml``
 ``smallest_fragment_mm`` or the simulation archive), mass below it is missing from the base
@@ -47,21 +51,47 @@ from pbm.grid import SizeGrid
 __all__ = ["SieveComponent"]
 
 _N_PSEUDO = 1000.0
+#: smallest predicted unaccounted mass fraction (balance resolution, sieving losses)
+_LOST_FLOOR = 1e-4
 
 
 class _GridSelection:
-    """Selection tabulated once in ``sigma d^2`` (scale-family strength without size law)."""
+    """Selection of a logistic strength of shape ``b`` (scale 1 N), tabulated in ``sigma d^2``.
 
-    def __init__(self, selection: Selection, d_ref: float):
+    Without a size law the selection depends on ``sigma d^2`` only, so one table per ``b``
+    (``b`` on a log grid, linear interpolation between neighbours, tables computed lazily
+    with :class:`~multiscale.comminution.selection.Selection`) serves every class and stress.
+    """
+
+    B_GRID = np.geomspace(0.8, 40.0, 61)
+
+    def __init__(self, d_ref: float, form: str = "logistic"):
         self.d_ref = d_ref
-        self.log_s = np.linspace(np.log(1e1), np.log(1e10), 900)
-        self.p = np.asarray(selection.probability(d_ref, np.exp(self.log_s)), dtype=float)
+        self.form = form
+        self.log_s = np.linspace(np.log(1e-4), np.log(1e8), 1200)
+        self._tables: dict[int, np.ndarray] = {}
 
-    def table(self, diameters: np.ndarray, stress: np.ndarray) -> np.ndarray:
-        """``(k, n + 1)`` table, pan column 0, for stresses ``(k,)``."""
-        arg = np.log(np.maximum(stress[:, None] * (diameters[None, :] / self.d_ref) ** 2, 1e-30))
+    def _table(self, j: int) -> np.ndarray:
+        if j not in self._tables:
+            sel = Selection(make_strength(self.form, 1.0, float(self.B_GRID[j])))
+            self._tables[j] = np.asarray(sel.probability(self.d_ref, np.exp(self.log_s)),
+                                         dtype=float)
+        return self._tables[j]
+
+    def probability(self, arg: np.ndarray, b: float) -> np.ndarray:
+        lb = np.log(np.clip(b, self.B_GRID[0], self.B_GRID[-1]))
+        g = np.log(self.B_GRID)
+        j = int(np.clip(np.searchsorted(g, lb) - 1, 0, g.size - 2))
+        t = (lb - g[j]) / (g[j + 1] - g[j])
+        p = (1 - t) * self._table(j) + t * self._table(j + 1)
+        return np.interp(arg, self.log_s, p, left=0.0, right=p[-1])
+
+    def table(self, diameters: np.ndarray, stress: np.ndarray, b: float) -> np.ndarray:
+        """``(k, n + 1)`` table, pan column 0, for stresses ``(k,)`` (Pa per N of scale)."""
+        arg = np.log(np.maximum(stress[:, None] * (diameters[None, :] / self.d_ref) ** 2,
+                                1e-30))
         out = np.zeros((stress.size, diameters.size + 1))
-        out[:, :-1] = np.interp(arg, self.log_s, self.p, left=0.0, right=self.p[-1])
+        out[:, :-1] = self.probability(arg, b)
         return out
 
 
@@ -73,7 +103,7 @@ class SieveComponent:
 
     def __init__(self, apertures, before, after, covariates=None, setup=None, strength=None,
                  sigma0: float = 1e6, dmax_ratio: float = 1.0, c0: float = 3.0,
-                 d_cut0: float = 0.0, simulated=None):
+                 d_cut0: float = 0.0, simulated=None, breakage_fixed: bool = False):
         """
         Parameters
         ----------
@@ -96,7 +126,11 @@ class SieveComponent:
         self.before = np.nan_to_num(np.asarray(before, dtype=float))
         after = np.nan_to_num(np.asarray(after, dtype=float))
         self.after = after
-        self.fractions = after / after.sum(axis=1, keepdims=True)
+        # categories: the sieve classes after compression and the mass unaccounted for
+        # (before - after, >= 0): losing fines shows in both
+        lost = np.clip(self.before.sum(axis=1) - after.sum(axis=1), 0.0, None)
+        cats = np.concatenate([after, lost[:, None]], axis=1)
+        self.fractions = cats / cats.sum(axis=1, keepdims=True)
         self.counts = self.fractions * _N_PSEUDO
         self.covariates = {k: np.asarray(v, dtype=float) for k, v in (covariates or {}).items()}
         self.n_units = self.before.shape[0]
@@ -104,27 +138,45 @@ class SieveComponent:
         self.dmax_ratio = float(dmax_ratio)
         self.c0 = float(c0)
         self.d_cut0 = float(d_cut0)
+        #: ``c`` and ``d_max/d_p`` from the single-particle fragments (not refitted to the bed)
+        self.breakage_fixed = bool(breakage_fixed)
         self.die = float(setup.get("die_diameter_mm", 40.0)) * 1e-3
         self.height = float(setup.get("bed_height_mm", 0.45 * self.die * 1e3)) * 1e-3
         self.depth = self._depth()
-        strength = strength if strength is not None else make_strength("logistic", 1.0, 3.57)
-        d_ref = float(self.grid.diameters[0])
-        self._selection = _GridSelection(Selection(strength), d_ref)
+        # the strength *scale* is absorbed by the stress multiplier, its shape b is fitted
+        # (from the crushing tests' b as start): a mechanism of the single-particle tests
+        # must not leak into the bed model through a misfitted strength
         self.strength = strength
+        self.a0 = float(strength.params["a"]) if strength is not None else 1.0
+        self.b0 = float(strength.params["b"]) if strength is not None else 3.57
+        self._selection = _GridSelection(float(self.grid.diameters[0]))
         self.simulated = None if simulated is None else np.broadcast_to(
             np.asarray(simulated, dtype=float), self.fractions.shape)
         self.base_parameters = (
             Parameter("c", 0.3, 60.0, 1.0, "1", "breakage parameter c (Eq 4)"),
-            Parameter("stress_multiplier", 1e-4, 1e4, 1.0, "1", "bed stress / sigma_0"),
+            Parameter("stress_multiplier", 1e-4, 1e4, 1.0, "1", "bed stress / sigma_0, per "
+                      "unit strength scale a"),
             Parameter("concentration", 1.0, 1e6, 100.0, "1", "Dirichlet concentration"),
+            Parameter("strength_shape", 0.8, 40.0, 3.57, "1", "b of the selection's strength"),
         )
+        if not self.breakage_fixed:
+            self.base_parameters = self.base_parameters + (
+                Parameter("dmax_ratio", 0.2, 1.0, 0.63, "1", "largest fragment over parent"),)
+        else:
+            self.base_parameters = self.base_parameters[1:]
         self._start = None
         self._models: dict = {}
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_recordings(cls, recordings: dict, setup: dict, simulation=None) -> SieveComponent:
-        """From a :func:`multiscale.recordings.read_recording_folder` dict."""
+    def from_recordings(cls, recordings: dict, setup: dict, simulation=None,
+                        breakage: tuple[float, float] | None = None) -> SieveComponent:
+        """From a :func:`multiscale.recordings.read_recording_folder` dict.
+
+        ``breakage``: ``(c, d_max/d_p)`` of the single-particle fragments; the bed's base
+        model then uses them as they are (a single-break PBM built from the single-particle
+        functions), otherwise ``c`` and ``d_max/d_p`` are fitted to the sieve products.
+        """
         ds = recordings["sieve"]
         stages = list(ds["stage"].values)
         if "before" not in stages or len(stages) < 2:
@@ -157,14 +209,9 @@ class SieveComponent:
             f = fit_strength(cr["crushing_force"].values, cr["broken"].values.astype(int),
                              n_boot=0)
             strength = f.distribution
-        dmax_ratio, c0 = 1.0, 3.0
-        if "fragments" in recordings:
-            from multiscale.comminution.breakage import fit_breakage
-
-            fr = recordings["fragments"]
-            bf = fit_breakage(fr["particle_id"].values, fr["parent_diameter"].values,
-                              fr["fragment_size"].values)
-            dmax_ratio, c0 = bf.dmax_ratio_mean, bf.c_mean
+        dmax_ratio, c0, fixed = 0.7, 3.0, False
+        if breakage is not None:
+            (c0, dmax_ratio), fixed = breakage, True
         dmax_ratio = float(setup.get("dmax_ratio", dmax_ratio))
         d_cut0 = float(setup.get("smallest_fragment_mm", 0.0)) * 1e-3
         simulated = None
@@ -173,7 +220,14 @@ class SieveComponent:
             if d_sim is not None:
                 d_cut0 = d_sim
         return cls(ds["aperture"].values, mass[:, i_b, :], mass[:, i_a, :], cov, setup,
-                   strength, sigma0, dmax_ratio, c0, d_cut0, simulated)
+                   strength, sigma0, dmax_ratio, c0, d_cut0, simulated, fixed)
+
+    def _unpack(self, base) -> tuple[float, float, float, float, float]:
+        """``(c, dmax_ratio, stress_multiplier, concentration, strength_shape)``."""
+        if self.breakage_fixed:
+            return self.c0, self.dmax_ratio, float(base[0]), float(base[1]), float(base[2])
+        return (float(base[0]), float(base[4]), float(base[1]), float(base[2]),
+                float(base[3]))
 
     def _depth(self) -> np.ndarray | None:
         if "depth" in self.covariates:
@@ -188,8 +242,9 @@ class SieveComponent:
     def base_start(self) -> np.ndarray:
         if self._start is None:
             best = None
-            for lam in np.geomspace(1e-2, 1e2, 9):
-                b = np.array([self.c0, lam, 300.0])
+            for lam in np.geomspace(1e-2, 1e2, 9) / self.a0:
+                b = np.array([self.c0, lam, 300.0, self.b0, self.dmax_ratio])
+                b = b[1:4] if self.breakage_fixed else b
                 ll = float(np.sum(self.loglik(b, np.zeros(0), None)))
                 if best is None or ll > best[0]:
                     best = (ll, b)
@@ -204,30 +259,26 @@ class SieveComponent:
             "fines_truncation": None,
         }
 
-    def _model(self, c: float, d_cut: float) -> tuple[CompressionModel, SizeGrid, bool]:
+    def _model(self, c: float, r: float, d_cut: float) -> tuple[CompressionModel, SizeGrid, bool]:
         cut = 1e-7 < d_cut < self.apertures[-2]
-        key = (c, round(d_cut, 9) if cut else 0.0)
+        key = (c, r, round(d_cut, 9) if cut else 0.0)
         if key not in self._models:
             grid = SizeGrid(np.concatenate([self.grid.edges, [d_cut]])) if cut else self.grid
             if len(self._models) > 64:
                 self._models.clear()
-            self._models[key] = (CompressionModel(grid, self.strength_selection, BreakageFunction(
-                c, self.dmax_ratio)), grid, cut)
+            self._models[key] = (CompressionModel(grid, _SelectionProtocol(self._selection),
+                                                  BreakageFunction(c, r)), grid, cut)
         return self._models[key]
 
-    @property
-    def strength_selection(self):
-        return _SelectionProtocol(self._selection)
-
     def predict(self, base, ext, mechanism) -> np.ndarray:
-        """Predicted after-fractions per sample, shape (t, a)."""
-        c, lam = float(base[0]), float(base[1])
+        """Predicted after-fractions per sample and the unaccounted mass, shape (t, a + 1)."""
+        c, r, lam, _, b = self._unpack(base)
         d_cut = float(ext[0]) if mechanism == "fines_truncation" else self.d_cut0
-        model, grid, cut = self._model(c, d_cut)
+        model, grid, cut = self._model(c, r, d_cut)
         stress = np.full(self.n_units, lam * self.sigma0)
         if mechanism == "wall_friction":
             stress = stress * np.exp(-4.0 * float(ext[0]) * self.depth / self.die)
-        table = self._selection.table(grid.diameters[:-1], stress)
+        table = self._selection.table(grid.diameters[:-1], stress, b)
         feed = np.concatenate([self.before, np.zeros((self.n_units, 1))], axis=1) if cut \
             else self.before
         mass = _one_stage(feed, model.matrix, table)
@@ -237,18 +288,20 @@ class SieveComponent:
             mass = mass - again + again @ model.matrix.T
         if cut:  # mass below d_cut is lost; [d_cut, finest aperture) is the recorded pan
             mass = mass[:, :-1]
-        out = np.clip(mass, 0.0, None)
+        out = np.clip(mass, 0.0, None) / feed.sum(axis=1, keepdims=True)
+        lost = np.maximum(1.0 - out.sum(axis=1, keepdims=True), _LOST_FLOOR)
+        out = np.concatenate([out, lost], axis=1)
         return out / out.sum(axis=1, keepdims=True)
 
     def loglik(self, base, ext, mechanism) -> np.ndarray:
         return dirichlet_multinomial_loglik(self.counts, self.predict(base, ext, mechanism),
-                                            float(base[2]))
+                                            self._unpack(base)[3])
 
     def simulate(self, base, rng: np.random.Generator) -> SieveComponent:
         p = self.predict(base, np.zeros(0), None)
         sim = object.__new__(SieveComponent)
         sim.__dict__.update(self.__dict__)
-        a = float(base[2])
+        a = self._unpack(base)[3]
         frac = np.array([rng.dirichlet(np.maximum(a * q, 1e-9)) for q in p])
         sim.fractions = frac
         sim.counts = frac * _N_PSEUDO
@@ -260,17 +313,18 @@ class SieveComponent:
         from scipy import stats
 
         p = self.predict(base, ext, mechanism)
-        a = float(base[2])
-        labels = class_labels(self.apertures)
+        a = self._unpack(base)[3]
+        labels = class_labels(self.apertures) + ["unaccounted mass (before - after)"]
         obs, exp, z = class_residuals(self.counts, p, a)
         out = [Comparison("sieve_class", lab, self.kind, float(o), float(e), float(zz),
                           float(2 * stats.norm.sf(abs(zz))))
                for lab, o, e, zz in zip(labels, obs, exp, z, strict=True)]
         if self.simulated is not None and mechanism is None:
-            obs, exp, z = class_residuals(self.counts, self.simulated, a)
+            frac = self.fractions[:, :-1] / self.fractions[:, :-1].sum(axis=1, keepdims=True)
+            obs, exp, z = class_residuals(frac * _N_PSEUDO, self.simulated, a)
             out += [Comparison("sieve_class_vs_simulation", lab, self.kind, float(o), float(e),
                                float(zz), float(2 * stats.norm.sf(abs(zz))))
-                    for lab, o, e, zz in zip(labels, obs, exp, z, strict=True)]
+                    for lab, o, e, zz in zip(labels, obs, exp, z, strict=False)]
         # per-sample breakage excess: fraction below the feed's smallest class, obs - model
         fine = self._fine_mask()
         excess = self.fractions[:, fine].sum(axis=1) - p[:, fine].sum(axis=1)
@@ -283,26 +337,29 @@ class SieveComponent:
     def _fine_mask(self) -> np.ndarray:
         fed = np.flatnonzero(self.before.sum(axis=0) > 0)
         last = fed.max() if fed.size else 0
-        mask = np.zeros(self.apertures.size, dtype=bool)
+        mask = np.zeros(self.apertures.size + 1, dtype=bool)
         mask[last + 1:] = True
         return mask
 
     def describe(self, base, ext, mechanism) -> dict:
-        return {"model": "PBM, single break", "c": float(base[0]),
-                "bed_stress_Pa": float(base[1]) * self.sigma0, "concentration": float(base[2]),
-                "dmax_ratio": self.dmax_ratio, "smallest_fragment_m": self.d_cut0,
+        c, r, lam, a, b = self._unpack(base)
+        return {"model": "PBM, single break", "c": c, "breakage_from": "fragments.csv" if
+                self.breakage_fixed else "fitted to the sieve products",
+                "bed_stress_Pa": lam * self.sigma0 * self.a0,
+                "strength_shape_b": b, "concentration": a,
+                "dmax_ratio": r, "smallest_fragment_m": self.d_cut0,
                 "n_samples": self.n_units}
 
     def figure(self, before, after) -> dict:
         """Pooled after-compression mass fraction per sieve class."""
-        x = np.arange(self.apertures.size)
+        x = np.arange(self.apertures.size + 1)
         obs = self.fractions.mean(axis=0)
         b = self.predict(before.base, before.ext, None).mean(axis=0)
         a = None if after is None else self.predict(after.base, after.ext,
                                                     after.mechanism).mean(axis=0)
         return {"x": x, "observed": obs, "before": b, "after": a,
                 "xlabel": "sieve class (0 = top; " + ", ".join(class_labels(self.apertures))
-                + ")", "ylabel": "mass fraction after compression",
+                + ", unaccounted)", "ylabel": "mass fraction after compression",
                 "title": "sieve: after-compression size distribution"}
 
 
@@ -321,13 +378,13 @@ def _one_stage(feed: np.ndarray, matrix: np.ndarray, table: np.ndarray) -> np.nd
 class _SelectionProtocol:
     """Adapter: a :class:`_GridSelection` as ``pbm.SelectionFunction``."""
 
-    def __init__(self, grid_selection: _GridSelection):
-        self._g = grid_selection
+    def __init__(self, grid_selection: _GridSelection, b: float = 3.57):
+        self._g, self._b = grid_selection, b
 
     def probability(self, diameter, stress):
         d = np.atleast_1d(np.asarray(diameter, dtype=float)).ravel()
         s = np.atleast_1d(np.asarray(stress, dtype=float)).ravel()
-        return self._g.table(d, s)[:, :-1]
+        return self._g.table(d, s, self._b)[:, :-1]
 
 
 def _simulated_fractions(simulation: dict, apertures: np.ndarray):
