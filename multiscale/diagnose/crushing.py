@@ -135,14 +135,16 @@ class CrushingComponent:
             return logpdf, self._unit.logsf(t)
 
     def loglik(self, base, ext, mechanism) -> np.ndarray:
-        s = self._scale(float(base[0]), ext, mechanism)
-        y = self.force / s
-        logpdf, logsf = self._logpdf_logsf(base, y)
-        ll = np.where(self.broken, logpdf - np.log(s), logsf)
+        s = np.maximum(self._scale(float(base[0]), ext, mechanism), 1e-300)
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            y = self.force / s
+            logpdf, logsf = self._logpdf_logsf(base, y)
+            ll = np.where(self.broken, logpdf - np.log(s), logsf)
         if mechanism == "non_breaking_fraction":
             phi = float(ext[0])
-            ll = np.where(self.broken, np.log1p(-phi) + ll,
-                          np.log(phi + (1.0 - phi) * np.exp(ll)))
+            with np.errstate(divide="ignore"):
+                ll = np.where(self.broken, np.log1p(-phi) + ll,
+                              np.log(phi + (1.0 - phi) * np.exp(ll)))
         return ll
 
     def cdf(self, base, ext, mechanism) -> np.ndarray:
