@@ -155,9 +155,9 @@ class DiagnosisReport:
         if self.located:
             lines.append(f"  mismatch located ({len(self.located)} significant, "
                          f"Benjamini-Hochberg FDR {self.calibration.get('q', 0.05)}):")
-            for c in self.located[:8]:
-                lines.append(f"    {c['data']}: {c['where']}  residual {c['residual']:+.2f}"
-                             f"  p = {c['p_value']:.2g}")
+            for c in self.located[:10]:
+                lines.append(f"    {c['data']} / {c['axis']}: {c['where']}  residual "
+                             f"{c['residual']:+.2f}  p = {c['p_value']:.2g}")
         else:
             lines.append("  no significant mismatch located")
         if self.mechanism == "none":

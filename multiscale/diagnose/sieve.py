@@ -151,7 +151,7 @@ class SieveComponent:
         self.b0 = float(strength.params["b"]) if strength is not None else 3.57
         self._selection = _GridSelection(float(self.grid.diameters[0]))
         self.simulated = None if simulated is None else np.broadcast_to(
-            np.asarray(simulated, dtype=float), self.fractions.shape)
+            np.asarray(simulated, dtype=float), (self.n_units, self.apertures.size))
         self.base_parameters = (
             Parameter("c", 0.3, 60.0, 1.0, "1", "breakage parameter c (Eq 4)"),
             Parameter("stress_multiplier", 1e-4, 1e4, 1.0, "1", "bed stress / sigma_0, per "
