@@ -345,10 +345,15 @@ class BreakageHandler:
         sim.break_handler = self
         self.initial_mass = float(np.sum(p.mass[:n]))
         self.sim = sim
+        self.schedule_fatigue(sim)
+        return self
+
+    def schedule_fatigue(self, sim) -> None:
+        """(Re)start the periodic fatigue event (no-op without a fatigue law); call it again
+        if the simulation's scheduler is replaced."""
         if self.model.fatigue is not None:
             sim.schedule(sim.time + self.model.fatigue_interval, self._fatigue_event,
                          CONTROL, "fatigue")
-        return self
 
     # ---------------------------------------------------------------- bookkeeping
     @property
@@ -589,6 +594,26 @@ class BreakageHandler:
              "initial_mass_kg": self.initial_mass, "n_dt_changes": len(self.dt_changes)}
         a.update(self.model.attrs())
         return a
+
+    def add_to_results(self, series: dict, extra: dict, attrs: dict) -> None:
+        """Add ``n_broken`` and ``fines_mass`` to a scenario's time series (the last
+        ``len(series["time"])`` records of :meth:`record`), the event log to its extra
+        variables and the totals and parameters to its attrs (see :mod:`dem.results`)."""
+        from dem.results import TIME_SERIES
+
+        n = len(series["time"])
+        for name in ("n_broken", "fines_mass"):
+            values = np.asarray(self.series[name][-n:] if n else [])
+            if values.size != n:
+                raise DemInputError("handler.record was not called at every output")
+            series[name] = (values,) + TIME_SERIES[name]
+        extra.update(self.dataset_vars())
+        extra["fines_mass_total"] = ((), self.fines_mass, {
+            "units": "kg", "long_name": "mass in the fines reservoir (pan of the sieve "
+                                        "analysis)"})
+        extra["initial_mass"] = ((), self.initial_mass, {
+            "units": "kg", "long_name": "particle mass when breakage was attached"})
+        attrs.update(self.dataset_attrs())
 
     def event_log(self):
         """The event log as an xarray Dataset (dims ``event``, ``fragment``, ``event_edge``),

@@ -17,6 +17,9 @@ TIME_SERIES = {
                         "steps since the previous output"),
     "kinetic_energy": ("J", "translational plus rotational kinetic energy of all particles"),
     "n_particles": ("1", "number of particles"),
+    "n_broken": ("1", "number of break events so far (one per broken particle, fragments "
+                      "included)"),
+    "fines_mass": ("kg", "mass in the fines reservoir (below the smallest simulated size)"),
 }
 
 

@@ -74,12 +74,15 @@ def single_particle(diameter: float = 4.3e-3, speed: float = DEFAULT_SPEED,
                     travel: float = 1.0e-3, gap: float = 1.0e-5,
                     contact: ContactModel | None = None, dt: float = 2.0e-6,
                     gravity: float = 9.81, output_every: int = 10,
-                    strength: float = math.inf, progress: bool | None = None):
+                    strength: float = math.inf, progress: bool | None = None,
+                    breakage=None):
     """One sphere on a fixed base (z = 0) under a platen descending at ``speed``.
 
     The platen starts ``gap`` above the sphere top and travels ``gap + travel``. Returns a
     Dataset with the time series of :func:`bed` plus ``displacement`` (platen travel after
     geometric first contact, m) and ``hertz_force`` (analytical two-contact Hertz, N).
+    ``breakage``: a :class:`dem.breakage.BreakageModel` (its strength replaces ``strength``);
+    the Dataset then also holds the event log and the ``n_broken``/``fines_mass`` series.
     """
     contact = contact or ContactModel()
     if not (diameter > 0 and speed > 0 and travel > 0 and gap >= 0):
@@ -92,7 +95,8 @@ def single_particle(diameter: float = 4.3e-3, speed: float = DEFAULT_SPEED,
                                                                  3 * diameter]])
     sim = Simulation(p, walls, contact, dt=dt, gravity=(0.0, 0.0, -gravity), box=box,
                      break_criterion=None if math.isinf(strength) else "max")
-    sim.add_output(output_every * dt)
+    handler = _attach_breakage(sim, breakage)
+    sim.add_output(output_every * dt, callback=handler.record if handler else None)
     sim.run((gap + travel) / speed + 0.5 * dt, progress=progress)
     s = _series(sim)
     disp = s["platen_displacement"][0] - gap
@@ -105,7 +109,18 @@ def single_particle(diameter: float = 4.3e-3, speed: float = DEFAULT_SPEED,
     }
     attrs = _attrs(contact, sim, scenario="single_particle", diameter_m=diameter,
                    platen_speed_m_s=speed, travel_m=travel, gap_m=gap)
+    if handler:
+        handler.add_to_results(s, extra, attrs)
     return build_dataset(s, p, attrs, extra)
+
+
+def _attach_breakage(sim: Simulation, breakage):
+    """A :class:`dem.breakage.BreakageHandler` attached to ``sim`` (None without a model)."""
+    if breakage is None:
+        return None
+    from dem.breakage import BreakageHandler
+
+    return BreakageHandler(breakage).attach(sim)
 
 
 # ---------------------------------------------------------------------------- bed
@@ -192,7 +207,8 @@ def load_packing(path) -> dict:
 
 
 def _compress(sim: Simulation, cylinder_radius: float, compression: float, speed: float,
-              gap: float, margin: float, output_interval: float, progress, vtk_dir):
+              gap: float, margin: float, output_interval: float, progress, vtk_dir,
+              callback=None):
     """Platen to ``gap`` above the highest particle, descend at ``speed`` until ``compression``
     past first contact (+ ``margin``). Returns (series, extra_vars, attrs)."""
     p = sim.particles
@@ -203,7 +219,7 @@ def _compress(sim: Simulation, cylinder_radius: float, compression: float, speed
     sim.records.clear()
     sim.wall_force_sum[:] = 0.0
     sim.iparams[7] = 0
-    sim.add_output(output_interval, start=t0)
+    sim.add_output(output_interval, start=t0, callback=callback)
     sim.run(t0 + (gap + compression + margin) / speed + 0.5 * sim.dt, progress=progress)
     s = _series(sim, t0=t0, z0=z0)
     force = s["platen_force"][0]
@@ -245,7 +261,7 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
         seed: int = 0, settle_ke_ratio: float = 1e-5, settle_min: float = 0.1,
         settle_max: float = 1.0, settle_check: float = 1e-3, output_interval: float = 1e-4,
         skin: float | None = None, record_contacts: bool = False,
-        progress: bool | None = None, vtk_dir=None):
+        progress: bool | None = None, vtk_dir=None, breakage=None):
     """Insert, settle and compress a bed of ``n_particles`` spheres in a cylinder.
 
     Insertion: all particles at once, without overlap, at solid fraction 0.25 above
@@ -256,6 +272,8 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
     Compression: platen from ``gap`` above the highest particle down at ``speed`` until
     ``compression`` after first contact (+ ``margin``). Bed height (twice the solid centroid
     height), highest top and packing fraction after settling are in attrs.
+    ``breakage``: a :class:`dem.breakage.BreakageModel`; strengths are drawn at insertion and
+    the Dataset holds the event log and the ``n_broken``/``fines_mass`` series (compression).
     """
     contact = contact or ContactModel()
     rng = np.random.default_rng(seed)
@@ -267,6 +285,7 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
     vel[:, 2] = -insertion_speed
     p.add(pos, diam / 2.0, density=contact.particle.density, v=vel)
     sim = _bed_simulation(p, cylinder_radius, height, contact, dt, record_contacts, skin)
+    handler = _attach_breakage(sim, breakage)
     m_mean = float(np.mean(p.view("mass")))
     ke_limit = settle_ke_ratio * n_particles * m_mean * 9.81 * float(np.mean(diam))
     settled = {"done": False}
@@ -283,12 +302,15 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
     settle_psteps = sim.particle_steps
     sim.scheduler = type(sim.scheduler)()
     sim.scheduler.now = sim.time
+    if handler:
+        handler.schedule_fatigue(sim)
     if not settled["done"]:
         warnings.warn(f"bed did not settle within {settle_max} s (KE {sim.kinetic_energy():.3g}"
                       f" J > {ke_limit:.3g} J); compressing anyway", stacklevel=2)
     settle_ke = sim.kinetic_energy()
     s, extra, cattrs = _compress(sim, cylinder_radius, compression, speed, gap, margin,
-                                 output_interval, progress, vtk_dir)
+                                 output_interval, progress, vtk_dir,
+                                 handler.record if handler else None)
     attrs = _attrs(contact, sim, scenario="bed", seed=seed, n_particles=n_particles,
                    d_min_m=d_min, d_max_m=d_max, size_distribution=size_distribution,
                    cylinder_radius_m=cylinder_radius, insertion_bottom_m=insertion_bottom,
@@ -299,6 +321,8 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
                    compress_kernel_s=sim.kernel_seconds - settle_kernel_s,
                    compress_particle_steps=sim.particle_steps - settle_psteps)
     attrs.update(cattrs)
+    if handler:
+        handler.add_to_results(s, extra, attrs)
     ds = build_dataset(s, p, attrs, extra)
     return (ds, sim) if record_contacts else ds
 
@@ -308,11 +332,11 @@ def compress_packing(packing: dict, cylinder_radius: float = 0.020,
                      gap: float = 2.0e-4, margin: float = 3.0e-4, dt: float = 2.0e-6,
                      contact: ContactModel | None = None, perturbation: float = 0.0,
                      seed: int = 0, output_interval: float = 1e-4, skin: float | None = None,
-                     progress: bool | None = False):
+                     progress: bool | None = False, breakage=None):
     """Compress a given packing (dict from :func:`load_packing`) like :func:`bed`.
 
     ``perturbation`` (m): each coordinate is shifted by a seeded normal draw of that size
-    (to measure the chaotic spread of the bed).
+    (to measure the chaotic spread of the bed). ``breakage``: as in :func:`bed`.
     """
     contact = contact or ContactModel()
     rng = np.random.default_rng(seed)
@@ -324,12 +348,16 @@ def compress_packing(packing: dict, cylinder_radius: float = 0.020,
     p.add(x, packing["radius"], mass=packing["mass"], v=packing.get("v"))
     height = float(np.max(x[:, 2] + packing["radius"])) + gap + 2e-3
     sim = _bed_simulation(p, cylinder_radius, height, contact, dt, False, skin)
+    handler = _attach_breakage(sim, breakage)
     s, extra, cattrs = _compress(sim, cylinder_radius, compression, speed, gap, margin,
-                                 output_interval, progress, None)
+                                 output_interval, progress, None,
+                                 handler.record if handler else None)
     attrs = _attrs(contact, sim, scenario="compress_packing", seed=seed,
                    perturbation_m=perturbation, n_particles=n,
                    cylinder_radius_m=cylinder_radius,
                    compress_kernel_s=sim.kernel_seconds,
                    compress_particle_steps=sim.particle_steps)
     attrs.update(cattrs)
+    if handler:
+        handler.add_to_results(s, extra, attrs)
     return build_dataset(s, p, attrs, extra)

@@ -166,13 +166,18 @@ def _sieve(diameters, masses, fines):
 
 def bed_with_breakage(seed: int = 0, packing: dict | None = None, compression: float = 5.0e-3,
                       speed: float = 0.05, dt: float = 2.0e-6, d_min: float = 1.0e-3,
-                      output_interval: float = 1.0e-4, settle_max: float = 1.0) -> dict:
+                      output_interval: float = 1.0e-4, settle_max: float = 1.0,
+                      compress_dt: float | None = None, size_exponent: float = 0.0) -> dict:
     """The paper's bulk test with breakage (module docstring). ``packing`` = a dict from
     :func:`dem.scenarios.load_packing` (else 300 spheres inserted and settled with ``seed``)."""
     mat = get_material("peppercorn")
     contact = ContactModel(particle=mat.elastic())
     radius_c = BULK_TEST.cylinder_diameter / 2
-    model = BreakageModel(mat.strength(), mat.breakage(), d_min=d_min, seed=seed)
+    strength = mat.strength()
+    if size_exponent:  # a(d) = a (d / d_ref)^k, d_ref = mid of Table 2's tested sizes
+        strength = strength.with_size_effect(size_exponent, float(np.mean(mat.size_range)))
+    model = BreakageModel(strength, mat.breakage(), d_min=d_min, seed=seed,
+                          size_scaling=bool(size_exponent))
     t_start = time.perf_counter()
     if packing is None:
         rng = np.random.default_rng(seed)
@@ -202,6 +207,8 @@ def bed_with_breakage(seed: int = 0, packing: dict | None = None, compression: f
         sim.scheduler = type(sim.scheduler)()
         sim.scheduler.now = sim.time
     settle_seconds = time.perf_counter() - t_start
+    if compress_dt is not None:
+        sim.set_dt(compress_dt)
     broken_settling = handler.n_broken
     state = _bed_state(p, radius_c)
     n0 = p.n
@@ -249,7 +256,8 @@ def bed_with_breakage(seed: int = 0, packing: dict | None = None, compression: f
     ev_ke = np.asarray(handler.events["kinetic_energy_after"]) - np.asarray(
         handler.events["kinetic_energy_before"])
     return {
-        "seed": seed, "packing": "liggghts" if packing is not None else f"settled seed {seed}",
+        "seed": seed, "size_exponent": size_exponent,
+        "packing": "liggghts" if packing is not None else f"settled seed {seed}",
         "n_particles": n0, "bed_top_m": state["bed_top_m"], "bulk_surface_m": bulk_top,
         "top_minus_bulk_m": state["bed_top_m"] - bulk_top,
         "first_contact_travel_m": fc, "broken_during_settling": broken_settling,
@@ -286,6 +294,9 @@ def main(argv=None) -> int:
     ap.add_argument("--materials", nargs="*", default=list(D_MIN))
     ap.add_argument("--bed-seeds", type=int, nargs="*", default=[])
     ap.add_argument("--liggghts", action="store_true", help="compress the LIGGGHTS packing")
+    ap.add_argument("--speed", type=float, default=0.05, help="bed platen speed (m/s)")
+    ap.add_argument("--size-exponent", type=float, default=0.0,
+                    help="bed strength size effect a(d) = a (d/d_ref)^k (0 = the paper's)")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
     result = {"single": [], "bed": []}
@@ -304,10 +315,16 @@ def main(argv=None) -> int:
     if args.liggghts:
         packings.insert(0, (0, load_packing(LIGGGHTS_PACKING)))
     for seed, pk in packings:
-        r = bed_with_breakage(seed, pk)
+        try:
+            r = bed_with_breakage(seed, pk, speed=args.speed, size_exponent=args.size_exponent)
+        except Exception as exc:  # noqa: BLE001 - reported, the other beds still run
+            print(f"bed seed {seed}: FAILED {exc}", flush=True)
+            result["bed"].append({"seed": seed, "failed": str(exc)})
+            continue
         result["bed"].append(r)
-        print(f"bed {r['packing']}: broken {r['broken_5mm_from_first_contact']} at 5 mm from "
-              f"first contact, {r['broken_5mm_from_bulk_surface']} at 5 mm below the bulk "
+        print(f"bed {r['packing']} at {args.speed} m/s, k={args.size_exponent}: broken "
+              f"{r['broken_5mm_from_first_contact']} at 5 mm from first contact, "
+              f"{r['broken_5mm_from_bulk_surface']} at 5 mm below the bulk "
               f"surface (top - bulk {r['top_minus_bulk_m'] * 1e3:.2f} mm); paper 43; events "
               f"{r['n_events_total']}; F(5 mm) {r['platen_force_at_5mm_from_first_contact_N']:.0f}"
               f" N; mass error {r['mass_balance_rel_error']:.1e}; compress "
