@@ -79,6 +79,7 @@ Fatigue (optional, off by default)
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -256,6 +257,9 @@ def _limit_release(sim, parent: int, family: int, centre, positions, radii, mass
     others[parent] = False
     if family >= 0:
         others &= p.family[:n] != family
+    # only particles that overlap the parent sphere can touch a fragment inside it
+    reach = np.linalg.norm(p.x[:n] - centre, axis=1) < p.radius[:n] + p.radius[parent]
+    others &= reach
     moved = 0
     for k in range(positions.shape[0]):
         cap = 0.5 * masses[k] * speed**2
@@ -316,6 +320,7 @@ class BreakageHandler:
         self.fragment_ids: list[np.ndarray] = []
         self.dt_changes: list[tuple[float, float, float]] = []
         self.series: dict[str, list] = {"time": [], "n_broken": [], "fines_mass": []}
+        self.event_seconds = 0.0  # wall time spent handling break events
         self.sim = None
 
     # ---------------------------------------------------------------- set-up
@@ -400,6 +405,7 @@ class BreakageHandler:
 
     def __call__(self, sim, indices) -> None:
         """Handle the break of particles ``indices`` (array indices at the event)."""
+        t_start = time.perf_counter()
         p = sim.particles
         indices = np.asarray(indices, dtype=np.int64)
         ids = np.sort(p.id[indices])
@@ -417,6 +423,7 @@ class BreakageHandler:
             if hit.size != 1:
                 raise DemInputError(f"break of particle id {pid}: not present")
             self._break_one(sim, int(hit[0]), crit[int(pid)])
+        self.event_seconds += time.perf_counter() - t_start
 
     def _break_one(self, sim, i: int, break_force: float) -> None:
         p = sim.particles
@@ -591,6 +598,7 @@ class BreakageHandler:
     def dataset_attrs(self) -> dict:
         """Scalars for the result attributes: totals and the model's parameters."""
         a = {"n_broken": self.n_broken, "fines_mass_total_kg": self.fines_mass,
+             "breakage_event_seconds": self.event_seconds,
              "initial_mass_kg": self.initial_mass, "n_dt_changes": len(self.dt_changes)}
         a.update(self.model.attrs())
         return a

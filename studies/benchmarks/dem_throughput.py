@@ -7,8 +7,12 @@ settle_particle_steps_per_s, compress_particle_steps_per_s, wall_s, compile_s, p
 ``--liggghts`` also runs LIGGGHTS 3.8 on the same scenario (``liggghts_rate.measure_liggghts``)
 and prints the ratio per phase. ``--scaling`` prints the cost per particle-step for 300, 2700
 and 30 000 particles (tiles of the settled LIGGGHTS packing in a larger box, under a platen).
+``--breakage`` also runs the same bed with peppercorn breakage (Table 4 strengths, Table 5
+breakage function, 1 mm smallest fragment, :mod:`dem.breakage`) and prints its wall time, the
+compression particle-steps per second, the number of break events and the wall time spent in
+the event handler (keys under ``breakage`` in the JSON).
 
-    python studies/benchmarks/dem_throughput.py [--json] [--liggghts] [--scaling]
+    python studies/benchmarks/dem_throughput.py [--json] [--liggghts] [--scaling] [--breakage]
 """
 
 from __future__ import annotations
@@ -72,6 +76,30 @@ def run_bed() -> dict:
     }
 
 
+def run_bed_breakage(seed: int = 0) -> dict:
+    """The default bed with peppercorn breakage (what break events cost)."""
+    from dem.breakage import BreakageModel
+    from dem.scenarios import bed
+    from multiscale.materials import get_material
+
+    mat = get_material("peppercorn")
+    model = BreakageModel(mat.strength(), mat.breakage(), d_min=1e-3, seed=seed)
+    t0 = time.perf_counter()
+    ds = bed(progress=False, breakage=model)
+    wall = time.perf_counter() - t0
+    a = ds.attrs
+    return {
+        "wall_s": wall,
+        "compress_particle_steps_per_s": a["compress_particle_steps"] / a["compress_kernel_s"],
+        "compress_kernel_s": a["compress_kernel_s"],
+        "n_events": int(a["n_broken"]),
+        "n_particles_final": int(ds.sizes["particle"]),
+        "event_handler_s": a["breakage_event_seconds"],
+        "event_handler_ms_per_event": 1e3 * a["breakage_event_seconds"] / max(a["n_broken"], 1),
+        "dt_final_s": a["dt_s"],
+    }
+
+
 def scaling(tiles=(1, 3, 10), steps=2000) -> list[dict]:
     """Cost per particle-step for k x k tiles of the settled packing (42 mm apart) in a box."""
     from dem.particles import Particles
@@ -116,6 +144,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--liggghts", action="store_true")
     ap.add_argument("--scaling", action="store_true")
+    ap.add_argument("--breakage", action="store_true")
     args = ap.parse_args(argv)
     result = {"compile_s": compile_seconds()}
     warm_up()
@@ -134,6 +163,9 @@ def main(argv=None) -> int:
         result["scaling"] = sc
         result["scaling_cost_ratio"] = (sc[-1]["ns_per_particle_step"]
                                         / sc[0]["ns_per_particle_step"])
+    if args.breakage:
+        result["breakage"] = run_bed_breakage()
+        result["breakage"]["wall_ratio"] = result["breakage"]["wall_s"] / result["wall_s"]
     if args.json:
         print(json.dumps(result))
         return 0
@@ -154,6 +186,13 @@ def main(argv=None) -> int:
             print(f"N = {row['n_particles']:6d}: "
                   f"{row['ns_per_particle_step']:.1f} ns/particle-step")
         print(f"cost ratio 30000/300: {result['scaling_cost_ratio']:.2f}")
+    if args.breakage:
+        br = result["breakage"]
+        print(f"breakage     wall {br['wall_s']:.1f} s ({br['wall_ratio']:.2f}x no breakage), "
+              f"compression {br['compress_particle_steps_per_s']:.3g} particle-steps/s, "
+              f"{br['n_events']} events ({br['n_particles_final']} particles at the end), "
+              f"handler {br['event_handler_s']:.2f} s "
+              f"({br['event_handler_ms_per_event']:.1f} ms/event)")
     return 0
 
 
