@@ -58,12 +58,19 @@ Conservation
 
 Energy
     The kinetic energy of the whole system just before and just after each event is logged
-    (equal for a non-spinning parent, the fines' share counted), together with the Hertz
-    elastic energy ``2/5 k delta^2.5`` (``k = 4/3 E* sqrt(R*)``) stored in the contacts of the
-    parent before and of its fragments after (sibling pairs excluded, as in the engine). The
-    fragments' contact energy is at most a few times the parent's (each fragment's overlap
-    with a neighbour is at most the parent's); its difference is the energy the event can
-    inject, and is reported.
+    (equal for a non-spinning parent, the fines' share counted; a spinning parent changes it
+    by ``1/2 w (I_fragments - I_parent) w``), together with the Hertz elastic energy
+    ``2/5 k delta^2.5`` (``k = 4/3 E* sqrt(R*)``) stored in the contacts of the parent before
+    and of its fragments after (sibling pairs excluded, as in the engine). A fragment placed
+    inside the parent overlaps a neighbour or a wall at most as much as the parent did, but a
+    small fragment holding a large part of that overlap would be shot out (a 0.5 mm cane-sugar
+    fragment at ~100 m/s). Each fragment is therefore moved towards the parent centre until its
+    own contact energy is at most ``1/2 m_k release_speed^2`` (default 0.5 m/s): the energy an
+    event can put into its fragments is bounded by ``1/2 m_p release_speed^2`` plus the spin
+    term. The parent's own contact energy is not passed on (it is the fracture loss: the
+    platen force drops at the break, as in the paper's Fig 3 curves). Neighbours that leaned on
+    the parent keep the strain energy of their other contacts and may spring into the gap;
+    that energy comes from the platen's work, not from the event.
 
 Fatigue (optional, off by default)
     The kernel does not accumulate damage. With ``fatigue`` set (any object with
