@@ -23,8 +23,16 @@ here, compressed at 0.05 m/s (paper: 1 mm/min, impractical) until 5 mm past firs
 5 mm below the bulk surface; number broken reported against both references, sieve analysis
 before/after, platen force-displacement.
 
+Known limitation (bed): with the paper's size-independent strengths a 1-3 mm fragment is as
+strong as a whole peppercorn and can carry 50-80 N with overlaps of 15-30 % of its radius;
+when its support breaks, the platen contact's strain energy shoots it out above the engine's
+20 m/s speed limit (InstabilityError; settled seed 4 of 0-4 at dt = 2 us, not at 0.25 us).
+``--size-exponent 2`` draws strengths with ``a(d) = a (d/d_ref)^2`` (force strength growing with
+the loaded area, Hiramatsu-Oka; an ASSUMPTION, d_ref = 4.4 mm, the middle of Table 2's tested
+sizes), so that small fragments break before they carry such loads.
+
 Run: ``python studies/dem_breakage_validation.py [--breaks 200] [--bed-seeds 0 1]
-[--liggghts] [--json out.json]``.
+[--liggghts] [--size-exponent 2] [--speed 0.05] [--json out.json]``.
 """
 
 from __future__ import annotations
