@@ -87,13 +87,16 @@ def contact_statistics_dataset(records: list[dict]):
 
     if not records:
         empty = np.zeros(0)
-        t = id_ = d = fmax = coord = empty
+        t = id_ = d = fmax = coord = gen = empty
+        pos = np.zeros((0, 3))
     else:
         t = np.concatenate([np.full(r["id"].shape, r["time"]) for r in records])
         id_ = np.concatenate([r["id"] for r in records])
         d = np.concatenate([r["diameter"] for r in records])
         fmax = np.concatenate([r["max_normal_force"] for r in records])
         coord = np.concatenate([r["coordination"] for r in records])
+        pos = np.concatenate([r["position"] for r in records])
+        gen = np.concatenate([r["generation"] for r in records])
     return xr.Dataset({
         "time": (("record",), t, {"units": "s", "long_name": "output time"}),
         "particle_id": (("record",), id_, {"units": "1", "long_name": "particle id"}),
@@ -103,6 +106,9 @@ def contact_statistics_dataset(records: list[dict]):
                               "force on the particle in the output step (walls included)"}),
         "coordination": (("record",), coord,
                          {"units": "1", "long_name": "number of particle-particle contacts"}),
+        "position": (("record", "xyz"), pos, {"units": "m", "long_name": "particle centre"}),
+        "generation": (("record",), gen,
+                       {"units": "1", "long_name": "breakage generation (0 = original)"}),
     })
 
 

@@ -208,19 +208,23 @@ def load_packing(path) -> dict:
 
 def _compress(sim: Simulation, cylinder_radius: float, compression: float, speed: float,
               gap: float, margin: float, output_interval: float, progress, vtk_dir,
-              callback=None):
+              callback=None, below_bulk: bool = False):
     """Platen to ``gap`` above the highest particle, descend at ``speed`` until ``compression``
-    past first contact (+ ``margin``). Returns (series, extra_vars, attrs)."""
+    past first contact (+ ``margin``); with ``below_bulk`` also until ``compression`` below the
+    bulk surface (whichever is deeper). Returns (series, extra_vars, attrs)."""
     p = sim.particles
     state = _bed_state(p, cylinder_radius)
     z0 = state["bed_top_m"] + gap
     t0 = sim.time
+    travel = compression
+    if below_bulk:
+        travel = max(compression, compression + state["bed_top_m"] - state["bed_height_m"])
     sim.set_wall("platen", point=(0.0, 0.0, z0), velocity=(0.0, 0.0, -speed))
     sim.records.clear()
     sim.wall_force_sum[:] = 0.0
     sim.iparams[7] = 0
     sim.add_output(output_interval, start=t0, callback=callback)
-    sim.run(t0 + (gap + compression + margin) / speed + 0.5 * sim.dt, progress=progress)
+    sim.run(t0 + (gap + travel + margin) / speed + 0.5 * sim.dt, progress=progress)
     s = _series(sim, t0=t0, z0=z0)
     force = s["platen_force"][0]
     travel = s["platen_displacement"][0]
@@ -261,7 +265,8 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
         seed: int = 0, settle_ke_ratio: float = 1e-5, settle_min: float = 0.1,
         settle_max: float = 1.0, settle_check: float = 1e-3, output_interval: float = 1e-4,
         skin: float | None = None, record_contacts: bool = False,
-        progress: bool | None = None, vtk_dir=None, breakage=None):
+        progress: bool | None = None, vtk_dir=None, breakage=None,
+        below_bulk: bool = False):
     """Insert, settle and compress a bed of ``n_particles`` spheres in a cylinder.
 
     Insertion: all particles at once, without overlap, at solid fraction 0.25 above
@@ -274,6 +279,9 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
     height), highest top and packing fraction after settling are in attrs.
     ``breakage``: a :class:`dem.breakage.BreakageModel`; strengths are drawn at insertion and
     the Dataset holds the event log and the ``n_broken``/``fines_mass`` series (compression).
+    ``below_bulk``: compress until ``compression`` past first contact *and* ``compression``
+    below the bulk surface (the first contact is one protruding particle; attrs
+    ``bed_top_m``/``bed_height_m`` give both references).
     """
     contact = contact or ContactModel()
     rng = np.random.default_rng(seed)
@@ -310,7 +318,7 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
     settle_ke = sim.kinetic_energy()
     s, extra, cattrs = _compress(sim, cylinder_radius, compression, speed, gap, margin,
                                  output_interval, progress, vtk_dir,
-                                 handler.record if handler else None)
+                                 handler.record if handler else None, below_bulk)
     attrs = _attrs(contact, sim, scenario="bed", seed=seed, n_particles=n_particles,
                    d_min_m=d_min, d_max_m=d_max, size_distribution=size_distribution,
                    cylinder_radius_m=cylinder_radius, insertion_bottom_m=insertion_bottom,

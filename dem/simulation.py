@@ -389,7 +389,8 @@ class Simulation:
             self.update_coordination()
             self.contact_records.append({
                 "time": self.time, "id": p.view("id").copy(),
-                "diameter": 2.0 * p.view("radius"),
+                "diameter": 2.0 * p.view("radius"), "position": p.view("x").copy(),
+                "generation": p.view("generation").copy(),
                 "max_normal_force": p.view("max_normal_force").copy(),
                 "coordination": p.view("coordination").copy()})
 

@@ -30,8 +30,8 @@ BUILTIN: dict[str, dict] = {
                 "time_step_s": 2.0e-6, "smallest_fragment_mm": 1.0, "criterion": "max",
                 "secondary_breakage": False, "output_interval_s": 2.5e-4},
         "pbm": {"n_stages": 200},
-        "quick": {"single.n_particles": 4, "bed.n_particles": 120, "bed.compression_mm": 3.0,
-                  "fit.n_boot": 50},
+        "quick": {"single.n_particles": 4, "bed.n_particles": 120, "bed.die_diameter_mm": 25.0,
+                  "bed.compression_mm": 4.0, "fit.n_boot": 50},
     },
 }
 

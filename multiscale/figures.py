@@ -196,8 +196,9 @@ def _side_view(ax, x, z, d, colours, title):
 
 
 def bed_figure(before: dict, after: dict, path: str | os.PathLike,
-               die_radius: float = 0.020) -> Path:
-    """Fig 12: side view of the bed before and after compression, broken particles marked.
+               die_radius: float = 0.020, slab: float = 0.010) -> Path:
+    """Fig 12: side view of a central slab (|y| < slab/2) of the bed before and after
+    compression, broken particles and fragments black, unbroken ones white.
 
     Parameters
     ----------
@@ -209,6 +210,8 @@ def bed_figure(before: dict, after: dict, path: str | os.PathLike,
     for ax, state, title in ((axes[0], before, "before compression"),
                              (axes[1], after, "after compression")):
         pos, d, broken = state["position"], state["diameter"], np.asarray(state["broken"])
+        central = np.abs(pos[:, 1]) < slab / 2  # a central slab, seen from the side
+        pos, d, broken = pos[central], d[central], broken[central]
         order = np.argsort(pos[:, 1])  # draw back to front
         colours = np.where(broken[order, None], [[0.1, 0.1, 0.1, 1.0]], [[1.0, 1.0, 1.0, 1.0]])
         _side_view(ax, pos[order, 0], pos[order, 2], d[order], colours, title)
@@ -218,7 +221,8 @@ def bed_figure(before: dict, after: dict, path: str | os.PathLike,
     top = max(float(np.max(before["position"][:, 2] + before["diameter"])), 1e-3)
     axes[0].set_ylim(0, top * 1e3 * 1.05)
     axes[0].set_ylabel("z (mm)")
-    fig.suptitle("bed (side view): broken particles and their fragments black (Fig 12)")
+    fig.suptitle(f"bed, central {slab * 1e3:g} mm slab seen from the side: broken particles and "
+                 "fragments black (Fig 12)")
     return save(fig, path)
 
 

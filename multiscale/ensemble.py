@@ -1,0 +1,332 @@
+"""DEM and PBM runs of a study: single-particle checks, bed realisations (dask), the PBM.
+
+The functions here take the fitted comminution objects (the same ones for the DEM and the
+PBM) and a study configuration (:mod:`multiscale.config`), and return small picklable records
+(:class:`SingleChecks`, :class:`BedRun`, :class:`PBMRun`) holding xarray Datasets, so that
+bed realisations can run on dask.distributed workers (``--realisations N``; a LocalCluster by
+default, ``--scheduler ADDRESS`` for an existing cluster).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import xarray as xr
+
+from multiscale.coupling import ForceStatistics, contact_force_statistics
+from multiscale.sieves import DEFAULT_APERTURES, sieve_analysis
+
+__all__ = ["BedRun", "PBMRun", "SingleChecks", "pbm_from_bed", "run_beds",
+           "single_particle_checks"]
+
+
+def _contact_model(material):
+    from dem.contact import ContactModel
+
+    return ContactModel(particle=material.elastic())
+
+
+def _breakage_model(config: dict, strength, breakage, seed: int, secondary: bool | None = None):
+    from dem.breakage import BreakageModel
+
+    bed = config["bed"]
+    return BreakageModel(strength, breakage, d_min=float(bed["smallest_fragment_mm"]) * 1e-3,
+                         criterion=bed["criterion"], seed=int(seed),
+                         secondary=bool(bed["secondary_breakage"] if secondary is None
+                                        else secondary))
+
+
+# ----------------------------------------------------------------------------- single
+@dataclass
+class SingleChecks:
+    """Single-particle DEM breaks (paper Figs 7-9): break force against assigned strength."""
+
+    dataset: xr.Dataset
+    max_relative_error: float
+    fragment_ratio: np.ndarray
+    fragment_mass: np.ndarray
+    c: float
+
+
+def single_particle_checks(config: dict, material, strength, breakage, seed: int) -> SingleChecks:
+    """Crush ``single.n_particles`` particles one by one (sizes uniform over Table 2's range).
+
+    Each run stops shortly after the primary break; the dataset holds, per particle, the
+    drawn strength, the force at which it broke, the platen force then and its fragments'
+    count, and the pooled fragment sizes relative to ``d_max`` for Fig 9.
+    """
+    from dem.breakage import crush_until_break
+
+    n = int(config["single"]["n_particles"])
+    speed = float(config["single"]["platen_speed_m_s"])
+    rng = np.random.default_rng(seed)
+    lo, hi = material.size_range
+    diameters = rng.uniform(lo, hi, n)
+    contact = _contact_model(material)
+    rows = {k: np.full(n, np.nan) for k in ("strength", "break_force", "platen_force_at_break",
+                                            "break_displacement", "n_fragments", "fines_mass")}
+    ratios, masses = [], []
+    for k, d in enumerate(diameters):
+        model = _breakage_model(config, strength, breakage, seed + 1000 + k, secondary=False)
+        info = crush_until_break(model, float(d), contact=contact, speed=speed)
+        for key in ("strength", "break_force", "platen_force_at_break", "break_displacement",
+                    "fines_mass"):
+            rows[key][k] = info[key]
+        rows["n_fragments"][k] = len(info["diameters"])
+        if info["broken"]:
+            d_max = breakage.dmax_ratio * d
+            ratios.append(np.append(info["diameters"] / d_max, 0.0))
+            masses.append(np.append(info["masses"], info["fines_mass"]))
+    err = np.abs(rows["break_force"] - rows["strength"]) / rows["strength"]
+    meta = {"strength": ("N", "strength drawn for the particle"),
+            "break_force": ("N", "largest normal contact force when it broke"),
+            "platen_force_at_break": ("N", "platen force in the break step"),
+            "break_displacement": ("m", "platen travel after contact at the break"),
+            "n_fragments": ("1", "fragments above the smallest simulated size"),
+            "fines_mass": ("kg", "mass below the smallest simulated size")}
+    ds = xr.Dataset(
+        {k: ("particle", v, {"units": meta[k][0], "long_name": meta[k][1]})
+         for k, v in rows.items()},
+        coords={"particle": ("particle", np.arange(n), {"long_name": "single-particle run"}),
+                "diameter": ("particle", diameters, {"units": "m",
+                                                     "long_name": "particle diameter"})},
+        attrs={"platen_speed_m_s": speed, "material": material.name,
+               "breakage_c": float(breakage.c), "dmax_ratio": float(breakage.dmax_ratio)},
+    )
+    ds["relative_error"] = ("particle", err, {"units": "1", "long_name":
+                                              "|break force - strength| / strength"})
+    ratio = np.concatenate(ratios) if ratios else np.zeros(0)
+    mass = np.concatenate(masses) if masses else np.zeros(0)
+    ds["fragment_ratio"] = ("fragment", ratio, {"units": "1", "long_name":
+                                                "fragment d / d_max (fines at 0), pooled"})
+    ds["fragment_mass"] = ("fragment", mass, {"units": "kg", "long_name": "fragment mass"})
+    return SingleChecks(ds, float(np.nanmax(err)) if n else math.nan, ratio, mass,
+                        float(breakage.c))
+
+
+# ----------------------------------------------------------------------------- PBM
+@dataclass
+class PBMRun:
+    """A PBM prediction on a DEM bed's force model and stress path."""
+
+    dataset: xr.Dataset
+    sieve: xr.Dataset
+    force_statistics: ForceStatistics
+    n_broken: float
+
+
+def pbm_from_bed(bed: BedRun, config: dict, strength, breakage,
+                 force_statistics: ForceStatistics | None = None,
+                 compression: float | None = None) -> PBMRun:
+    """Predict the bed's sieve shift with the PBM on the DEM run's force model and stress.
+
+    Parameters
+    ----------
+    bed : BedRun
+        Supplies the feed (particles before compression), the platen force along the
+        displacement and (unless ``force_statistics`` is given) the contact forces.
+    force_statistics : ForceStatistics, optional
+        A force model calibrated on another run (the cross-check); default: this run's.
+    compression : float, optional
+        Predict up to this displacement after first contact (m); default the run's end.
+    """
+    from multiscale.comminution.selection import Selection
+    from pbm import CompressionModel, SizeGrid, StressPath
+
+    die = float(config["bed"]["die_diameter_mm"]) * 1e-3
+    stats = force_statistics or contact_force_statistics(bed.contacts, bed.dataset, die)
+    grid = SizeGrid.sieves(DEFAULT_APERTURES[:-1], top=8.0e-3).refine(4)
+    feed = grid.bin(bed.feed_diameter, bed.feed_mass)
+    x, f = bed.curve_displacement, bed.curve_force
+    end = float(x[-1]) if compression is None else float(compression)
+    keep = (x >= 0) & (x <= end + 1e-12)
+    path = StressPath.from_force(x[keep], f[keep], math.pi * die**2 / 4,
+                                 n_stages=int(config["pbm"]["n_stages"]))
+    model = CompressionModel(grid, Selection(strength, stats.force_model()), breakage)
+    result = model.predict(feed, path)
+    ds = result.to_dataset(density=bed.density)
+    from pbm import regroup
+
+    on_sieves = regroup(ds, DEFAULT_APERTURES)
+    sieve = on_sieves[["mass_retained", "mass_fraction", "cumulative_passing"]].isel(
+        displacement=-1, drop=True)
+    feed_classes = grid.bin(bed.feed_diameter) > 0
+    n_broken = float(ds["n_broken"].isel(displacement=-1).values[feed_classes].sum())
+    return PBMRun(ds, sieve, stats, n_broken)
+
+
+# ----------------------------------------------------------------------------- bed
+@dataclass
+class BedRun:
+    """One DEM realisation of the bed with break events."""
+
+    seed: int
+    dataset: xr.Dataset
+    contacts: xr.Dataset
+    sieve: xr.Dataset
+    sieve_before: xr.Dataset
+    feed_diameter: np.ndarray
+    feed_mass: np.ndarray
+    curve_displacement: np.ndarray
+    curve_force: np.ndarray
+    n_broken: int
+    n_broken_from_bulk_surface: int
+    fines_fraction: float
+    density: float
+
+
+def run_beds(config: dict, material, strength, breakage, seeds: list[int],
+             scheduler: str | None = None) -> list[BedRun]:
+    """Run one bed realisation per seed; in parallel on dask.distributed when more than one."""
+    if len(seeds) == 1:
+        return [run_bed(config, material, strength, breakage, seeds[0])]
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError as exc:  # pragma: no cover - extra not installed
+        from multiscale.errors import MultiscaleError
+
+        raise MultiscaleError("--realisations > 1 needs dask.distributed: "
+                              "pip install 'multiscale-breakage[ensemble]'") from exc
+    if scheduler:
+        client = Client(scheduler)
+        cluster = None
+    else:
+        workers = min(len(seeds), os.cpu_count() or 1)
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        client = Client(cluster)
+    try:
+        futures = [client.submit(run_bed, config, material, strength, breakage, s,
+                                 pure=False) for s in seeds]
+        from dask.distributed import as_completed
+        from tqdm import tqdm
+
+        done = {}
+        for fut in tqdm(as_completed(futures), total=len(futures), desc="bed realisations",
+                        leave=False):
+            done[fut.key] = fut.result()
+        return [done[f.key] for f in futures]
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _cumulative_fines(ds: xr.Dataset, t: float) -> float:
+    if "event_time" not in ds:
+        return 0.0
+    sel = ds["event_time"].values <= t + 1e-12
+    return float(ds["fines_mass"].values[sel].sum())
+
+
+def _state_at(contacts: xr.Dataset, t: float) -> xr.Dataset:
+    times = contacts["time"].values
+    nearest = times[np.argmin(np.abs(times - t))]
+    return contacts.isel(record=np.nonzero(times == nearest)[0])
+
+
+def run_bed(config: dict, material, strength, breakage, seed: int) -> BedRun:
+    """One bed realisation: insert, settle, compress with break events (paper Figs 10-13).
+
+    The platen descends until ``bed.compression_mm`` past first contact *and* as far below
+    the bulk surface, so that the number broken is known against both references; the
+    sieve analysis and the force curve are taken at ``compression_mm`` past first contact
+    (the paper's definition).
+    """
+    from dem.scenarios import bed as dem_bed
+
+    b = config["bed"]
+    compression = float(b["compression_mm"]) * 1e-3
+    die = float(b["die_diameter_mm"]) * 1e-3
+    model = _breakage_model(config, strength, breakage, seed)
+    ds, sim = dem_bed(
+        n_particles=int(b["n_particles"]), d_min=float(b["d_min_mm"]) * 1e-3,
+        d_max=float(b["d_max_mm"]) * 1e-3, cylinder_radius=die / 2, compression=compression,
+        speed=float(b["platen_speed_m_s"]), dt=float(b["time_step_s"]),
+        contact=_contact_model(material), seed=int(seed),
+        output_interval=float(b["output_interval_s"]), record_contacts=True,
+        progress=False, breakage=model, below_bulk=True)
+    contacts = sim.contact_statistics()
+    t_start = float(ds["time"].values[0])
+    contacts = contacts.isel(record=np.nonzero(contacts["time"].values >= t_start - 1e-12)[0])
+    density = material.density
+    first = _state_at(contacts, t_start)
+    feed_d = first["diameter"].values
+    feed_m = density * np.pi / 6.0 * feed_d**3
+    x = ds["displacement"].values
+    f = ds["platen_force"].values
+    t_end = float(np.interp(compression, x, ds["time"].values))
+    end = _state_at(contacts, t_end)
+    d_end = end["diameter"].values
+    sieve = sieve_analysis(d_end, density * np.pi / 6.0 * d_end**3,
+                           fines_mass=_cumulative_fines(ds, float(end["time"].values[0])))
+    sieve_before = sieve_analysis(feed_d, feed_m)
+    speed = float(b["platen_speed_m_s"])
+    ev_t = ds["event_time"].values if "event_time" in ds else np.zeros(0)
+    original = ds["parent_generation"].values == 0 if "event_time" in ds else np.zeros(0, bool)
+    disp_at_event = np.interp(ev_t, ds["time"].values, x)
+    z_platen = ds.attrs["platen_start_z_m"] - speed * (ev_t - t_start)
+    below_bulk = ds.attrs["bed_height_m"] - z_platen
+    n_fc = int(np.sum(original & (disp_at_event <= compression)))
+    n_bulk = int(np.sum(original & (below_bulk <= compression)))
+    keep = x <= compression + 1e-12
+    ds.attrs.update(study_seed=int(seed), broken_from_first_contact=n_fc,
+                    broken_from_bulk_surface=n_bulk, sieve_at_displacement_m=compression)
+    return BedRun(int(seed), ds, contacts, sieve, sieve_before, feed_d, feed_m, x[keep], f[keep],
+                  n_fc, n_bulk, float(sieve["mass_retained"].values[-1]
+                                      / sieve["mass_retained"].values.sum()), density)
+
+
+def dem_figures(groups: dict, out_dir) -> list:
+    """Figures drawn from the DEM groups of a study archive (Figs 9, 11, 12)."""
+    from pathlib import Path
+
+    from multiscale import figures
+
+    out_dir = Path(out_dir)
+    paths = []
+    single = groups.get("dem/single")
+    if single is not None and single.sizes.get("fragment", 0):
+        label = str(single.attrs.get("material", "")).replace("_", " ")
+        paths.append(figures.fragment_distribution_figure(
+            {label: (single["fragment_ratio"].values, single["fragment_mass"].values,
+                     float(single.attrs["breakage_c"]))}, out_dir / "fig09_fragments.png"))
+    bed = groups.get("dem/bed_0")
+    contacts = groups.get("dem/bed_0_contacts")
+    if bed is not None and contacts is not None:
+        t0 = float(bed["time"].values[0])
+        first = _state_at(contacts, t0)
+        populations = {"DEM bed": ("particles", first["diameter"].values,
+                                   first["diameter"].values ** 3)}
+        before = groups.get("recordings/sieve")
+        if before is not None:
+            from multiscale.sieves import sieve_fractions
+
+            frac = sieve_fractions(before)
+            if "before" in [str(s) for s in frac["stage"].values]:
+                cp = frac["cumulative_passing"].sel(stage="before").mean("test")
+                populations["experiment (sieve, before)"] = (
+                    "sieve", frac["aperture"].values, cp.values)
+        paths.append(figures.size_distribution_figure(populations,
+                                                      out_dir / "fig11_initial_sizes.png"))
+        broken_ids = set()
+        if "parent_id" in bed:
+            gen0 = bed["parent_generation"].values == 0
+            t_end = float(bed.attrs.get("sieve_at_displacement_m", np.inf))
+            disp = np.interp(bed["event_time"].values, bed["time"].values,
+                             bed["displacement"].values)
+            broken_ids = set(bed["parent_id"].values[gen0 & (disp <= t_end)].tolist())
+        t_end = float(np.interp(bed.attrs.get("sieve_at_displacement_m", np.inf),
+                                bed["displacement"].values, bed["time"].values))
+        last = _state_at(contacts, t_end)
+        before_state = {"position": first["position"].values,
+                        "diameter": first["diameter"].values,
+                        "broken": np.isin(first["particle_id"].values, list(broken_ids))}
+        after_state = {"position": last["position"].values, "diameter": last["diameter"].values,
+                       "broken": last["generation"].values > 0}
+        paths.append(figures.bed_figure(before_state, after_state, out_dir / "fig12_bed.png",
+                                        die_radius=float(bed.attrs["cylinder_radius_m"])))
+    return paths
