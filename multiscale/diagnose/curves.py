@@ -64,6 +64,9 @@ class CurvesComponent:
     kind = "curves"
     n_nuisance = 0
     base_parameters = ()
+    #: "profile" (default) or "unit_bootstrap" (resampling whole curves, 20-30 s; it measures
+    #: the spread between curves but not the bias of the fixed contact point, see README)
+    interval_method = "profile"
 
     def __init__(self, curves: list[dict], poisson: float = 0.252, wall_modulus: float = 200e9,
                  wall_poisson: float = 0.3):
@@ -102,6 +105,15 @@ class CurvesComponent:
 
     def base_start(self) -> np.ndarray:
         return np.zeros(0)
+
+    def subset(self, indices) -> CurvesComponent:
+        """The component on the curves ``indices`` (repeats allowed: bootstrap)."""
+        sub = object.__new__(CurvesComponent)
+        sub.__dict__.update(self.__dict__)
+        sub.curves = [self.curves[i] for i in indices]
+        sub.n_units = len(sub.curves)
+        sub.diameter = self.diameter[np.asarray(indices)]
+        return sub
 
     def candidates(self) -> dict[str, str | None]:
         ok = self.n_units >= 2

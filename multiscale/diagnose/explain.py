@@ -12,7 +12,8 @@ Order of operations of :func:`run_catalogue` (components already built from the 
 4. K-fold held-out gain over whole units for the candidates above the threshold;
    the winner is the candidate of largest ``T`` among those with ``T`` above the threshold
    and a positive held-out gain; otherwise ``"none"``;
-5. profile-likelihood intervals of the winner's parameters.
+5. profile-likelihood intervals of the winner's parameters (or, for a component that asks
+   for it with ``interval_method = "unit_bootstrap"``, a percentile bootstrap over units).
 """
 
 from __future__ import annotations
@@ -126,7 +127,13 @@ def run_catalogue(
     intervals: dict[str, tuple[float, float]] = {}
     if winner is not None:
         comp = next(c for c in components if c.kind == winner.data)
-        for i, p in enumerate(CATALOGUE[winner.mechanism].parameters):
-            intervals[p.name] = fitting.profile_interval(comp, winner.fit, i)
+        params = CATALOGUE[winner.mechanism].parameters
+        if getattr(comp, "interval_method", "profile") == "unit_bootstrap":
+            for p, iv in zip(params, fitting.unit_bootstrap_interval(comp, winner.fit, rng),
+                             strict=True):
+                intervals[p.name] = iv
+        else:
+            for i, p in enumerate(params):
+                intervals[p.name] = fitting.profile_interval(comp, winner.fit, i)
     return CatalogueResult(base_fits, candidates, winner, threshold, boot, family_p,
                            intervals, alpha)

@@ -36,6 +36,7 @@ __all__ = [
     "held_out_gain",
     "profile_interval",
     "score",
+    "unit_bootstrap_interval",
 ]
 
 
@@ -307,3 +308,24 @@ def profile_interval(
         return float(limit)
 
     return side(p.lower), side(p.upper)
+
+
+def unit_bootstrap_interval(
+    comp, best: Fit, rng: np.random.Generator, n_boot: int = 40, level: float = 0.95
+) -> list[tuple[float, float]]:
+    """Percentile intervals of the extension parameters, resampling whole units.
+
+    For components whose within-unit likelihood is sharper than the model deserves (many
+    correlated samples per force-displacement curve, measured diameters rounded), the spread
+    between units is the honest measure.  ``comp.subset(indices)`` gives the resampled
+    component.
+    """
+    draws = []
+    for _ in range(n_boot):
+        idx = rng.integers(comp.n_units, size=comp.n_units)
+        sub = comp.subset(idx)
+        draws.append(fit(sub, best.mechanism, start=best.base).ext)
+    d = np.array(draws)
+    q = (1 - level) / 2
+    return [(float(np.quantile(d[:, j], q)), float(np.quantile(d[:, j], 1 - q)))
+            for j in range(d.shape[1])]

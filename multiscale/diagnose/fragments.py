@@ -17,6 +17,11 @@ are broken particles (whole particles are held out).
 Extension ``bimodal_breakage`` (chipping plus body breakage):
 ``B(x) = (1 - w) x^c + w x^c_f``, so ``b = (1 - w) c x^(c-1) + w c_f x^(c_f-1)``.
 
+The number of fragments is data too: a particle with largest-fragment volume fraction
+``r^3`` (Eqs 6-7) carries ``E[N] = Z / r^3`` fragments above the detection limit besides the
+largest (``Z`` the normaliser above), scored as Poisson (conservative: the volume-conserving
+sampler is less dispersed).  Chipping shows mostly here: many more small fragments.
+
 ``fines_truncation`` is not scored on fragments: mass below the detection limit is part of
 the base model, and mass lost above it cannot be told from Eq-7-normalised fragments (their
 relative masses sum to more than one for non-spherical fragments anyway); it is scored on
@@ -73,8 +78,11 @@ class FragmentsComponent:
         self.parent = np.array([d_p[pid == i][0] for i in self.ids])
         self.x, self.unit = [], []
         self.x_det = np.empty(self.n_units)
+        #: volume fraction of each particle's largest fragment, (d_max / d_p)^3 sphere-equivalent
+        self.r3 = np.empty(self.n_units)
         for u, i in enumerate(self.ids):
             s = np.sort(size[pid == i])
+            self.r3[u] = s[-1] ** 3 / np.sum(s**3)
             self.x_det[u] = min(self.d_detect / s[-1], 0.999)
             small = s[:-1][s[:-1] >= self.d_detect]
             self.x.append(small / s[-1])
@@ -86,6 +94,7 @@ class FragmentsComponent:
         self.base_parameters = (
             Parameter("c", 0.05, 100.0, 1.0, "1", "breakage parameter c (Eq 4)"),
         )
+        self.use_counts = True
 
     @classmethod
     def from_dataset(cls, ds: xr.Dataset) -> FragmentsComponent:
@@ -118,10 +127,25 @@ class FragmentsComponent:
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.log(num) - np.log(z)
 
+    def expected_count(self, base, ext, mechanism) -> np.ndarray:
+        """Expected number of recorded fragments besides the largest, per particle.
+
+        The fragments carry the mass ``B`` and a fragment of size ``x`` holds the volume
+        fraction ``r^3 x^3`` of its parent, so ``E[N] = Z / r^3`` with ``Z`` the normaliser of
+        ``n(x)`` and ``r^3`` the largest fragment's volume fraction (Eqs 6-7).
+        """
+        terms = self._terms(base, ext, mechanism)
+        z = sum(k * _power_integral(cj - 4.0, self.x_det) for k, cj in terms)
+        return z / self.r3
+
     def loglik(self, base, ext, mechanism) -> np.ndarray:
         ld = self._log_density(base, ext, mechanism, self.x, self.x_det[self.unit])
         ld = np.where(np.isfinite(ld), ld, -1e300)
-        return np.bincount(self.unit, weights=ld, minlength=self.n_units)
+        sizes = np.bincount(self.unit, weights=ld, minlength=self.n_units)
+        if not self.use_counts:
+            return sizes
+        mu = np.maximum(self.expected_count(base, ext, mechanism), 1e-12)
+        return sizes + stats.poisson.logpmf(self.n_small, mu)
 
     def _cdf(self, base, ext, mechanism, x, x_det_unit) -> np.ndarray:
         """Number fraction of the small fragments below ``x`` (same shapes)."""
@@ -135,16 +159,19 @@ class FragmentsComponent:
         return np.clip(part / z, 0.0, 1.0)
 
     def simulate(self, base, rng: np.random.Generator) -> FragmentsComponent:
-        """Same particles and fragment counts, sizes drawn from the base number density."""
+        """Same particles; fragment counts (Poisson) and sizes drawn from the base model."""
         sim = object.__new__(FragmentsComponent)
         sim.__dict__.update(self.__dict__)
-        x = np.empty_like(self.x)
+        n = (rng.poisson(self.expected_count(base, np.zeros(0), None)) if self.use_counts
+             else self.n_small)
+        xs, units = [], []
         for u in range(self.n_units):
-            sel = self.unit == u
             grid = np.geomspace(self.x_det[u], 1.0, 400)
             cdf = self._cdf(base, np.zeros(0), None, grid, np.full(grid.size, self.x_det[u]))
-            x[sel] = np.interp(rng.random(sel.sum()), cdf, grid)
-        sim.x = x
+            xs.append(np.interp(rng.random(n[u]), cdf, grid))
+            units.append(np.full(n[u], u))
+        sim.x, sim.unit = np.concatenate(xs), np.concatenate(units)
+        sim.n_small = np.asarray(n)
         return sim
 
     def comparisons(self, base, ext, mechanism, rng) -> list[Comparison]:
