@@ -7,12 +7,23 @@ second piece from a DEM run and hands it to the PBM:
 1. For every output record of the compression (per-particle *largest* normal contact force
    ``F``, the DEM's break criterion, and the particle diameter ``d``), the platen stress
    ``sigma = F_platen / A`` at that moment.
-2. The load factor ``alpha = sum F / sum(sigma d^2)`` over the loaded part of the path
-   (``sigma`` at least ``min_stress_fraction`` of its final value): the mean largest contact
-   force is ``alpha sigma d^2`` (:class:`~multiscale.comminution.selection.ContactForceModel`).
+2. The load factor ``alpha = mean(F / (sigma d^2))`` over the records of the loaded part of
+   the path (``sigma`` at least ``min_stress_fraction`` of its largest value): the mean largest
+   contact force is ``alpha sigma d^2``
+   (:class:`~multiscale.comminution.selection.ContactForceModel`).
 3. The shape of the normalised force ``X = F / (alpha sigma d^2)`` (unit mean), zeros
    included (particles that carry no load), as an
    :class:`~multiscale.comminution.selection.EmpiricalForce` quantile table.
+
+What breaks a particle is the *largest force it has seen so far*, and in a bed the force
+network reorganises as the platen descends: a particle's share of the load is not fixed. With
+``history="running_max"`` (default) ``F`` is therefore each particle's running maximum of its
+largest contact force up to the record's time, so that ``E_X[P_S(X alpha sigma d^2)]`` is the
+probability that the load history has exceeded the strength by stress ``sigma`` - what the
+PBM's cumulative selection means. A particle that disappears (it broke) keeps its last
+``X`` (its running-maximum force then grows with the stress), so the broken - the most loaded -
+are not dropped from the statistics. ``history="snapshot"`` uses the force at the record
+only (a particle keeps its place in the force network, the PBM's memory assumption).
 
 The same statistics per size class and along the displacement are kept in a Dataset
 (``mean_force``, ``alpha`` on ``displacement x size_class``) so that a study can show where the
@@ -73,6 +84,30 @@ def _interp_series(series: xr.Dataset, name: str, t: np.ndarray) -> np.ndarray:
     return np.interp(t, series["time"].values, series[name].values)
 
 
+def _running_max(t, pid, force, stress):
+    """Each particle's running maximum force per record time; vanished particles keep ``X``.
+
+    Returns flat ``(t, pid_index, force_history, stress)`` over (record time x particle)
+    wherever the particle existed or had existed (duplicate records: the last one counts).
+    """
+    times, ti = np.unique(t, return_inverse=True)
+    ids, pi = np.unique(pid, return_inverse=True)
+    f = np.full((times.size, ids.size), np.nan)
+    f[ti, pi] = force
+    sig = np.full(times.size, np.nan)
+    sig[ti] = stress
+    present = ~np.isnan(f)
+    hist = np.fmax.accumulate(np.where(present, f, -np.inf), axis=0)
+    last = np.where(present, np.arange(times.size)[:, None], -1)
+    last = np.maximum.accumulate(last, axis=0)  # last record index of each particle so far
+    seen = last >= 0
+    gone = seen & ~present
+    ratio = np.where(gone, sig[:, None] / np.where(seen, sig[np.maximum(last, 0)], 1.0), 1.0)
+    hist = np.where(gone, hist * ratio, hist)
+    k, j = np.nonzero(seen)
+    return times[k], j, np.maximum(hist[k, j], 0.0), sig[k]
+
+
 def contact_force_statistics(
     contacts: xr.Dataset,
     series: xr.Dataset,
@@ -80,6 +115,7 @@ def contact_force_statistics(
     size_edges: np.ndarray | None = None,
     min_stress_fraction: float = 0.05,
     n_displacement: int = 12,
+    history: str = "running_max",
 ) -> ForceStatistics:
     """Force model of the PBM from one DEM bed compression.
 
@@ -101,6 +137,9 @@ def contact_force_statistics(
         ``alpha`` and the shape (the platen is still levelling the top).
     n_displacement : int
         Displacement bins of the per-class Dataset.
+    history : {"running_max", "snapshot"}
+        Force of a record: the particle's running maximum so far (default) or the force
+        at the record (module docstring). ``running_max`` needs ``particle_id``.
 
     Returns
     -------
@@ -114,6 +153,8 @@ def contact_force_statistics(
             raise MultiscaleError(f"DEM time series lacks {name!r}")
     if not (die_diameter > 0):
         raise MultiscaleError(f"die diameter must be > 0 m, got {die_diameter}")
+    if history not in ("running_max", "snapshot"):
+        raise MultiscaleError(f"history must be running_max or snapshot, got {history!r}")
     area = math.pi * die_diameter**2 / 4.0
     t = contacts["time"].values
     t_series = series["time"].values
@@ -121,14 +162,20 @@ def contact_force_statistics(
     t, d = t[inside], contacts["diameter"].values[inside]
     force = contacts["max_normal_force"].values[inside]
     stress = _interp_series(series, "platen_force", t) / area
+    if history == "running_max":
+        if "particle_id" not in contacts:
+            raise MultiscaleError("history='running_max' needs particle_id in the records")
+        pid = contacts["particle_id"].values[inside]
+        ids, first = np.unique(pid, return_index=True)
+        t, j, force, stress = _running_max(t, pid, force, stress)
+        d = d[first][j]
     disp = _interp_series(series, "displacement", t)
     if stress.size == 0 or stress.max() <= 0:
         raise MultiscaleError("no contact records during a loaded compression")
     loaded = stress >= min_stress_fraction * stress.max()
-    denom = stress[loaded] * d[loaded] ** 2
-    alpha = float(force[loaded].sum() / denom.sum())
-    x = force[loaded] / (alpha * denom)
-    shape = EmpiricalForce.from_samples(x)
+    ratio = force[loaded] / (stress[loaded] * d[loaded] ** 2)
+    alpha = float(ratio.mean())
+    shape = EmpiricalForce.from_samples(ratio / alpha)
     unloaded = float(np.mean(force[loaded] <= 0))
 
     if size_edges is None:
@@ -181,6 +228,7 @@ def contact_force_statistics(
         },
         attrs={"alpha": alpha, "size_exponent": size_exponent,
                "fraction_unloaded": unloaded, "min_stress_fraction": min_stress_fraction,
+               "history": history,
                "die_diameter_m": die_diameter,
                "method": "multiscale.coupling.contact_force_statistics"},
     )

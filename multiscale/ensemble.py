@@ -223,9 +223,13 @@ def _cumulative_fines(ds: xr.Dataset, t: float) -> float:
 
 
 def _state_at(contacts: xr.Dataset, t: float) -> xr.Dataset:
+    """The particles of the record nearest ``t`` (one row per particle: two outputs at the
+    same time, e.g. the end of settling and the start of compression, count once)."""
     times = contacts["time"].values
-    nearest = times[np.argmin(np.abs(times - t))]
-    return contacts.isel(record=np.nonzero(times == nearest)[0])
+    rows = np.nonzero(times == times[np.argmin(np.abs(times - t))])[0]
+    ids = contacts["particle_id"].values[rows]
+    _, last = np.unique(ids[::-1], return_index=True)
+    return contacts.isel(record=np.sort(rows[::-1][last]))
 
 
 def run_bed(config: dict, material, strength, breakage, seed: int) -> BedRun:

@@ -31,7 +31,7 @@ def _synthetic(alpha=1.3, exponent=2.0, unloaded=0.1, seed=0, n_particles=300, n
 
 def test_recovers_load_factor_shape_and_size_exponent():
     contacts, series, die = _synthetic(alpha=1.3, exponent=2.0, unloaded=0.1)
-    stats = contact_force_statistics(contacts, series, die)
+    stats = contact_force_statistics(contacts, series, die, history="snapshot")
     # 10^4 exponential records: the ratio estimator's relative sd is ~1 %
     assert stats.alpha == pytest.approx(1.3, rel=0.04)
     assert stats.size_exponent == pytest.approx(2.0, abs=0.15)
@@ -49,7 +49,7 @@ def test_recovers_load_factor_shape_and_size_exponent():
 
 def test_detects_a_size_exponent_other_than_two():
     contacts, series, die = _synthetic(exponent=3.0, seed=1)
-    stats = contact_force_statistics(contacts, series, die)
+    stats = contact_force_statistics(contacts, series, die, history="snapshot")
     assert stats.size_exponent == pytest.approx(3.0, abs=0.15)
     ds = stats.dataset
     assert set(ds["alpha"].dims) == {"displacement", "size_class"}
@@ -62,3 +62,30 @@ def test_rejects_records_without_load():
     series = series.assign(platen_force=series["platen_force"] * 0.0)
     with pytest.raises(MultiscaleError):
         contact_force_statistics(contacts, series, die)
+
+
+def test_running_maximum_follows_each_particle_and_keeps_the_vanished():
+    """Force history = running max per particle; a particle that disappears keeps its X."""
+    die = 0.04
+    area = math.pi * die**2 / 4
+    t = np.array([0.0, 1.0, 2.0, 3.0])
+    series = xr.Dataset({"platen_force": ("time", area * np.array([1.0, 2.0, 4.0, 8.0])),
+                         "displacement": ("time", t * 1e-3)}, coords={"time": t})
+    d = 1e-3
+    # particle 0: forces 1, 5, 2, 8 (N); particle 1: 4, 4, then gone (broke)
+    times = np.array([0.0, 1.0, 2.0, 3.0, 0.0, 1.0])
+    pid = np.array([0, 0, 0, 0, 1, 1])
+    force = np.array([1.0, 5.0, 2.0, 8.0, 4.0, 4.0])
+    contacts = xr.Dataset({"time": ("record", times), "particle_id": ("record", pid),
+                           "diameter": ("record", np.full(6, d)),
+                           "max_normal_force": ("record", force)})
+    stats = contact_force_statistics(contacts, series, die, min_stress_fraction=0.0)
+    # histories: p0 -> 1, 5, 5, 8; p1 -> 4, 4, then X frozen: 4 * 4/2 = 8, 4 * 8/2 = 16
+    hist = np.array([1, 5, 5, 8, 4, 4, 8, 16.0])
+    sig = np.array([1, 2, 4, 8, 1, 2, 4, 8.0])
+    ratio = hist / (sig * d**2)
+    assert stats.alpha == pytest.approx(ratio.mean(), rel=1e-12)
+    assert stats.shape.force[-1] == pytest.approx(ratio.max() / ratio.mean(), rel=1e-12)
+    snap = contact_force_statistics(contacts, series, die, min_stress_fraction=0.0,
+                                    history="snapshot")
+    assert snap.alpha < stats.alpha
