@@ -135,6 +135,12 @@ class BreakageModel:
         Source of every draw of the handler (strengths, fragments, placements).
     secondary : bool
         Fragments can break again with their own strengths (else strength ``inf``).
+    fragment_size_exponent : float
+        ``k_f``: a fragment's strength, drawn like any other, is multiplied by
+        ``(d_fragment / d_parent)^k_f``. 0 (default): fragments are as strong in force as
+        whole particles (the size-independent strength of the paper). 2: as strong in stress
+        as their parent (constant characteristic stress), so a fragment cannot carry more load
+        than its cross-section allows; an ASSUMPTION where used.
     size_scaling : bool
         Pass the particle diameters to the strength sampler so that its own size law applies
         (e.g. ``Logistic(a, b, size_exponent=k, reference_diameter=d_ref)``); False draws every
@@ -161,6 +167,7 @@ class BreakageModel:
     seed: int | np.random.Generator | None = 0
     secondary: bool = True
     size_scaling: bool = False
+    fragment_size_exponent: float = 0.0
     rayleigh_fraction: float = 0.4
     max_rayleigh_fraction: float = MAX_RAYLEIGH_FRACTION
     placement_iterations: int = 200
@@ -193,6 +200,7 @@ class BreakageModel:
                 "breakage_fragments": repr(self.fragments),
                 "breakage_secondary": int(self.secondary),
                 "breakage_size_scaling": int(self.size_scaling),
+                "breakage_fragment_size_exponent": float(self.fragment_size_exponent),
                 "breakage_fatigue": repr(self.fatigue),
                 "breakage_release_speed_m_s": self.release_speed,
                 "breakage_seed": self.seed if isinstance(self.seed, int) else repr(self.seed)}
@@ -484,8 +492,10 @@ class BreakageHandler:
                 self.dt_changes.append((t, sim.dt, new_dt))
                 sim.set_dt(new_dt)
 
-        strengths = (self.draw_strengths(np.asarray(placed.radii) * 2.0) if model.secondary
-                     else np.full(k, np.inf))
+        d_frag = np.asarray(placed.radii) * 2.0
+        strengths = (self.draw_strengths(d_frag) if model.secondary else np.full(k, np.inf))
+        if model.secondary and model.fragment_size_exponent:
+            strengths = strengths * (d_frag / (2.0 * radius)) ** model.fragment_size_exponent
         sim.remove_particles([i])
         new_ids = np.zeros(0, dtype=np.int64)
         if k:

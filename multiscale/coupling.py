@@ -102,7 +102,9 @@ def _running_max(t, pid, force, stress):
     last = np.maximum.accumulate(last, axis=0)  # last record index of each particle so far
     seen = last >= 0
     gone = seen & ~present
-    ratio = np.where(gone, sig[:, None] / np.where(seen, sig[np.maximum(last, 0)], 1.0), 1.0)
+    sig_last = np.where(seen, sig[np.maximum(last, 0)], 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):  # vanished before any load: keep F
+        ratio = np.where(gone & (sig_last > 0), sig[:, None] / sig_last, 1.0)
     hist = np.where(gone, hist * ratio, hist)
     k, j = np.nonzero(seen)
     return times[k], j, np.maximum(hist[k, j], 0.0), sig[k]

@@ -36,7 +36,8 @@ def _breakage_model(config: dict, strength, breakage, seed: int, secondary: bool
     return BreakageModel(strength, breakage, d_min=float(bed["smallest_fragment_mm"]) * 1e-3,
                          criterion=bed["criterion"], seed=int(seed),
                          secondary=bool(bed["secondary_breakage"] if secondary is None
-                                        else secondary))
+                                        else secondary),
+                         fragment_size_exponent=float(bed["fragment_strength_exponent"]))
 
 
 # ----------------------------------------------------------------------------- single
@@ -262,6 +263,10 @@ def run_bed(config: dict, material, strength, breakage, seed: int) -> BedRun:
     feed_m = density * np.pi / 6.0 * feed_d**3
     x = ds["displacement"].values
     f = ds["platen_force"].values
+    if b.get("compression_reference", "first_contact") == "bulk_surface":
+        # the experiment's levelled bed: displacement counted from the bulk surface
+        z = ds.attrs["platen_start_z_m"] - ds["platen_displacement"].values
+        x = ds.attrs["bed_height_m"] - z
     t_end = float(np.interp(compression, x, ds["time"].values))
     end = _state_at(contacts, t_end)
     d_end = end["diameter"].values
@@ -271,14 +276,15 @@ def run_bed(config: dict, material, strength, breakage, seed: int) -> BedRun:
     speed = float(b["platen_speed_m_s"])
     ev_t = ds["event_time"].values if "event_time" in ds else np.zeros(0)
     original = ds["parent_generation"].values == 0 if "event_time" in ds else np.zeros(0, bool)
-    disp_at_event = np.interp(ev_t, ds["time"].values, x)
+    disp_at_event = np.interp(ev_t, ds["time"].values, ds["displacement"].values)
     z_platen = ds.attrs["platen_start_z_m"] - speed * (ev_t - t_start)
     below_bulk = ds.attrs["bed_height_m"] - z_platen
     n_fc = int(np.sum(original & (disp_at_event <= compression)))
     n_bulk = int(np.sum(original & (below_bulk <= compression)))
-    keep = x <= compression + 1e-12
+    keep = (x >= 0) & (x <= compression + 1e-12)
     ds.attrs.update(study_seed=int(seed), broken_from_first_contact=n_fc,
-                    broken_from_bulk_surface=n_bulk, sieve_at_displacement_m=compression)
+                    broken_from_bulk_surface=n_bulk, sieve_at_time_s=t_end,
+                    compression_reference=b.get("compression_reference", "first_contact"))
     return BedRun(int(seed), ds, contacts, sieve, sieve_before, feed_d, feed_m, x[keep], f[keep],
                   n_fc, n_bulk, float(sieve["mass_retained"].values[-1]
                                       / sieve["mass_retained"].values.sum()), density)
@@ -316,15 +322,12 @@ def dem_figures(groups: dict, out_dir) -> list:
                     "sieve", frac["aperture"].values, cp.values)
         paths.append(figures.size_distribution_figure(populations,
                                                       out_dir / "fig11_initial_sizes.png"))
+        t_end = float(bed.attrs.get("sieve_at_time_s", bed["time"].values[-1]))
         broken_ids = set()
         if "parent_id" in bed:
             gen0 = bed["parent_generation"].values == 0
-            t_end = float(bed.attrs.get("sieve_at_displacement_m", np.inf))
-            disp = np.interp(bed["event_time"].values, bed["time"].values,
-                             bed["displacement"].values)
-            broken_ids = set(bed["parent_id"].values[gen0 & (disp <= t_end)].tolist())
-        t_end = float(np.interp(bed.attrs.get("sieve_at_displacement_m", np.inf),
-                                bed["displacement"].values, bed["time"].values))
+            done = bed["event_time"].values <= t_end + 1e-12
+            broken_ids = set(bed["parent_id"].values[gen0 & done].tolist())
         last = _state_at(contacts, t_end)
         before_state = {"position": first["position"].values,
                         "diameter": first["diameter"].values,
