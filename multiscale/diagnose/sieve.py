@@ -274,6 +274,9 @@ class SieveComponent:
         """Predicted after-fractions per sample and the unaccounted mass, shape (t, a + 1)."""
         c, r, lam, _, b = self._unpack(base)
         d_cut = float(ext[0]) if mechanism == "fines_truncation" else self.d_cut0
+        # a cut above the finest sieve loses the whole pan (and the sieve data cannot say
+        # more): clamp just below it
+        d_cut = min(d_cut, 0.999 * self.apertures[-2])
         model, grid, cut = self._model(c, r, d_cut)
         stress = np.full(self.n_units, lam * self.sigma0)
         if mechanism == "wall_friction":
