@@ -248,13 +248,13 @@ def _compress(sim: Simulation, cylinder_radius: float, compression: float, speed
 
 
 def _bed_simulation(p: Particles, cylinder_radius: float, height: float, contact, dt,
-                    record_contacts, skin):
+                    record_contacts, skin, speed_limit: float = 20.0):
     walls = [floor(0.0, "base"), Cylinder(cylinder_radius, name="cylinder"),
              platen(height, 0.0, "platen")]
     box = np.array([[-cylinder_radius - 1e-3, -cylinder_radius - 1e-3, -1e-3],
                     [cylinder_radius + 1e-3, cylinder_radius + 1e-3, height + 1e-3]])
     return Simulation(p, walls, contact, dt=dt, box=box, record_contacts=record_contacts,
-                      skin=skin)
+                      skin=skin, speed_limit=speed_limit)
 
 
 def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
@@ -266,7 +266,7 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
         settle_max: float = 1.0, settle_check: float = 1e-3, output_interval: float = 1e-4,
         skin: float | None = None, record_contacts: bool = False,
         progress: bool | None = None, vtk_dir=None, breakage=None,
-        below_bulk: bool = False):
+        below_bulk: bool = False, speed_limit: float = 20.0):
     """Insert, settle and compress a bed of ``n_particles`` spheres in a cylinder.
 
     Insertion: all particles at once, without overlap, at solid fraction 0.25 above
@@ -282,6 +282,10 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
     ``below_bulk``: compress until ``compression`` past first contact *and* ``compression``
     below the bulk surface (the first contact is one protruding particle; attrs
     ``bed_top_m``/``bed_height_m`` give both references).
+    ``speed_limit`` (m/s): a faster particle aborts the run as an energy blow-up. Fragments
+    released from contacts loaded near their strength fly off at 10-30 m/s in a peppercorn
+    bed (the elastic energy of a Hertz contact at the crushing force), so breakage runs need
+    a higher limit than the 20 m/s default; the overlap check still guards stability.
     """
     contact = contact or ContactModel()
     rng = np.random.default_rng(seed)
@@ -292,7 +296,8 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
     vel = np.zeros((n_particles, 3))
     vel[:, 2] = -insertion_speed
     p.add(pos, diam / 2.0, density=contact.particle.density, v=vel)
-    sim = _bed_simulation(p, cylinder_radius, height, contact, dt, record_contacts, skin)
+    sim = _bed_simulation(p, cylinder_radius, height, contact, dt, record_contacts, skin,
+                          speed_limit)
     handler = _attach_breakage(sim, breakage)
     m_mean = float(np.mean(p.view("mass")))
     ke_limit = settle_ke_ratio * n_particles * m_mean * 9.81 * float(np.mean(diam))

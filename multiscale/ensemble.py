@@ -233,13 +233,39 @@ def _state_at(contacts: xr.Dataset, t: float) -> xr.Dataset:
     return contacts.isel(record=np.sort(rows[::-1][last]))
 
 
-def run_bed(config: dict, material, strength, breakage, seed: int) -> BedRun:
+def _sieve_at_time(ds: xr.Dataset, contacts: xr.Dataset, density: float, t: float):
+    """Sieve analysis of the particle record nearest ``t`` plus the fines reservoir then."""
+    state = _state_at(contacts, t)
+    d = state["diameter"].values
+    return sieve_analysis(d, density * np.pi / 6.0 * d**3,
+                          fines_mass=_cumulative_fines(ds, float(state["time"].values[0])))
+
+
+def bed_sieve_at(run: BedRun, displacement: float) -> xr.Dataset:
+    """Sieve analysis of a bed realisation at a platen displacement after first contact (m)."""
+    ds = run.dataset
+    t = float(np.interp(displacement, ds["displacement"].values, ds["time"].values))
+    return _sieve_at_time(ds, run.contacts, run.density, t)
+
+
+def broken_by(run: BedRun, displacement: float) -> int:
+    """Original particles broken by a platen displacement after first contact (m)."""
+    ds = run.dataset
+    if "event_time" not in ds:
+        return 0
+    disp = np.interp(ds["event_time"].values, ds["time"].values, ds["displacement"].values)
+    return int(np.sum((ds["parent_generation"].values == 0) & (disp <= displacement)))
+
+
+def run_bed(config: dict, material, strength, breakage, seed: int,
+            count_from_bulk_surface: bool = True) -> BedRun:
     """One bed realisation: insert, settle, compress with break events (paper Figs 10-13).
 
-    The platen descends until ``bed.compression_mm`` past first contact *and* as far below
-    the bulk surface, so that the number broken is known against both references; the
-    sieve analysis and the force curve are taken at ``compression_mm`` past first contact
-    (the paper's definition).
+    The platen descends until ``bed.compression_mm`` past first contact and, with
+    ``count_from_bulk_surface``, as far below the bulk surface, so that the number broken is
+    known against both references; the sieve analysis and the force curve are taken at
+    ``compression_mm`` past first contact (the paper's definition) or below the bulk surface
+    (``bed.compression_reference = "bulk_surface"``, a levelled bed).
     """
     from dem.scenarios import bed as dem_bed
 
@@ -253,7 +279,8 @@ def run_bed(config: dict, material, strength, breakage, seed: int) -> BedRun:
         speed=float(b["platen_speed_m_s"]), dt=float(b["time_step_s"]),
         contact=_contact_model(material), seed=int(seed),
         output_interval=float(b["output_interval_s"]), record_contacts=True,
-        progress=False, breakage=model, below_bulk=True)
+        progress=False, breakage=model, speed_limit=float(b["speed_limit_m_s"]),
+        below_bulk=count_from_bulk_surface or b["compression_reference"] == "bulk_surface")
     contacts = sim.contact_statistics()
     t_start = float(ds["time"].values[0])
     contacts = contacts.isel(record=np.nonzero(contacts["time"].values >= t_start - 1e-12)[0])
@@ -268,10 +295,7 @@ def run_bed(config: dict, material, strength, breakage, seed: int) -> BedRun:
         z = ds.attrs["platen_start_z_m"] - ds["platen_displacement"].values
         x = ds.attrs["bed_height_m"] - z
     t_end = float(np.interp(compression, x, ds["time"].values))
-    end = _state_at(contacts, t_end)
-    d_end = end["diameter"].values
-    sieve = sieve_analysis(d_end, density * np.pi / 6.0 * d_end**3,
-                           fines_mass=_cumulative_fines(ds, float(end["time"].values[0])))
+    sieve = _sieve_at_time(ds, contacts, density, t_end)
     sieve_before = sieve_analysis(feed_d, feed_m)
     speed = float(b["platen_speed_m_s"])
     ev_t = ds["event_time"].values if "event_time" in ds else np.zeros(0)
@@ -280,7 +304,9 @@ def run_bed(config: dict, material, strength, breakage, seed: int) -> BedRun:
     z_platen = ds.attrs["platen_start_z_m"] - speed * (ev_t - t_start)
     below_bulk = ds.attrs["bed_height_m"] - z_platen
     n_fc = int(np.sum(original & (disp_at_event <= compression)))
-    n_bulk = int(np.sum(original & (below_bulk <= compression)))
+    reached = float(ds.attrs["bed_height_m"] - ds.attrs["platen_start_z_m"]
+                    + ds["platen_displacement"].values[-1]) >= compression - 1e-9
+    n_bulk = int(np.sum(original & (below_bulk <= compression))) if reached else -1
     keep = (x >= 0) & (x <= compression + 1e-12)
     ds.attrs.update(study_seed=int(seed), broken_from_first_contact=n_fc,
                     broken_from_bulk_surface=n_bulk, sieve_at_time_s=t_end,

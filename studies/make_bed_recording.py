@@ -7,13 +7,12 @@ names as missing from its simulation (its reasons i and ii under Fig 13):
 
 * a levelled bed: the experiment's surface was levelled, so the 5 mm of compression count
   from the bulk surface, not from the first contact with one protruding particle;
-* secondary breakage: fragments break again with their own strengths, as strong in stress as
-  their parent (strength x (d_fragment/d_parent)^2: a fragment carries no more load than its
-  cross-section allows);
 * finer fragments: the smallest simulated fragment is 0.5 mm instead of 1 mm.
 
-Everything else is the default study's (fitted strength and breakage function from the
-built-in single-particle recordings, 300 peppercorns of 3.34-5.15 mm, 40 mm die, 0.05 m/s).
+Like the default study, fragments break again, as strong in stress as their parent (strength
+x (d_fragment/d_parent)^2). Everything else is the default study's (fitted strength and
+breakage function from the built-in single-particle recordings, 300 peppercorns of
+3.34-5.15 mm, 40 mm die, 0.05 m/s).
 Three beds (seeds 101-103) are "sieved" before and after compression (masses in g, to the
 0.1 mg of a laboratory balance) and their platen force curves recorded (every 0.05 mm).
 
@@ -35,13 +34,12 @@ from multiscale.materials import get_material
 from multiscale.recordings import builtin_recordings
 
 SEEDS = (101, 102, 103)
-RICHER = {"compression_reference": "bulk_surface", "secondary_breakage": True,
-          "fragment_strength_exponent": 2.0, "smallest_fragment_mm": 0.5}
+RICHER = {"compression_reference": "bulk_surface", "smallest_fragment_mm": 0.5}
 HEADER = [
     "# material: peppercorn",
     "# provenance: SYNTHETIC - made by studies/make_bed_recording.py from a DEM richer than the "
-    "default study (levelled bed: 5 mm counted from the bulk surface; secondary breakage on, "
-    "fragment strength ~ d^2; smallest fragment 0.5 mm); not measurements",
+    "default study (levelled bed: 5 mm counted from the bulk surface; smallest fragment 0.5 mm; "
+    "secondary breakage with fragment strength ~ d^2 as in the default); not measurements",
     "# synthetic: true",
     "# apparatus: 40 mm die, platen at 0.05 m/s (the paper's experiment: Instron, 1 mm/min)",
 ]
