@@ -197,7 +197,7 @@ def run_beds(config: dict, material, strength, breakage, seeds: list[int],
     else:
         workers = min(len(seeds), os.cpu_count() or 1)
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+                               dashboard_address=":0")
         client = Client(cluster)
     try:
         futures = [client.submit(run_bed, config, material, strength, breakage, s,

@@ -37,7 +37,7 @@ def _run(config, material, strength, breakage, seeds, workers):
     if workers > 1 and len(seeds) > 1:
         from dask.distributed import Client, LocalCluster
 
-        with LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=None) as cl, \
+        with LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=":0") as cl, \
                 Client(cl) as client:
             futures = [client.submit(ensemble.run_bed, config, material, strength, breakage, s,
                                      False, pure=False) for s in seeds]
