@@ -15,6 +15,7 @@ import argparse
 import json
 import sys
 import time
+import warnings
 
 import numpy as np
 
@@ -58,13 +59,27 @@ def time_pbm(repeat: int) -> dict:
 
 
 def time_dem() -> float | None:
+    """Wall time of the DEM's prediction of the same bed: insert, settle and compress 300
+    peppercorns 5 mm with break events driven by the same function objects as the PBM."""
     try:
+        from dem.breakage import BreakageModel
+        from dem.contact import ContactModel
         from dem.scenarios import bed
+        from multiscale.materials import get_material
     except ImportError as err:
         print(f"dem_s: null (no DEM bed scenario: {err})", file=sys.stderr)
         return None
+    _, _, _, selection, breakage = pbm_case()
+    material = get_material("peppercorn")
+    model = BreakageModel(selection.strength, breakage, d_min=1e-3, seed=0,
+                          fragment_size_exponent=2.0)
+    with warnings.catch_warnings():  # a 20-particle warm-up (compiles outside the timing)
+        warnings.simplefilter("ignore")
+        bed(seed=0, progress=False, compression=1e-4, n_particles=20, settle_max=0.05,
+            settle_min=0.01)
     t0 = time.perf_counter()
-    bed(seed=0, progress=False)
+    bed(seed=0, progress=False, contact=ContactModel(particle=material.elastic()),
+        breakage=model, speed_limit=50.0)
     return time.perf_counter() - t0
 
 
