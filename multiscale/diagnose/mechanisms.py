@@ -19,12 +19,14 @@ rate_effect            rate_exponent r            strength residuals trend with 
                                                   a(v) = a_ref (v/v_ref)^r (crushing)
 bimodal_breakage       chip_fraction w,           excess fine fragments:
                        chip_exponent c_f          B = (1 - w) x^c + w x^c_f (fragments)
-fines_truncation       cut_diameter d_cut (m)     mass below d_cut missing: cumulative B starts at
-                                                  d_cut (fragments); pan mis-predicted (sieve)
+fines_truncation       cut_diameter d_cut (m)     mass below d_cut missing: pan and unaccounted
+                                                  mass mis-predicted (sieve; on fragments the
+                                                  detection limit is part of the base model)
 elastoplastic_contact  yield_pressure p_y (Pa)    force below Hertz after yield in Region B;
                                                   Thornton (1997) linear branch (curves)
 secondary_breakage     rebreak_fraction s         excess fines after compression vs a
-                                                  single-break PBM (sieve)
+                                                  single-break PBM: a fraction s of the fresh
+                                                  fragments breaks again by B (sieve)
 wall_friction          janssen_coefficient muK    less breakage deeper in the die: stress
                                                   sigma(z) = sigma_0 exp(-4 muK z / D) (sieve)
 =====================  =========================  ============================================
