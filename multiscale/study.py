@@ -266,6 +266,16 @@ def draw_figures(groups: dict, out_dir: Path, cal: Calibration | None = None) ->
     from multiscale import ensemble
 
     paths = []
+    if cal is None and ("recordings/crushing" in groups or "recordings/fragments" in groups):
+        # redraw from the archived recordings (the fits are deterministic without bootstrap)
+        from multiscale.calibrate import fit_breakage_dataset, fit_strength_dataset
+
+        cal = Calibration("archive", None)
+        if "recordings/crushing" in groups:
+            cal.strength_lsq = fit_strength_dataset(groups["recordings/crushing"], "all",
+                                                    "lsq", n_boot=0)
+        if "recordings/fragments" in groups:
+            cal.breakage = fit_breakage_dataset(groups["recordings/fragments"])
     if cal is not None:
         if cal.strength_lsq is not None:
             paths.append(figures.strength_figure(cal.strength_lsq, out_dir / "fig04_strength.png"))

@@ -53,6 +53,7 @@ def test_archive_reads_back_identical_and_show_redraws(quick_study, tmp_path, ca
         xr.testing.assert_identical(back[name], ds)
     text = show_archive(quick_study.archive_path, figures_dir=tmp_path / "figs")
     assert "comparison/sieve" in text and "sieve after compression" in text
-    assert (tmp_path / "figs" / "fig13_sieve.png").is_file()
+    for name in ("fig04_strength.png", "fig06_breakage.png", "fig12_bed.png", "fig13_sieve.png"):
+        assert (tmp_path / "figs" / name).is_file()
     assert main(["show", str(quick_study.archive_path), "--figures", str(tmp_path / "f2")]) == 0
     assert "dem_broken" in capsys.readouterr().out
