@@ -272,7 +272,7 @@ def draw_figures(groups: dict, out_dir: Path, cal: Calibration | None = None) ->
 
         cal = Calibration("archive", None)
         if "recordings/crushing" in groups:
-            cal.strength_lsq = fit_strength_dataset(groups["recordings/crushing"], "all",
+            cal.strength_lsq = fit_strength_dataset(groups["recordings/crushing"], "logistic",
                                                     "lsq", n_boot=0)
         if "recordings/fragments" in groups:
             cal.breakage = fit_breakage_dataset(groups["recordings/fragments"])
