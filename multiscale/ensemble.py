@@ -77,8 +77,8 @@ def single_particle_checks(config: dict, material, strength, breakage, seed: int
                     "fines_mass"):
             rows[key][k] = info[key]
         rows["n_fragments"][k] = len(info["diameters"])
-        if info["broken"]:
-            d_max = breakage.dmax_ratio * d
+        if info["broken"] and len(info["diameters"]):
+            d_max = float(np.max(info["diameters"]))  # the break's largest fragment (Fig 9)
             ratios.append(np.append(info["diameters"] / d_max, 0.0))
             masses.append(np.append(info["masses"], info["fines_mass"]))
     err = np.abs(rows["break_force"] - rows["strength"]) / rows["strength"]
