@@ -28,7 +28,7 @@ from multiscale.config import load_config
 from multiscale.coupling import contact_force_statistics
 from multiscale.materials import get_material
 from multiscale.recordings import builtin_recordings
-from multiscale.sieves import class_labels
+from multiscale.sieves import DEFAULT_APERTURES, class_labels
 
 DEPTHS_MM = (3.0, 5.0, 7.0)
 
@@ -66,7 +66,7 @@ def main(argv=None) -> int:
     stats = contact_force_statistics(calib.contacts, calib.dataset, die)
     print(f"force model from seed {calib.seed}: alpha = {stats.alpha:.3f}, size exponent "
           f"{stats.size_exponent:.2f}, unloaded share {stats.fraction_unloaded:.3f}")
-    labels = class_labels(ensemble.DEFAULT_APERTURES)
+    labels = class_labels(DEFAULT_APERTURES)
     out = {"calibration_seed": calib.seed, "alpha": stats.alpha,
            "size_exponent": stats.size_exponent, "classes": labels, "depths": {}}
     for depth in DEPTHS_MM:
