@@ -84,7 +84,8 @@ def _show(args: argparse.Namespace) -> dict | str:
 def _diagnose(args: argparse.Namespace) -> dict | str:
     from multiscale.diagnose import diagnose
 
-    report = diagnose(Path(args.recordings), simulation=args.simulation, rng_seed=args.seed)
+    report = diagnose(Path(args.recordings), simulation=args.simulation, rng_seed=args.seed,
+                      confirm_dem=args.confirm_dem, dem_seeds=tuple(range(args.dem_seeds)))
     if args.output:
         from multiscale.archive import write_dataset
 
@@ -151,6 +152,10 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("diagnose", help="locate and explain a simulation/recording mismatch")
     p.add_argument("recordings", type=Path, help="folder of recording files")
     p.add_argument("--simulation", type=Path, help="a study archive to compare with")
+    p.add_argument("--confirm-dem", action="store_true",
+                   help="confirm a bed-data winner with the bed DEM (costs DEM runs)")
+    p.add_argument("--dem-seeds", type=int, default=1, metavar="N",
+                   help="DEM seeds 0..N-1 of --confirm-dem (two runs each)")
     common(p)
     p.set_defaults(handler=_diagnose)
     return parser

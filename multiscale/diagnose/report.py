@@ -50,6 +50,8 @@ class DiagnosisReport:
         Every catalogue entry with its scores and verdict (named / ruled out and why).
     calibration : dict
         ``threshold``, ``bootstrap`` (max scores under the base), ``family_p``, ``alpha``, ``q``.
+    dem_confirmation : DemConfirmation or None
+        The opt-in DEM check of a bed-data winner (:mod:`multiscale.diagnose.confirm`).
     """
 
     mechanism: str
@@ -68,6 +70,7 @@ class DiagnosisReport:
     recordings: str = ""
     seed: int = 0
     figure_data: dict = field(default_factory=dict, repr=False)
+    dem_confirmation: object | None = None
 
     # ------------------------------------------------------------------ outputs
     def to_json_dict(self) -> dict:
@@ -88,6 +91,8 @@ class DiagnosisReport:
             "base_model": self.base_model,
             "recordings": self.recordings,
             "seed": self.seed,
+            "dem_confirmation": (None if self.dem_confirmation is None
+                                 else self.dem_confirmation.to_dict()),
         })
 
     def to_dataset(self) -> xr.Dataset:
@@ -145,6 +150,9 @@ class DiagnosisReport:
             "recordings": self.recordings,
             "seed": int(self.seed),
         })
+        if self.dem_confirmation is not None:
+            ds.attrs["dem_confirmation"] = json.dumps(_clean(self.dem_confirmation.to_dict()))
+            ds.attrs["dem_verdict"] = self.dem_confirmation.verdict
         return ds
 
     def summary(self) -> str:
@@ -178,6 +186,8 @@ class DiagnosisReport:
         for c in self.candidates:
             if c.get("verdict") != "named":
                 lines.append(f"    {c['mechanism']} ({c['data']}): {c.get('verdict', '')}")
+        if self.dem_confirmation is not None:
+            lines.extend(self.dem_confirmation.summary_lines())
         return "\n".join(lines)
 
     def plot(self, path: str | Path) -> Path:

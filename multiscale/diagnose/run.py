@@ -142,6 +142,8 @@ def diagnose(
     rng_seed: int = 0,
     n_boot: int = 19,
     k_folds: int = 5,
+    confirm_dem: bool = False,
+    dem_seeds=(0,),
 ) -> DiagnosisReport:
     """Locate a model-recording mismatch, name the missing mechanism, refit and report.
 
@@ -159,6 +161,12 @@ def diagnose(
         Parametric-bootstrap replicates of the catalogue's largest score (19: exact 5 % test).
     k_folds : int
         Folds of the held-out check (whole tests / particles / curves / samples).
+    confirm_dem : bool
+        Confirm a bed-data winner with the bed DEM (two DEM runs per seed, ~10 s each at
+        300 particles; :func:`multiscale.diagnose.confirm.confirm_with_dem`); the result is
+        ``report.dem_confirmation``.
+    dem_seeds : sequence of int
+        DEM seeds of the confirmation.
 
     Returns
     -------
@@ -176,4 +184,11 @@ def diagnose(
     if not comps:
         raise MultiscaleError(f"{recordings_dir}: no recording files (crushing.csv, curves.csv, "
                               "fragments.csv, sieve.csv) to diagnose")
-    return diagnose_components(comps, rng_seed, n_boot, k_folds, recordings=str(recordings_dir))
+    report = diagnose_components(comps, rng_seed, n_boot, k_folds,
+                                 recordings=str(recordings_dir))
+    if confirm_dem:
+        from multiscale.diagnose.confirm import confirm_with_dem
+
+        report.dem_confirmation = confirm_with_dem(report, recordings, seeds=dem_seeds,
+                                                   folder=recordings_dir)
+    return report
