@@ -150,3 +150,28 @@ def test_tiny_real_dem_bed_scores_both_arms(recordings):
         assert np.isfinite(out.loglik_base) and np.isfinite(out.loglik_mechanism)
         assert out.verdict in ("confirmed", "not confirmed")
         assert {r["arm"] for r in out.per_seed} == {"base", "mechanism"}
+
+
+# ---------------------------------------------------------------- wiring
+def test_report_carries_the_confirmation_in_json_summary_and_dataset():
+    import json
+
+    from multiscale.cli import _parser
+    from multiscale.diagnose import DemConfirmation, DiagnosisReport
+
+    conf = DemConfirmation("secondary_breakage", "not confirmed", "gain +0.5",
+                           loglik_base=-10.0, loglik_mechanism=-9.5, gain=0.5, margin=1.0,
+                           seeds=[0])
+    rep = DiagnosisReport("secondary_breakage", "sieve", {}, {}, {"loglik": 0.0, "aic": 0.0,
+                          "n_located": 0}, {"loglik": 0.0, "aic": 0.0, "n_located": 0},
+                          [], [], [], [], [], {"threshold": 1.0}, dem_confirmation=conf)
+    d = rep.to_json_dict()
+    assert d["dem_confirmation"]["verdict"] == "not confirmed"
+    assert d["dem_confirmation"]["loglik_base"] == -10.0
+    assert "DEM confirmation of secondary_breakage: not confirmed" in rep.summary()
+    assert json.loads(rep.to_dataset().attrs["dem_confirmation"])["gain"] == 0.5
+    rep.dem_confirmation = None
+    assert rep.to_json_dict()["dem_confirmation"] is None
+    args = _parser().parse_args(["diagnose", "folder", "--confirm-dem", "--dem-seeds", "2"])
+    assert args.confirm_dem and args.dem_seeds == 2
+    assert not _parser().parse_args(["diagnose", "folder"]).confirm_dem
