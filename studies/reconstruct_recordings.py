@@ -473,6 +473,20 @@ def _curves_dataset(material, spec, rng, diameters_mm, forces):
     )
 
 
+#: The set-up of the peppercorn bed recording beside the reconstructed files (sieve.csv and
+#: bed_curve.csv are SYNTHETIC, written by studies/make_bed_recording.py, not by this script).
+BED_SETUP = """
+[bed]
+synthetic = true
+generator = "studies/make_bed_recording.py"
+files = ["sieve.csv", "bed_curve.csv"]
+n_particles = 300
+die_diameter_mm = 40.0
+compression_mm = 5.0
+compression_reference = "bulk_surface"
+"""
+
+
 def _toml(material: str, spec: dict, files: list[str]) -> str:
     lines = [
         f'material = "{material}"',
@@ -536,7 +550,10 @@ def reconstruct(material: str, out_dir: Path) -> dict:
         folder / "curves.csv",
         "curves",
     )
-    (folder / "recording.toml").write_text(_toml(material, spec, files), encoding="utf-8")
+    text = _toml(material, spec, files)
+    if material == "peppercorn":
+        text += BED_SETUP
+    (folder / "recording.toml").write_text(text, encoding="utf-8")
     return summary
 
 

@@ -112,7 +112,8 @@ def test_mapping_reaches_the_dem_and_failed_seeds_are_skipped(recordings, compon
         return SimpleNamespace(sieve=_sieve_of_masses(mass))
 
     monkeypatch.setattr(ensemble, "run_bed", fake_run_bed)
-    setup = {**recordings["setup"], "n_particles": 40}
+    setup = {**recordings["setup"]}
+    setup["bed"] = {**setup.get("bed", {}), "n_particles": 40}
     out = confirm.confirm_with_dem(_report("fines_truncation"), recordings, setup,
                                    seeds=(0, 1), folder=builtin_recordings("peppercorn"))
     assert [(s, b["smallest_fragment_mm"]) for s, b in calls] == [(0, 1.0), (0, 0.5),
@@ -140,7 +141,9 @@ def test_tiny_real_dem_bed_scores_both_arms(recordings):
 
     config = load_config("peppercorn")
     config["bed"].update(die_diameter_mm=20.0)
-    setup = {**recordings["setup"], "n_particles": 60, "compression_mm": 2.0}
+    setup = {**recordings["setup"]}
+    setup["bed"] = {**setup.get("bed", {}), "n_particles": 60, "compression_mm": 2.0,
+                    "die_diameter_mm": 20.0}
     out = confirm.confirm_with_dem(_report("secondary_breakage"), recordings, setup,
                                    seeds=(0,), base_config=config,
                                    folder=builtin_recordings("peppercorn"))
