@@ -201,7 +201,7 @@ def run_beds(config: dict, material, strength, breakage, seeds: list[int],
         client = Client(cluster)
     try:
         futures = [client.submit(run_bed, config, material, strength, breakage, s,
-                                 pure=False) for s in seeds]
+                                 progress=False, pure=False) for s in seeds]
         from dask.distributed import as_completed
         from tqdm import tqdm
 
@@ -258,14 +258,15 @@ def broken_by(run: BedRun, displacement: float) -> int:
 
 
 def run_bed(config: dict, material, strength, breakage, seed: int,
-            count_from_bulk_surface: bool = True) -> BedRun:
+            count_from_bulk_surface: bool = True, progress: bool | None = None) -> BedRun:
     """One bed realisation: insert, settle, compress with break events (paper Figs 10-13).
 
     The platen descends until ``bed.compression_mm`` past first contact and, with
     ``count_from_bulk_surface``, as far below the bulk surface, so that the number broken is
     known against both references; the sieve analysis and the force curve are taken at
     ``compression_mm`` past first contact (the paper's definition) or below the bulk surface
-    (``bed.compression_reference = "bulk_surface"``, a levelled bed).
+    (``bed.compression_reference = "bulk_surface"``, a levelled bed). ``progress``: a tqdm
+    bar per DEM phase (None: when the phase looks longer than a few seconds).
     """
     from dem.scenarios import bed as dem_bed
 
@@ -279,7 +280,7 @@ def run_bed(config: dict, material, strength, breakage, seed: int,
         speed=float(b["platen_speed_m_s"]), dt=float(b["time_step_s"]),
         contact=_contact_model(material), seed=int(seed),
         output_interval=float(b["output_interval_s"]), record_contacts=True,
-        progress=False, breakage=model, speed_limit=float(b["speed_limit_m_s"]),
+        progress=progress, breakage=model, speed_limit=float(b["speed_limit_m_s"]),
         below_bulk=count_from_bulk_surface or b["compression_reference"] == "bulk_surface")
     contacts = sim.contact_statistics()
     t_start = float(ds["time"].values[0])
