@@ -199,6 +199,7 @@ def run_study(study: str | os.PathLike, output: os.PathLike | str | None = None,
     groups["comparison/sieve"] = comparison
     groups["comparison/sieve_fig13"] = fig13
     groups["comparison/bed_curve"] = curve_cmp
+    groups["comparison/broken"] = _broken_comparison(numbers)
     attrs = archive.provenance(config, seed0)
     attrs.update(title=f"multiscale study {name}", realisations=len(seeds),
                  friction_coefficient=0.5, friction_source="ASSUMPTION (the paper gives none)",
@@ -211,6 +212,21 @@ def run_study(study: str | os.PathLike, output: os.PathLike | str | None = None,
     timings["figures"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start
     return StudyResult(name, out_dir, archive_path, paths, numbers, table, timings)
+
+
+def _broken_comparison(numbers: dict) -> xr.Dataset:
+    """Original particles broken after the compression, per source (the paper has a number)."""
+    dem = np.asarray(numbers["dem_broken"], dtype=float)
+    values = [dem.mean(), numbers["pbm_broken"], float(numbers["paper_broken"])]
+    sd = [dem.std(ddof=1) if dem.size > 1 else np.nan, np.nan, np.nan]
+    return xr.Dataset(
+        {"n_broken": ("source", np.array(values),
+                      {"units": "1", "long_name": "original particles broken"}),
+         "n_broken_sd": ("source", np.array(sd),
+                         {"units": "1", "long_name": "standard deviation over DEM realisations"})},
+        coords={"source": ("source", ["dem", "pbm", "paper"],
+                           {"long_name": "source of the number"})},
+        attrs={"paper_reference": "Singh et al.: 43 of ~300 broken in BGU-DEM after 5 mm"})
 
 
 def _numbers(cal: Calibration, single, beds, pbm_run, comparison, material) -> dict:

@@ -28,8 +28,9 @@ def test_quick_study_leaves_archive_figures_and_table(quick_study):
     assert "Table 4" in r.table and "particles broken" in r.table
     groups, attrs = archive.read_archive(r.archive_path)
     for g in ("fits/strength_lsq", "dem/single", "dem/bed_0", "pbm/prediction",
-              "comparison/sieve", "comparison/bed_curve"):
+              "comparison/sieve", "comparison/bed_curve", "comparison/broken"):
         assert g in groups
+    assert float(groups["comparison/broken"]["n_broken"].sel(source="paper")) == 43
     config = json.loads(attrs["configuration"])
     assert config["study"]["quick"] is True and attrs["seed"] == config["study"]["seed"]
     cmp_ = groups["comparison/sieve"]
