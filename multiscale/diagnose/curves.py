@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import numpy as np
 import xarray as xr
-from scipy import optimize
 
 from multiscale.curves import analyse_curve, effective_modulus
 from multiscale.diagnose.locate import Comparison, trend_comparison, unit_mean_comparison
@@ -31,6 +30,9 @@ __all__ = ["CurvesComponent", "contact_force"]
 
 _MAX_SAMPLES = 60
 _PRE_CONTACT = 8
+#: the profiled contact point stays within this fraction of the contact-to-break span of
+#: the Hertz analysis' point
+_CONTACT_RANGE = 0.2
 
 
 def contact_force(delta, diameter, e_star, yield_pressure=np.inf):
@@ -58,15 +60,67 @@ def contact_force(delta, diameter, e_star, yield_pressure=np.inf):
     return f
 
 
+def _contact_jacobian(delta, diameter, log_k, yield_pressure):
+    """Force and its derivatives in ``(contact shift, log E*)``, shapes (n,), (n, 2)."""
+    k = np.exp(log_k)
+    f = contact_force(delta, diameter, k, yield_pressure)
+    r = diameter / 2.0
+    alpha = np.clip(delta, 0.0, None) / 2.0
+    jac = np.empty((delta.size, 2))
+    jac[:, 0] = -k * np.sqrt(r) * np.sqrt(alpha)  # d/d shift = -(1/2) dF/dalpha
+    jac[:, 1] = f
+    if np.isfinite(yield_pressure):
+        alpha_y = (np.pi * yield_pressure / (2.0 * k)) ** 2 * r
+        f_y = 4.0 / 3.0 * k * np.sqrt(r) * alpha_y**1.5
+        plastic = alpha > alpha_y
+        jac[plastic, 0] = -0.5 * np.pi * yield_pressure * r
+        jac[plastic, 1] = -2.0 * f_y + 2.0 * np.pi * yield_pressure * r * alpha_y
+    return f, jac
+
+
+def _fit_contact(delta, force, diameter, log_k, yield_pressure, reach, max_iter=60):
+    """Least-squares ``(shift, log E*)`` of ``force ~ F(delta - shift)``, |shift| <= reach.
+
+    Levenberg-Marquardt with the analytic Jacobian; returns ``(shift, log E*)``.
+    """
+    u = np.array([0.0, log_k])
+    f, jac = _contact_jacobian(delta, diameter, u[1], yield_pressure)
+    res = f - force
+    rss = float(res @ res)
+    lam = 1e-3
+    for _ in range(max_iter):
+        jtj = jac.T @ jac
+        g = jac.T @ res
+        step = np.linalg.solve(jtj + lam * np.diag(np.diag(jtj) + 1e-300), -g)
+        trial = u + step
+        trial[0] = np.clip(trial[0], -reach, reach)
+        trial[1] = np.clip(trial[1], log_k - 2.5, log_k + 2.5)
+        f_t, jac_t = _contact_jacobian(delta - trial[0], diameter, trial[1], yield_pressure)
+        res_t = f_t - force
+        rss_t = float(res_t @ res_t)
+        if rss_t <= rss:
+            done = rss - rss_t <= 1e-12 * rss and np.all(np.abs(trial - u) < [1e-12, 1e-9])
+            u, res, jac, rss = trial, res_t, jac_t, rss_t
+            lam = max(lam / 10.0, 1e-12)
+            if done:
+                break
+        else:
+            lam *= 10.0
+            if lam > 1e12:
+                break
+    return float(u[0]), float(u[1])
+
+
 class CurvesComponent:
     """Region-B contact model of force-displacement curves; units are curves."""
 
     kind = "curves"
     n_nuisance = 0
     base_parameters = ()
-    #: "profile" (default) or "unit_bootstrap" (resampling whole curves, 20-30 s; it measures
-    #: the spread between curves but not the bias of the fixed contact point, see README)
-    interval_method = "profile"
+    #: intervals by resampling whole curves: with the contact point profiled the estimate is
+    #: unbiased, but the rounded diameters (0.01 mm) scatter p_y between curves more than
+    #: the within-curve likelihood of ~60 samples says; the spread between curves measures it
+    interval_method = "unit_bootstrap"
 
     def __init__(self, curves: list[dict], poisson: float = 0.252, wall_modulus: float = 200e9,
                  wall_poisson: float = 0.3):
@@ -121,23 +175,24 @@ class CurvesComponent:
                 "fewer than two curves with a break and a diameter"}
 
     def _fit_curve(self, c: dict, p_y: float) -> tuple[float, float, np.ndarray]:
-        """Profile ``E`` of one curve (Brent in log E; contact point from the Hertz analysis).
+        """Profile the contact point ``delta0`` and ``E`` of one curve (least squares).
 
-        Returns ``(delta0, E, residuals)``; residuals = model - recorded (N).
+        The contact point is profiled per curve under the model being scored (started at the
+        Hertz analysis' point): held at the Hertz point it biased ``p_y`` by ~1 % (the Hertz
+        fit of a Thornton curve puts the contact late) while the likelihood of many samples
+        per curve claims a few 0.1 %.  Levenberg-Marquardt in ``(delta0, log E*)`` with the
+        analytic Jacobian (:func:`_contact_jacobian`).  Returns ``(delta0, E, residuals)``;
+        residuals = model - recorded (N).
         """
-        delta = c["x"] - c["x0"]
-
-        def rss(log_e):
-            e_star = effective_modulus(np.exp(log_e), self.poisson, self.wall_modulus,
-                                       self.wall_poisson)
-            return float(np.sum((contact_force(delta, c["d"], e_star, p_y) - c["f"]) ** 2))
-
-        lo = np.log(c["E"])
-        res = optimize.minimize_scalar(rss, bounds=(lo - 2.5, lo + 2.5), method="bounded",
-                                       options={"xatol": 1e-5})
-        e = float(np.exp(res.x))
-        e_star = effective_modulus(e, self.poisson, self.wall_modulus, self.wall_poisson)
-        return c["x0"], e, contact_force(delta, c["d"], e_star, p_y) - c["f"]
+        e_star = effective_modulus(c["E"], self.poisson, self.wall_modulus, self.wall_poisson)
+        reach = _CONTACT_RANGE * max(c["x_break"] - c["x0"], 1e-9)
+        shift, log_k = _fit_contact(c["x"] - c["x0"], c["f"], c["d"], np.log(e_star), p_y, reach)
+        k = np.exp(log_k)
+        # invert paper Eq 9 for the particle modulus
+        inv = 1.0 / k - (1.0 - self.wall_poisson**2) / self.wall_modulus
+        e = (1.0 - self.poisson**2) / inv if inv > 0 else np.inf
+        x0 = c["x0"] + shift
+        return x0, float(e), contact_force(c["x"] - x0, c["d"], k, p_y) - c["f"]
 
     def loglik(self, base, ext, mechanism) -> np.ndarray:
         p_y = float(ext[0]) if mechanism == "elastoplastic_contact" else np.inf

@@ -16,6 +16,9 @@ are broken particles (whole particles are held out).
 
 Extension ``bimodal_breakage`` (chipping plus body breakage):
 ``B(x) = (1 - w) x^c + w x^c_f``, so ``b = (1 - w) c x^(c-1) + w c_f x^(c_f-1)``.
+``(w, c, c_f)`` and ``(1 - w, c_f, c)`` are the same ``B``; the catalogue bounds the chip
+fraction to the minor mode, ``w < 1/2``, so the modes cannot swap labels and ``w``, ``c_f``
+(the generator's parameters) are identified.
 
 The number of fragments is data too: a particle with largest-fragment volume fraction
 ``r^3`` (Eqs 6-7) carries ``E[N] = Z / r^3`` fragments above the detection limit besides the

@@ -104,7 +104,10 @@ _M = [
     Mechanism(
         "bimodal_breakage",
         (
-            Parameter("chip_fraction", 0.0, 0.9, 0.0, "1", "mass fraction w of the chipping mode"),
+            # w < 1/2: the chips are the minor mass mode, which identifies the two modes
+            # ((w, c, c_f) and (1 - w, c_f, c) are the same B: label switching otherwise)
+            Parameter("chip_fraction", 0.0, 0.5, 0.0, "1",
+                      "mass fraction w of the chipping mode (the minor mode, w < 1/2)"),
             Parameter("chip_exponent", 0.2, 3.0, 1.0, "1", "exponent c_f of the chipping mode"),
         ),
         ("fragments",),
