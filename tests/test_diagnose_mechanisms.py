@@ -162,3 +162,59 @@ def test_curves_component_detects_plastic_yield():
     f1 = fitting.fit(comp, "elastoplastic_contact")
     assert fitting.score(f0, f1)[0] > 50
     assert 40e6 < f1.ext[0] < 90e6
+
+
+def _bimodal_world(rng, w, c, c_f, n=30):
+    """Fragments drawn from the component's own bimodal law (counts Poisson, sizes by CDF)."""
+    comp = _fragments(rng, n=n, c=c)
+    base, ext = np.array([c]), np.array([w, c_f])
+    counts = rng.poisson(comp.expected_count(base, ext, "bimodal_breakage"))
+    xs, units = [], []
+    for u in range(comp.n_units):
+        grid = np.geomspace(comp.x_det[u], 1.0, 400)
+        cdf = comp._cdf(base, ext, "bimodal_breakage", grid, np.full(grid.size, comp.x_det[u]))
+        xs.append(np.interp(rng.random(counts[u]), cdf, grid))
+        units.append(np.full(counts[u], u))
+    comp.x, comp.unit, comp.n_small = np.concatenate(xs), np.concatenate(units), counts
+    return comp
+
+
+def test_bimodal_intervals_cover_the_truth_without_label_switching():
+    w, c, c_f = 0.25, 2.71, 1.0
+    covered = 0
+    for seed in range(4):
+        comp = _bimodal_world(np.random.default_rng(100 + seed), w, c, c_f)
+        f1 = fitting.fit(comp, "bimodal_breakage")
+        # the chip mode is the finer, minor one (label switching gives w ~ 0.75, c ~ 1)
+        assert f1.ext[0] < 0.5 and f1.base[0] > f1.ext[1]
+        iv_w = fitting.profile_interval(comp, f1, 0)
+        iv_cf = fitting.profile_interval(comp, f1, 1)
+        covered += iv_w[0] <= w <= iv_w[1] and iv_cf[0] <= c_f <= iv_cf[1]
+    assert covered >= 3
+
+
+@pytest.mark.slow
+def test_yield_pressure_is_unbiased_and_its_curve_bootstrap_interval_covers():
+    """Off-grid contact points and diameters rounded to 0.01 mm, as recorded."""
+    p_y, covered = 60e6, 0
+    for seed in range(3):
+        rng = np.random.default_rng(200 + seed)
+        curves = []
+        for _ in range(6):
+            d = rng.uniform(3.4e-3, 5.4e-3)
+            contact = 0.2e-3 + rng.uniform(0, 2e-6)
+            x = np.arange(0, contact + 0.6e-3, 2e-6)
+            f = contact_force(x - contact, d, effective_modulus(0.54e9 * rng.uniform(0.9, 1.1)),
+                              p_y)
+            k = int(np.argmax(f >= rng.uniform(40.0, 70.0)))
+            f = f[: k + 40]
+            f[k + 1:] = 10.0
+            f = np.round(f + rng.normal(0, 0.02, f.size), 3)
+            curves.append({"displacement": x[: f.size], "force": f,
+                           "diameter": round(d * 1e3, 2) * 1e-3})
+        comp = CurvesComponent(curves)
+        f1 = fitting.fit(comp, "elastoplastic_contact")
+        assert abs(f1.ext[0] / p_y - 1) < 3e-3  # the fixed Hertz contact point gave ~1 %
+        lo, hi = fitting.unit_bootstrap_interval(comp, f1, rng, n_boot=20)[0]
+        covered += lo <= p_y <= hi
+    assert covered >= 2
