@@ -5,9 +5,10 @@ two platens (paper Eqs 8-9, :func:`multiscale.curves.hertz_force`),
 ``F = F0 + 4/3 E* sqrt(R) alpha^1.5`` with ``alpha = (delta - delta0)_+ / 2`` per contact.
 Per curve the modulus ``E`` is profiled out (least squares), the noise variance too, so each
 curve contributes the Gaussian profile log-likelihood ``-n/2 (log(2 pi RSS/n) + 1)``; the
-contact point ``delta0``, the load-cell offset ``F0`` and the break come from
-:func:`multiscale.curves.analyse_curve` (its Hertz fit).  Units are curves (whole curves
-are held out).
+break comes from :func:`multiscale.curves.analyse_curve` (its Hertz fit), the load-cell
+offset ``F0`` from the mean of Region A before that fit's contact, and the contact point
+``delta0`` is profiled per curve together with ``E`` under each model scored.  Units are
+curves (whole curves are held out).
 
 Extension ``elastoplastic_contact`` (Thornton 1997): above the yield pressure ``p_y`` the
 contact deforms plastically,
@@ -136,8 +137,12 @@ class CurvesComponent:
             idx = np.arange(lo, res.break_index)
             if idx.size > _MAX_SAMPLES:
                 idx = idx[np.linspace(0, idx.size - 1, _MAX_SAMPLES).astype(int)]
+            # load-cell offset from Region A (well before the Hertz contact), not from the
+            # Hertz fit: fitting Hertz to a yielding curve shifts its F0 by ~0.4 N, which
+            # biased p_y by ~0.04 %
+            offset = float(np.mean(f[: max(res.contact_index - _PRE_CONTACT, 2)]))
             self.curves.append({
-                "x": x[idx], "f": f[idx] - res.force_offset, "d": d, "x0": res.contact_displacement,
+                "x": x[idx], "f": f[idx] - offset, "d": d, "x0": res.contact_displacement,
                 "E": res.E, "x_break": res.break_displacement, "id": c.get("id"),
                 "region_a": f[: max(res.contact_index - _PRE_CONTACT, 2)] - res.force_offset,
             })
