@@ -248,13 +248,16 @@ def bed_sieve_at(run: BedRun, displacement: float) -> xr.Dataset:
     return _sieve_at_time(ds, run.contacts, run.density, t)
 
 
-def broken_by(run: BedRun, displacement: float) -> int:
-    """Original particles broken by a platen displacement after first contact (m)."""
-    ds = run.dataset
+def _broken_by(ds: xr.Dataset, displacement: float) -> int:
     if "event_time" not in ds:
         return 0
     disp = np.interp(ds["event_time"].values, ds["time"].values, ds["displacement"].values)
     return int(np.sum((ds["parent_generation"].values == 0) & (disp <= displacement)))
+
+
+def broken_by(run: BedRun, displacement: float) -> int:
+    """Original particles broken by a platen displacement after first contact (m)."""
+    return _broken_by(run.dataset, displacement)
 
 
 def run_bed(config: dict, material, strength, breakage, seed: int,
@@ -301,10 +304,9 @@ def run_bed(config: dict, material, strength, breakage, seed: int,
     speed = float(b["platen_speed_m_s"])
     ev_t = ds["event_time"].values if "event_time" in ds else np.zeros(0)
     original = ds["parent_generation"].values == 0 if "event_time" in ds else np.zeros(0, bool)
-    disp_at_event = np.interp(ev_t, ds["time"].values, ds["displacement"].values)
     z_platen = ds.attrs["platen_start_z_m"] - speed * (ev_t - t_start)
     below_bulk = ds.attrs["bed_height_m"] - z_platen
-    n_fc = int(np.sum(original & (disp_at_event <= compression)))
+    n_fc = _broken_by(ds, compression)
     reached = float(ds.attrs["bed_height_m"] - ds.attrs["platen_start_z_m"]
                     + ds["platen_displacement"].values[-1]) >= compression - 1e-9
     n_bulk = int(np.sum(original & (below_bulk <= compression))) if reached else -1

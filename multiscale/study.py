@@ -184,7 +184,7 @@ def run_study(study: str | os.PathLike, output: os.PathLike | str | None = None,
 
     # -- numbers and table ------------------------------------------------------------
     numbers = _numbers(cal, single, beds, pbm_run, comparison, material)
-    table = _table(name, cal, numbers, comparison, fig13, config)
+    table = _table(name, cal, numbers, fig13, config)
 
     # -- archive --------------------------------------------------------------------------
     t0 = time.perf_counter()
@@ -254,7 +254,7 @@ def _numbers(cal: Calibration, single, beds, pbm_run, comparison, material) -> d
     return out
 
 
-def _table(name, cal, numbers, comparison, fig13, config) -> str:
+def _table(name, cal, numbers, fig13, config) -> str:
     b = config["bed"]
     head = (f"bed ({b['n_particles']} particles, {b['compression_mm']:g} mm after first "
             "contact)")
