@@ -71,6 +71,7 @@ def _study(args: argparse.Namespace) -> dict | str:
         realisations=args.realisations,
         scheduler=args.scheduler,
         seed=args.seed,
+        resume=args.resume,
     )
     return result.to_json() if args.json else result.summary()
 
@@ -140,6 +141,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--realisations", type=int, default=1, help="DEM seeds run in parallel (dask)")
     p.add_argument("--scheduler", help="address of an existing dask scheduler")
     p.add_argument("--seed", type=int, default=None, help="override the study's seed")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted study from its newest valid checkpoints")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(handler=_study)
 
