@@ -92,7 +92,7 @@ def _experiment_sieve(data: dict) -> xr.Dataset | None:
 def run_study(study: str | os.PathLike, output: os.PathLike | str | None = None,
               quick: bool = False, recordings: os.PathLike | str | None = None,
               realisations: int = 1, scheduler: str | None = None,
-              seed: int | None = None) -> StudyResult:
+              seed: int | None = None, resume: bool = False) -> StudyResult:
     """Run a study (built-in name or TOML file); see the module docstring for the stages.
 
     Parameters
@@ -111,6 +111,9 @@ def run_study(study: str | os.PathLike, output: os.PathLike | str | None = None,
         Address of an existing dask scheduler (default: a LocalCluster).
     seed : int, optional
         Overrides the study's seed.
+    resume : bool
+        Continue each bed realisation from its newest valid checkpoint in
+        ``<output>/checkpoints/`` (a fresh start where there is none).
     """
     from multiscale import ensemble
 
