@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numba
 
+from dem.results import _atomic_write  # numpy-only module: no import cycle with the kernels
+
 #: Options shared by every compiled kernel. ``cache=True`` keeps compiled code on disk so
 #: a second run does not recompile; ``error_model='numpy'`` avoids per-division checks;
 #: ``fastmath`` stays off so that results are bit-reproducible across runs.
@@ -40,7 +42,8 @@ def _invalidate_stale_cache() -> None:
             for f in cache.glob(pattern):
                 f.unlink()
         cache.mkdir(exist_ok=True)
-        stamp.write_text(stamp_text)
+        # atomic (temporary name, then rename): concurrent imports never read half a stamp
+        _atomic_write(stamp, lambda tmp: tmp.write_text(stamp_text, encoding="ascii"))
     except OSError:  # read-only install: numba falls back to its user cache directory
         pass
 

@@ -112,24 +112,56 @@ def contact_statistics_dataset(records: list[dict]):
     })
 
 
-def write_netcdf(ds, path) -> Path:
-    """Write ``ds`` to netCDF atomically (temporary name, then rename)."""
+def _umask() -> int:
+    """The process umask, read without changing it where the system allows (Linux)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    umask = os.umask(0o022)
+    os.umask(umask)
+    return umask
+
+
+def _atomic_write(path, write) -> Path:
+    """``write(tmp)`` on ``.NAME.XXXXXXXX.tmp`` beside ``path``, then rename it to ``path``.
+
+    The same contract as ``multiscale.archive.atomic_write`` (which dem may not import): the
+    temporary file is flushed to disk, given the permissions of a normal new file and renamed
+    with :func:`os.replace` (atomic on POSIX); on any exception, ``KeyboardInterrupt``
+    included, it is removed and ``path`` keeps its previous content.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".nc", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
-        ds.to_netcdf(tmp)
+        write(Path(tmp))
+        try:
+            with open(tmp, "rb") as fh:
+                os.fsync(fh.fileno())
+        except OSError:
+            pass
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600
         os.replace(tmp, path)
-    finally:
+    except BaseException:
         if os.path.exists(tmp):
             os.remove(tmp)
+        raise
     return path
+
+
+def write_netcdf(ds, path) -> Path:
+    """Write ``ds`` to netCDF atomically (temporary name beside ``path``, then rename)."""
+    return _atomic_write(path, lambda tmp: ds.to_netcdf(tmp))
 
 
 def write_vtp(particles, path) -> Path:
     """Write the active particles as a VTK PolyData (.vtp) point cloud for ParaView
-    (point data: radius, velocity, id, max_normal_force)."""
+    (point data: radius, velocity, id, max_normal_force), atomically."""
     path = Path(path)
     n = particles.n
     x = particles.x[:n]
@@ -165,6 +197,5 @@ def write_vtp(particles, path) -> Path:
         "</PolyData>",
         "</VTKFile>",
     ]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(lines))
-    return path
+    text = "\n".join(lines)
+    return _atomic_write(path, lambda tmp: tmp.write_text(text, encoding="ascii"))

@@ -19,6 +19,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from multiscale.archive import atomic_write  # noqa: E402
 from multiscale.comminution.breakage import normalised_mass  # noqa: E402
 from multiscale.comminution.strength import empirical_probability  # noqa: E402
 from multiscale.curves import hertz_force  # noqa: E402
@@ -26,12 +27,21 @@ from multiscale.curves import hertz_force  # noqa: E402
 __all__ = ["breakage_figure", "curve_figure", "save", "strength_figure"]
 
 
-def save(fig, path: str | os.PathLike) -> Path:
-    """Save a figure as PNG (parent folders created) and close it."""
+def save(fig, path: str | os.PathLike, **savefig) -> Path:
+    """Save a figure atomically (parent folders created) and close it.
+
+    The format follows the file's suffix (PNG when it has none); the image is written to a
+    temporary name beside ``path`` and renamed (:func:`multiscale.archive.atomic_write`), so
+    an interrupted save leaves the previous figure intact. ``savefig`` keywords go to
+    :meth:`matplotlib.figure.Figure.savefig` (default ``dpi=130, bbox_inches="tight"``).
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130, bbox_inches="tight")
-    plt.close(fig)
+    options = {"dpi": 130, "bbox_inches": "tight", "format": path.suffix[1:].lower() or "png"}
+    options.update(savefig)
+    try:
+        atomic_write(path, lambda tmp: fig.savefig(tmp, **options))
+    finally:
+        plt.close(fig)
     return path
 
 

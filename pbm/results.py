@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import xarray as xr
@@ -163,9 +165,48 @@ def regroup(ds: xr.Dataset, apertures) -> xr.Dataset:
     return res
 
 
-def write_netcdf(ds: xr.Dataset, path: str | os.PathLike) -> None:
-    """Write atomically: a temporary name in the same folder, then rename."""
-    path = os.fspath(path)
-    tmp = f"{path}.tmp-{os.getpid()}"
-    ds.to_netcdf(tmp)
-    os.replace(tmp, path)
+def _umask() -> int:
+    """The process umask, read without changing it where the system allows (Linux)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    umask = os.umask(0o022)
+    os.umask(umask)
+    return umask
+
+
+def _atomic_write(path, write) -> Path:
+    """``write(tmp)`` on ``.NAME.XXXXXXXX.tmp`` beside ``path``, then rename it to ``path``.
+
+    The same contract as ``multiscale.archive.atomic_write`` (which pbm may not import): the
+    temporary file is flushed to disk, given the permissions of a normal new file and renamed
+    with :func:`os.replace` (atomic on POSIX); on any exception, ``KeyboardInterrupt``
+    included, it is removed and ``path`` keeps its previous content.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        try:
+            with open(tmp, "rb") as fh:
+                os.fsync(fh.fileno())
+        except OSError:
+            pass
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+    return path
+
+
+def write_netcdf(ds: xr.Dataset, path: str | os.PathLike) -> Path:
+    """Write ``ds`` to netCDF atomically: a temporary name beside ``path``, then rename."""
+    return _atomic_write(path, lambda tmp: ds.to_netcdf(tmp))

@@ -235,7 +235,6 @@ class DiagnosisReport:
             ax.legend(fontsize=7)
         fig.suptitle(f"diagnosis: {self.mechanism}")
         fig.tight_layout()
-        path = Path(path)
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        return path
+        from multiscale.figures import save  # atomic: temporary name, then rename
+
+        return save(fig, path, dpi=120, bbox_inches=None)
