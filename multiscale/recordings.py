@@ -39,6 +39,7 @@ import csv
 import io
 import math
 import os
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -169,7 +170,20 @@ KINDS: dict[str, tuple[str, str, tuple[_Quantity, ...]]] = {
     ),
 }
 
+#: dimension of the covariates with a documented meaning that carry a unit (DESIGN.md)
+_COVARIATE_DIMENSION = {
+    "preload": "force",
+    "loading_rate": "speed",
+    "depth": "length",
+    "compression": "length",
+}
+
 _INT_LIMIT = 2**62
+#: a number as a CSV cell may write it: ASCII decimal, optional exponent, or nan/inf.
+#: Stricter than :func:`float`, which also takes "1_000" and non-ASCII digits ("١").
+_NUMBER = re.compile(
+    r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?|[+-]?(nan|inf|infinity)", re.IGNORECASE
+)
 
 
 # --------------------------------------------------------------------------- table level
@@ -185,6 +199,14 @@ class _Table:
     lines: list[int]
 
 
+def _looks_utf16(raw: bytes) -> bool:
+    """A UTF-16 byte-order mark, or ASCII text with a NUL byte after (or before) each byte."""
+    if raw[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        return True
+    head = raw[:16]
+    return len(head) >= 4 and (not any(head[1::2]) or not any(head[0::2])) and any(head)
+
+
 def _read_table(path: str | os.PathLike) -> _Table:
     """Split a recording CSV into metadata, header and rows, remembering line numbers."""
     path = Path(path)
@@ -192,6 +214,8 @@ def _read_table(path: str | os.PathLike) -> _Table:
         raw = path.read_bytes()
     except OSError as exc:
         raise RecordingError(path, None, f"cannot read the file ({exc.strerror or exc})") from exc
+    if _looks_utf16(raw):
+        raise RecordingError(path, 1, "UTF-16 text (a 'Unicode text' export?): save as UTF-8 CSV")
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -265,6 +289,9 @@ def _locate_columns(
     """Map the header onto the kind's quantities; the rest are covariates."""
     path, line = table.path, table.header_line
     wanted = {q.name: q for q in quantities}
+    # quantities that carry a unit: the kind's own, and the covariates of known meaning
+    dimensions = dict(_COVARIATE_DIMENSION)
+    dimensions.update({q.name: q.dimension for q in quantities if q.dimension is not None})
     found: dict[str, _Column] = {}
     covariates: list[_Column] = []
     seen: dict[str, str] = {}
@@ -272,18 +299,17 @@ def _locate_columns(
         if not column:
             raise RecordingError(path, line, f"empty column name (column {index + 1})")
         base, suffix = _split_unit(column)
-        if suffix is None:
-            # a recognisable but unknown unit on a required quantity: "<quantity>_<token>"
+        if suffix is None and column.lower() not in KNOWN_COVARIATES:
+            # a recognisable but unknown unit on a quantity with a unit: "<quantity>_<token>"
             head, _, token = column.rpartition("_")
-            head = head.lower()
-            q = wanted.get(head)
-            if q is not None and q.dimension is not None and token:
+            dimension = dimensions.get(head.lower())
+            if dimension is not None and token:
                 raise RecordingError(
                     path,
                     line,
                     f"unknown unit suffix '_{token}' in column {column!r} "
-                    f"(a {q.dimension}: use one of "
-                    f"{', '.join('_' + s for s, u in UNITS.items() if u[0] == q.dimension)})",
+                    f"(a {dimension}: use one of "
+                    f"{', '.join('_' + s for s, u in UNITS.items() if u[0] == dimension)})",
                 )
         if base in seen:
             raise RecordingError(
@@ -316,6 +342,21 @@ def _locate_columns(
             continue
         if base in reserved:
             raise RecordingError(path, line, f"column {column!r} clashes with the name {base!r}")
+        dimension = _COVARIATE_DIMENSION.get(base)
+        if dimension is not None and suffix is None:
+            raise RecordingError(
+                path,
+                line,
+                f"column {column!r}: {base} needs a unit suffix "
+                f"(e.g. {base}_{_FILE_UNIT[dimension]})",
+            )
+        if dimension is not None and UNITS[suffix][0] != dimension:
+            raise RecordingError(
+                path,
+                line,
+                f"column {column!r}: unit '_{suffix}' is a {UNITS[suffix][0]}, "
+                f"{base} is a {dimension}",
+            )
         if suffix is None:
             covariates.append(_Column(index, column, 1.0, "1", column))
         else:
@@ -326,15 +367,21 @@ def _locate_columns(
         names = ", ".join(
             q.name + (f"_{_FILE_UNIT[q.dimension]}" if q.dimension else "") for q in missing
         )
-        raise RecordingError(path, line, f"missing column(s): {names}")
+        hint = ""
+        if len(table.header) == 1:
+            for sep, what in ((";", "';'"), ("\t", "tabs"), ("|", "'|'")):
+                if sep in table.header[0]:
+                    hint = f" (the header is one column: separated by {what}? use commas)"
+                    break
+        raise RecordingError(path, line, f"missing column(s): {names}{hint}")
     return found, covariates
 
 
 def _parse_float(text: str) -> float | None:
-    try:
-        return float(text)
-    except ValueError:
+    """The number in a cell, or None when the cell is not an ASCII decimal (or nan/inf)."""
+    if _NUMBER.fullmatch(text) is None:
         return None
+    return float(text)
 
 
 def _floats(table: _Table, col: _Column, *, allow_empty: bool = False) -> np.ndarray:
@@ -345,11 +392,14 @@ def _floats(table: _Table, col: _Column, *, allow_empty: bool = False) -> np.nda
             out[i] = np.nan
             continue
         value = _parse_float(cell)
-        if value is None or (not allow_empty and not math.isfinite(value)):
+        if allow_empty and value is not None and math.isnan(value):
+            out[i] = np.nan  # "nan" is a missing value, as an empty cell
+            continue
+        if value is None or not math.isfinite(value):
             what = "empty" if cell == "" else f"{cell[:40]!r} is not a finite number"
             raise RecordingError(table.path, table.lines[i], f"{col.file_column}: {what}")
         out[i] = value * col.factor
-        if not allow_empty and not math.isfinite(out[i]):
+        if not math.isfinite(out[i]):
             raise RecordingError(
                 table.path, table.lines[i], f"{col.file_column}: {cell[:40]!r} overflows in SI"
             )
@@ -392,6 +442,12 @@ def _covariate_vars(table: _Table, covariates: list[_Column], dim: str) -> dict[
         if numeric:
             values = _floats(table, col, allow_empty=True)
             out[col.name] = xr.Variable(dim, values, attrs)
+        elif col.units != "1" or col.name in _COVARIATE_DIMENSION:
+            # a column with a unit is a number: text in it is a fault, not a text covariate
+            i = next(i for i, c in enumerate(cells) if c and _parse_float(c) is None)
+            raise RecordingError(
+                table.path, table.lines[i], f"{col.file_column}: {cells[i][:40]!r} is not a number"
+            )
         else:
             attrs["units"] = "1"
             out[col.name] = xr.Variable(dim, np.array(cells, dtype=str), attrs)
@@ -426,7 +482,29 @@ def _prepare(path, kind: str):
         "test_id",
     }
     found, covariates = _locate_columns(table, quantities, reserved)
+    _refuse_units_row(table)
     return table, dim, {q.name: q for q in quantities}, found, covariates
+
+
+def _is_unit_token(cell: str) -> bool:
+    """``mm``, ``(N)``, ``[g]``, ``mm/s``: a cell of a units row (spreadsheet exports)."""
+    token = cell.strip().strip("()[]{}").strip()
+    return token in UNITS or token.replace("/", "_") in UNITS or token in ("1", "-", "Pa", "%")
+
+
+def _refuse_units_row(table: _Table) -> None:
+    """A spreadsheet export with a units row under the header is refused, not read as data."""
+    if not table.rows:
+        return
+    row = table.rows[0]
+    units = [c for c in row if c and _is_unit_token(c)]
+    if units and not any(c and _parse_float(c) is not None and c != "1" for c in row):
+        raise RecordingError(
+            table.path,
+            table.lines[0],
+            f"a units row under the header ({', '.join(units[:4])}): put each unit in its "
+            f"column name (diameter_mm, force_N) and delete this row",
+        )
 
 
 def _need_rows(table: _Table, n: int, what: str) -> None:
@@ -617,9 +695,10 @@ def _stage_label(cell: str) -> tuple[str, float]:
         return "before", -math.inf
     if word == "after":
         return "after", math.inf
-    value = float(word) + 0.0  # -0.0 -> 0.0
-    if not math.isfinite(value):
+    value = _parse_float(word)
+    if value is None or not math.isfinite(value):
         raise ValueError(word)
+    value += 0.0  # -0.0 -> 0.0
     return repr(value).removesuffix(".0") if value == int(value) else repr(value), value
 
 
