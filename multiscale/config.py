@@ -58,7 +58,8 @@ BUILTIN: dict[str, dict] = {
 
 # -- the schema ---------------------------------------------------------------------------
 # A rule is ``rule(value, config) -> fault text or None``; it runs only on a value of the
-# right kind. Rules naming another key run only when that key has the right kind itself.
+# right kind. A rule naming another key (``rule.needs``, listed earlier in SCHEMA) runs only
+# when that key is valid itself.
 
 Rule = Callable[[object, dict], "str | None"]
 
@@ -189,7 +190,7 @@ def validate(config: dict) -> list[str]:
     integers are converted to float in ``config`` in place (``40`` -> ``40.0``).
     """
     faults: dict[str, str] = {}
-    typed: set[str] = set()
+    typed: set[str] = set()  # keys of the right kind; then: keys that obey their rules
     for key, (kind, *_rules) in SCHEMA.items():
         section, _, name = key.partition(".")
         if name not in config.get(section, {}):
@@ -211,8 +212,8 @@ def validate(config: dict) -> list[str]:
             continue
         for rule in rules:
             needs = getattr(rule, "needs", None)
-            if needs is not None and needs not in typed:
-                continue
+            if needs is not None and (needs not in typed or needs in faults):
+                continue  # the other key's own fault is reported; no cascade
             fault = rule(_get(config, key), config)
             if fault is not None:
                 faults[key] = f"{_label(key)}: {fault}, got {_get(config, key)!r}"
@@ -222,7 +223,17 @@ def validate(config: dict) -> list[str]:
 
 # -- loading --------------------------------------------------------------------------------
 
-_MISSING = object()
+class _Missing:
+    """The value of a key a configuration must give (the same object after a deep copy)."""
+
+    def __deepcopy__(self, memo):
+        return self
+
+    def __repr__(self) -> str:
+        return "missing"
+
+
+_MISSING = _Missing()
 
 
 def _skeleton() -> dict:
@@ -269,11 +280,11 @@ def _apply_quick(config: dict, faults: list[str]) -> dict:
 def _checked(config: dict, source: str, quick: bool, faults: list[str]) -> dict:
     """The configuration (quick overrides applied if ``quick``), or one error with every fault
     (``faults``: those found while reading, listed first)."""
-    faults = faults + [f"{label}: missing (no built-in defaults for material "
-              f"{config['study']['material']!r}: give every key)"
-              for label, value in ((_label(k), _get(config, k)) for k in SCHEMA)
-              if value is _MISSING]
-    if not any(f.endswith("give every key)") for f in faults):
+    missing = [f"{_label(k)}: missing (no built-in defaults for material "
+               f"{config['study']['material']!r}: give every key)"
+               for k in SCHEMA if _get(config, k) is _MISSING]
+    faults = faults + missing
+    if not missing:
         faults += validate(config)
         quick_faults: list[str] = []
         fast = _apply_quick(config, quick_faults)
