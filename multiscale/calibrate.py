@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,7 +23,7 @@ from multiscale.archive import write_dataset
 from multiscale.comminution.breakage import BreakageFit, fit_breakage
 from multiscale.comminution.strength import FORMS, StrengthFit, compare_forms, fit_strength
 from multiscale.curves import analyse_curves
-from multiscale.errors import MultiscaleError
+from multiscale.errors import MultiscaleError, RecordingError
 
 __all__ = [
     "BreakageReport",
@@ -49,9 +50,18 @@ def _material(ds: xr.Dataset, path: os.PathLike | str) -> str | None:
     if mat:
         return str(mat).strip().lower().replace(" ", "_")
     setup = Path(path).parent / "recording.toml"
-    return recordings.read_recording_folder(setup.parent)["setup"].get("material") if (
-        setup.is_file()
-    ) else None
+    return recordings.read_setup(setup).get("material") if setup.is_file() else None
+
+
+@contextmanager
+def _naming(path: str | os.PathLike):
+    """A fault found after reading (a fit that the data cannot support) names the file too."""
+    try:
+        yield
+    except RecordingError:
+        raise
+    except MultiscaleError as err:
+        raise RecordingError(path, None, str(err)) from err
 
 
 # ----------------------------------------------------------------------------- strength
@@ -166,7 +176,8 @@ def fit_strength_file(path: str | os.PathLike, form: str = "logistic", method: s
                       n_boot: int = 200) -> StrengthReport:
     """Read ``crushing.csv`` and fit its strength distribution (CLI ``fit strength``)."""
     ds = recordings.read_crushing(path)
-    report = fit_strength_dataset(ds, form, method, seed, n_boot, source=os.fspath(path))
+    with _naming(path):
+        report = fit_strength_dataset(ds, form, method, seed, n_boot, source=os.fspath(path))
     if output:
         write_dataset(report.to_dataset(), output)
     return report
@@ -248,7 +259,9 @@ def fit_breakage_dataset(ds: xr.Dataset, source: str = "") -> BreakageReport:
 def fit_breakage_file(path: str | os.PathLike,
                       output: str | os.PathLike | None = None) -> BreakageReport:
     """Read ``fragments.csv`` and fit the breakage function (CLI ``fit breakage``)."""
-    report = fit_breakage_dataset(recordings.read_fragments(path), source=os.fspath(path))
+    ds = recordings.read_fragments(path)
+    with _naming(path):
+        report = fit_breakage_dataset(ds, source=os.fspath(path))
     if output:
         write_dataset(report.to_dataset(), output)
     return report
@@ -303,7 +316,8 @@ def fit_curve_file(path: str | os.PathLike, output: str | os.PathLike | None = N
                    poisson: float = 0.252) -> CurveReport:
     """Read ``curves.csv`` and analyse every curve (CLI ``fit curve``)."""
     ds = recordings.read_curves(path)
-    report = CurveReport(os.fspath(path), analyse_curves(ds, poisson=poisson))
+    with _naming(path):
+        report = CurveReport(os.fspath(path), analyse_curves(ds, poisson=poisson))
     if output:
         write_dataset(report.to_dataset(), output)
     return report
@@ -397,16 +411,20 @@ def calibrate_folder(folder: str | os.PathLike, seed: int = 0,
     if "crushing" in data:
         crushing = data["crushing"]
         src = os.fspath(Path(folder) / "crushing.csv")
-        cal.strength_lsq = fit_strength_dataset(crushing, "logistic", "lsq", seed, n_boot, src)
-        cal.strength_mle = fit_strength_dataset(crushing, "logistic", "mle", seed, n_boot, src)
+        with _naming(src):
+            cal.strength_lsq = fit_strength_dataset(crushing, "logistic", "lsq", seed, n_boot, src)
+            cal.strength_mle = fit_strength_dataset(crushing, "logistic", "mle", seed, n_boot, src)
         cal.material = cal.material or cal.strength_lsq.material
     if "fragments" in data:
-        cal.breakage = fit_breakage_dataset(data["fragments"],
-                                            os.fspath(Path(folder) / "fragments.csv"))
+        src = os.fspath(Path(folder) / "fragments.csv")
+        with _naming(src):
+            cal.breakage = fit_breakage_dataset(data["fragments"], src)
     if "curves" in data:
         poisson = setup.get("material_properties", {}).get("poisson_ratio", 0.252)
         path = Path(folder) / "curves.csv"
-        cal.curves = CurveReport(os.fspath(path), analyse_curves(data["curves"], poisson=poisson))
+        with _naming(path):
+            cal.curves = CurveReport(os.fspath(path),
+                                     analyse_curves(data["curves"], poisson=poisson))
     if not (cal.strength_lsq or cal.breakage or cal.curves):
         raise MultiscaleError(f"{folder}: no crushing.csv, fragments.csv or curves.csv to fit")
     return cal

@@ -317,7 +317,10 @@ def analyse_curves(ds: xr.Dataset, **kwargs) -> xr.Dataset:
     for k, pid in enumerate(unique):
         sel = ids == pid
         diameter[k] = d_all[sel][0]
-        res = analyse_curve(x_all[sel], f_all[sel], diameter[k], **kwargs)
+        try:
+            res = analyse_curve(x_all[sel], f_all[sel], diameter[k], **kwargs)
+        except MultiscaleError as err:
+            raise MultiscaleError(f"curve of particle {pid}: {err}") from err
         for name in fields:
             out[name][k] = getattr(res, name)
         sudden[k] = res.sudden_drop

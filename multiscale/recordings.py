@@ -60,6 +60,7 @@ __all__ = [
     "read_netcdf",
     "read_recording",
     "read_recording_folder",
+    "read_setup",
     "read_sieve",
     "write_csv",
     "write_netcdf",
@@ -895,14 +896,79 @@ def read_recording_folder(directory: str | os.PathLike) -> dict[str, xr.Dataset 
         if (directory / name).is_file():
             out[kind] = _READERS[kind](directory / name)
     setup_path = directory / "recording.toml"
-    setup: dict = {}
-    if setup_path.is_file():
-        try:
-            setup = tomllib.loads(setup_path.read_text(encoding="utf-8"))
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise RecordingError(setup_path, None, f"invalid TOML ({exc})") from exc
-    out["setup"] = setup
+    out["setup"] = read_setup(setup_path) if setup_path.exists() else {}
     return out
+
+
+#: unit suffixes of recording.toml values (besides those of the CSV columns)
+_SETUP_UNITS = set(UNITS) | {"Pa", "kPa", "MPa", "GPa", "Hz", "kg_m3", "g_cm3", "J", "deg"}
+#: unitless recording.toml values that must be numbers: name -> (low, high) bounds
+_SETUP_NUMBERS = {
+    "poisson": (-1.0, 0.5),
+    "poisson_ratio": (-1.0, 0.5),
+    "wall_poisson_ratio": (-1.0, 0.5),
+    "dmax_ratio": (0.0, 1.0),
+    "n_particles": (1, math.inf),
+}
+#: recording.toml keys that hold a table, and keys that hold text
+_SETUP_TABLES = ("apparatus", "material_properties", "bed")
+_SETUP_TEXT = ("material", "name", "compression_reference")
+
+
+def read_setup(path: str | os.PathLike) -> dict:
+    """Read and check a ``recording.toml`` (material, apparatus, set-up).
+
+    Values whose key ends in a unit (``die_diameter_mm``, ``max_stress_Pa``,
+    ``youngs_modulus_GPa``) must be finite numbers >= 0; ``poisson_ratio`` (and ``poisson``)
+    lie in [-1, 0.5], ``dmax_ratio`` in [0, 1], ``n_particles`` is a whole number >= 1;
+    ``material`` is text; ``[apparatus]``, ``[material_properties]`` and ``[bed]`` are
+    tables. A fault names the file and, where the key is found, its line.
+    """
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8-sig")
+    except OSError as exc:
+        raise RecordingError(path, None, f"cannot read the file ({exc.strerror or exc})") from exc
+    except UnicodeDecodeError as exc:
+        raise RecordingError(path, None, "not UTF-8 text") from exc
+    try:
+        setup = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        where = re.search(r"at line (\d+)", str(exc))
+        line = int(where.group(1)) if where else None
+        raise RecordingError(path, line, f"invalid TOML ({exc})") from exc
+    lines = text.splitlines()
+
+    def line_of(key: str) -> int | None:
+        pattern = re.compile(rf"^\s*[\"']?{re.escape(key)}[\"']?\s*=")
+        return next((i + 1 for i, t in enumerate(lines) if pattern.match(t)), None)
+
+    def check(table: dict, prefix: str) -> None:
+        for key, value in table.items():
+            name = prefix + key
+            fault = None
+            suffix = key.rpartition("_")[2]
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            if key in _SETUP_TABLES and not isinstance(value, dict):
+                fault = "must be a table"
+            elif key in _SETUP_TEXT and not isinstance(value, str):
+                fault = "must be text"
+            elif key in _SETUP_NUMBERS:
+                low, high = _SETUP_NUMBERS[key]
+                if not number or not low <= value <= high:
+                    fault = f"must be a number in [{low:g}, {high:g}]"
+                elif key == "n_particles" and value != int(value):
+                    fault = "must be a whole number"
+            elif "_" in key and suffix in _SETUP_UNITS and not isinstance(value, dict | list):
+                if not number or not math.isfinite(value) or value < 0:
+                    fault = f"must be a finite number >= 0 (in {suffix})"
+            if fault is not None:
+                raise RecordingError(path, line_of(key), f"{name} = {value!r}: {fault}")
+            if isinstance(value, dict):
+                check(value, name + ".")
+
+    check(setup, "")
+    return setup
 
 
 def builtin_recordings(material: str) -> Path:
