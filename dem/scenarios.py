@@ -186,24 +186,130 @@ def _bed_state(p: Particles, cylinder_radius: float) -> dict:
 
 
 def load_packing(path) -> dict:
-    """Read a packing CSV with columns id, radius_m, mass_kg, x_m, y_m, z_m[, vx_m_s, ...].
+    """Read a packing CSV: columns ``id, radius_m, mass_kg, x_m, y_m, z_m[, vx_m_s, vy_m_s,
+    vz_m_s]`` (the LIGGGHTS export of ``shared/reference/liggghts``).
 
-    Returns dict of arrays: id, radius, mass, x (n, 3), v (n, 3).
+    Lengths may also be given in ``_mm`` or ``_um``, masses in ``_g`` or ``_mg``, speeds in
+    ``_mm_s``; values are converted to SI. ``id`` is optional (default 0..n-1); the three
+    velocity columns come together or not at all; other columns are ignored. Lines starting
+    with ``#`` and blank lines are skipped. Radii and masses must be finite and > 0,
+    positions and velocities finite, ids whole and unique.
+
+    Returns
+    -------
+    dict
+        ``id`` (n,) int64, ``radius`` (n,) m, ``mass`` (n,) kg, ``x`` (n, 3) m, ``v`` (n, 3)
+        m/s.
+
+    Raises
+    ------
+    DemInputError
+        For a missing, unreadable or malformed file, naming the file, the 1-based line (when
+        the fault is on one) and the fault.
     """
+    import csv
+    import io
+    import re
+
     path = Path(path)
-    a = np.genfromtxt(path, delimiter=",", names=True)
-    need = ("radius_m", "mass_kg", "x_m", "y_m", "z_m")
-    for col in need:
-        if col not in a.dtype.names:
-            raise DemInputError(f"{path}: missing column {col}")
-    x = np.column_stack([a["x_m"], a["y_m"], a["z_m"]])
-    if "vx_m_s" in a.dtype.names:
-        v = np.column_stack([a["vx_m_s"], a["vy_m_s"], a["vz_m_s"]])
+    units = {"length": {"m": 1.0, "mm": 1e-3, "um": 1e-6},
+             "mass": {"kg": 1.0, "g": 1e-3, "mg": 1e-6},
+             "speed": {"m_s": 1.0, "mm_s": 1e-3}}
+    quantities = {"radius": "length", "mass": "mass", "x": "length", "y": "length",
+                  "z": "length", "vx": "speed", "vy": "speed", "vz": "speed"}
+    number = re.compile(r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?")
+
+    def fail(line, fault):
+        return DemInputError(f"{path}, line {line}: {fault}" if line else f"{path}: {fault}")
+
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise fail(None, f"cannot read the packing ({exc.strerror or exc})") from exc
+    if raw[:2] in (b"\xff\xfe", b"\xfe\xff") or b"\x00" in raw:
+        raise fail(1, "not a UTF-8 text file (UTF-16 or binary): save it as UTF-8 CSV")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise fail(raw[: exc.start].count(b"\n") + 1, "not UTF-8 text") from exc
+    header, header_line, columns, rows, lines = None, None, {}, [], []
+    text = text.replace("\r\n", "\n").replace("\r", "\n")
+    for line_no, line in enumerate(text.split("\n"), 1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        try:
+            fields = [f.strip() for f in next(csv.reader(io.StringIO(line), strict=True))]
+        except (csv.Error, StopIteration) as exc:
+            raise fail(line_no, f"malformed CSV line ({exc})") from exc
+        if header is not None:
+            if len(fields) != len(header):
+                raise fail(line_no, f"{len(fields)} fields where the header has {len(header)}")
+            rows.append(fields)
+            lines.append(line_no)
+            continue
+        header, header_line = fields, line_no
+        for k, name in enumerate(fields):
+            key, factor = name, 1.0
+            if name != "id":
+                key, _, unit = name.partition("_")
+                dim = quantities.get(key)
+                if dim is None:
+                    continue  # an extra column: ignored
+                if unit not in units[dim]:
+                    use = ", ".join(f"{key}_{u}" for u in units[dim])
+                    raise fail(line_no, f"column {name!r}: unknown unit for the {dim} {key} "
+                                        f"(use {use})")
+                factor = units[dim][unit]
+            if key in columns:
+                raise fail(line_no, f"columns {header[columns[key][0]]!r} and {name!r} give "
+                                    "the same quantity")
+            columns[key] = (k, factor)
+    if header is None:
+        raise fail(None, "empty packing file (no header row)")
+    if len(header) == 1 and any(sep in header[0] for sep in ";\t|"):
+        raise fail(header_line, "the header is one column: use commas between the columns")
+    missing = [f"{q}_{'kg' if d == 'mass' else 'm'}" for q, d in quantities.items()
+               if d != "speed" and q not in columns]
+    if missing:
+        raise fail(header_line, f"missing column(s): {', '.join(missing)}")
+    velocity = [q in columns for q in ("vx", "vy", "vz")]
+    if any(velocity) and not all(velocity):
+        raise fail(header_line, "give all three velocity columns vx_m_s, vy_m_s, vz_m_s or none")
+    if not rows:
+        raise fail(None, "no particles (header only)")
+
+    def values(key, positive=False):
+        k, factor = columns[key]
+        out = np.empty(len(rows))
+        for i, row in enumerate(rows):
+            cell = row[k]
+            value = float(cell) * factor if number.fullmatch(cell) else math.nan
+            if not math.isfinite(value):
+                raise fail(lines[i], f"{header[k]}: {cell[:40]!r} is not a finite number")
+            if positive and not value > 0:
+                raise fail(lines[i], f"{header[k]}: {cell[:40]!r} must be > 0")
+            out[i] = value
+        return out
+
+    if "id" in columns:
+        ids = values("id")
+        bad = (ids != np.round(ids)) | (np.abs(ids) >= 2.0**62)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise fail(lines[i], f"id: {rows[i][columns['id'][0]][:40]!r} is not a whole number")
+        ids = ids.astype(np.int64)
+        first: dict[int, int] = {}
+        for i, value in enumerate(ids.tolist()):
+            j = first.setdefault(value, i)
+            if j != i:
+                raise fail(lines[i], f"duplicate id {value} (first on line {lines[j]})")
     else:
-        v = np.zeros_like(x)
-    return {"id": a["id"].astype(np.int64) if "id" in a.dtype.names else np.arange(len(a)),
-            "radius": np.asarray(a["radius_m"], dtype=float),
-            "mass": np.asarray(a["mass_kg"], dtype=float), "x": x, "v": v}
+        ids = np.arange(len(rows), dtype=np.int64)
+    x = np.column_stack([values("x"), values("y"), values("z")])
+    v = (np.column_stack([values("vx"), values("vy"), values("vz")]) if all(velocity)
+         else np.zeros_like(x))
+    return {"id": ids, "radius": values("radius", positive=True),
+            "mass": values("mass", positive=True), "x": x, "v": v}
 
 
 def _compress(sim: Simulation, cylinder_radius: float, compression: float, speed: float,
