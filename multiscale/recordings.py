@@ -1083,9 +1083,35 @@ def write_netcdf(ds: xr.Dataset, path: str | os.PathLike) -> None:
     atomic_write(path, lambda tmp: ds.to_netcdf(tmp))
 
 
+def _check_netcdf3_complete(path: Path) -> None:
+    """A truncated classic (netCDF-3) file reads as zeros through the netCDF library: refuse it.
+
+    scipy's reader checks every variable's extent against the bytes in the file.
+    """
+    from scipy.io import netcdf_file
+
+    try:
+        with netcdf_file(path, "r", mmap=False) as nc:
+            for var in nc.variables.values():
+                _ = var.data
+    except (OSError, ValueError, TypeError, IndexError, KeyError, OverflowError) as exc:
+        raise RecordingError(path, None, f"truncated or damaged netCDF-3 file ({exc})") from exc
+
+
 def read_netcdf(path: str | os.PathLike) -> xr.Dataset:
-    """Load a netCDF archive fully into memory (the file is closed on return)."""
+    """Load a netCDF file fully into memory (the file is closed on return).
+
+    A missing, unreadable, truncated or garbage file is a :class:`RecordingError`.
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            magic = fh.read(4)
+    except OSError as exc:
+        raise RecordingError(path, None, f"cannot read the file ({exc.strerror or exc})") from exc
+    if magic[:3] == b"CDF":
+        _check_netcdf3_complete(path)
     try:
         return xr.load_dataset(path)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, RuntimeError) as exc:
         raise RecordingError(path, None, f"cannot read netCDF ({exc})") from exc
