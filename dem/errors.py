@@ -29,3 +29,27 @@ class EscapeError(DemError):
 
 class EventError(DemError):
     """An event handler of the scheduler failed; the original error is chained."""
+
+
+class RunInterrupted(DemError):
+    """A run stopped on request (SIGINT/SIGTERM or a stop file) after writing a checkpoint.
+
+    Attributes
+    ----------
+    checkpoint : pathlib.Path
+        The checkpoint written when the run stopped (resume from it).
+    time : float
+        Simulated time of that checkpoint (s).
+    """
+
+    def __init__(self, message: str, checkpoint=None, time: float = float("nan")):
+        super().__init__(message, checkpoint, time)  # all in args: survives pickling (dask)
+        self.checkpoint = checkpoint
+        self.time = time
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+class CheckpointError(DemError):
+    """A checkpoint cannot be read, or belongs to a different run."""

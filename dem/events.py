@@ -81,6 +81,32 @@ class Scheduler:
             raise EventError(f"event {ev.name!r} at t={time:.9g} s failed: {exc}") from exc
         return ev
 
+    def snapshot(self, exclude: tuple[str, ...] = ()) -> tuple[list[tuple], int]:
+        """The pending events as data, for a checkpoint: ``([(time, priority, seq, name,
+        data), ...], next_seq)`` in queue order, cancelled events and names in ``exclude``
+        left out. The handlers are not data; :meth:`restore` takes them by name."""
+        entries = [(t, prio, seq, ev.name, dict(ev.data))
+                   for t, prio, seq, ev in sorted(self._queue, key=lambda e: e[:3])
+                   if not ev.cancelled and ev.name not in exclude]
+        next_seq = next(self._seq)
+        self._seq = itertools.count(next_seq)  # peeking must not change later numbers
+        return entries, next_seq
+
+    def restore(self, now: float, entries: list[tuple], next_seq: int,
+                handlers: dict[str, Callable[[Event], None]]) -> None:
+        """Replace the queue by ``entries`` of :meth:`snapshot` (same times, priorities and
+        sequence numbers, so ties run in the same order), each bound to ``handlers[name]``."""
+        missing = sorted({e[3] for e in entries} - set(handlers))
+        if missing:
+            raise EventError(f"no handler to restore the pending event(s) {missing}")
+        self._queue = []
+        for t, prio, seq, name, data in entries:
+            ev = Event(float(t), handlers[name], int(prio), name, dict(data))
+            self._queue.append((ev.time, ev.priority, int(seq), ev))
+        heapq.heapify(self._queue)
+        self._seq = itertools.count(int(next_seq))
+        self.now = float(now)
+
     def run(self, until: float | None = None) -> None:
         """Run events while the next one is at or before ``until`` (all if None)."""
         limit = math.inf if until is None else until

@@ -9,14 +9,15 @@ Order of operations in one step (the only order; HOOMD-style pseudocode)::
     F = m g ; T = 0 ; pair contacts ; wall contacts # forces at new x, half-step velocities
     v += dt/2 F/m ;  w += dt/2 T/I                 # second half kick
     step += 1 ; wall-force sums ; family reset      # bookkeeping
-    checks: speed limit (2), break criterion (1)
+    checks: non-finite velocity (6), speed limit (2), break criterion (1)
 
 Status codes returned by :func:`_advance` (see :data:`STATUS_NAMES`):
 0 reached the requested number of steps, 1 BREAK (indices in ``break_idx[:iparams[N_BREAK]]``),
 2 energy blow-up (a particle exceeded the speed limit; index in ``err[0]``), 3 particle
 escaped the container / search box (``err[0]``), 4 overlap too large for a stable step
 (``err[0]``), 5 pair arrays too small (``err[1]`` pairs needed; Python grows them and calls
-again - nothing was advanced in that step).
+again - nothing was advanced in that step), 6 a non-finite velocity (NaN/Inf from a NaN
+position, force or mass; ``err[0]``).
 
 Break criterion (per particle, after each step): ``criterion >= strength * (1 - damage)`` with
 criterion = the largest compressive normal contact force on the particle in that step
@@ -38,9 +39,9 @@ from dem.contact import _normal_force, _rolling_torque, _tangential_force
 from dem.grid import _build_pairs, _wall_constants
 from dem.walls import _wall_forces
 
-OK, BREAK, BLOWUP, ESCAPED, UNSTABLE, PAIR_OVERFLOW = 0, 1, 2, 3, 4, 5
+OK, BREAK, BLOWUP, ESCAPED, UNSTABLE, PAIR_OVERFLOW, NONFINITE = 0, 1, 2, 3, 4, 5, 6
 STATUS_NAMES = {0: "ok", 1: "break", 2: "energy blow-up", 3: "particle escaped",
-                4: "overlap too large", 5: "pair overflow"}
+                4: "overlap too large", 5: "pair overflow", 6: "non-finite state"}
 
 # indices into fparams (float64) and iparams (int64)
 F_DT, F_GX, F_GY, F_GZ, F_SKIN, F_CELL, F_VLIM, F_OVERLAP = range(8)
@@ -302,6 +303,7 @@ def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, stren
                              wall_force, consts, fparams, iparams, dt, err)
         vmax2 = 0.0
         imax = 0
+        bad = -1
         for i in range(n):
             im = inv_mass[i]
             ii = inv_inertia[i]
@@ -309,17 +311,22 @@ def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, stren
                 v[i, a] += hdt * f[i, a] * im
                 w[i, a] += hdt * tq[i, a] * ii
             s = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
-            if s > vmax2 or not (s == s):
+            if s > vmax2:
                 vmax2 = s
                 imax = i
+            if bad < 0 and not (s - s == 0.0):  # NaN or Inf (inf - inf is NaN)
+                bad = i
         iparams[I_STEP] += 1
         iparams[I_NAVG] += 1
         for k in range(nw):
             for a in range(3):
                 wall_force_sum[k, a] += wall_force[k, a]
+        if bad >= 0:
+            err[0] = bad
+            return 6
         if st != 0:
             return st
-        if vmax2 > vlim2 or not (vmax2 == vmax2):
+        if vmax2 > vlim2:
             err[0] = imax
             return 2
         if mode > 0:

@@ -312,12 +312,16 @@ def load_packing(path) -> dict:
             "mass": values("mass", positive=True), "x": x, "v": v}
 
 
-def _compress(sim: Simulation, cylinder_radius: float, compression: float, speed: float,
-              gap: float, margin: float, output_interval: float, progress, vtk_dir,
-              callback=None, below_bulk: bool = False):
-    """Platen to ``gap`` above the highest particle, descend at ``speed`` until ``compression``
-    past first contact (+ ``margin``); with ``below_bulk`` also until ``compression`` below the
-    bulk surface (whichever is deeper). Returns (series, extra_vars, attrs)."""
+def _compress_start(sim: Simulation, cylinder_radius: float, compression: float, speed: float,
+                    gap: float, margin: float, output_interval: float, callback=None,
+                    below_bulk: bool = False) -> dict:
+    """Platen to ``gap`` above the highest particle, moving down at ``speed``; outputs from
+    now (wall and contact records start afresh). Returns the compression's state: start
+    time, start height, run end (``until``) and the bed state (:func:`_bed_state`) - numbers
+    only, so that it can be checkpointed.
+
+    The run goes until ``compression`` past first contact (+ ``margin``); with
+    ``below_bulk`` also until ``compression`` below the bulk surface (whichever is deeper)."""
     p = sim.particles
     state = _bed_state(p, cylinder_radius)
     z0 = state["bed_top_m"] + gap
@@ -327,11 +331,20 @@ def _compress(sim: Simulation, cylinder_radius: float, compression: float, speed
         travel = max(compression, compression + state["bed_top_m"] - state["bed_height_m"])
     sim.set_wall("platen", point=(0.0, 0.0, z0), velocity=(0.0, 0.0, -speed))
     sim.records.clear()
+    sim.contact_records.clear()  # the records of a bed are those of its compression
     sim.wall_force_sum[:] = 0.0
     sim.iparams[7] = 0
     sim.add_output(output_interval, start=t0, callback=callback)
-    sim.run(t0 + (gap + travel + margin) / speed + 0.5 * sim.dt, progress=progress)
-    s = _series(sim, t0=t0, z0=z0)
+    return {"t0": t0, "z0": z0, "until": t0 + (gap + travel + margin) / speed + 0.5 * sim.dt,
+            "bed_state": state, "compression": compression, "speed": speed, "gap": gap,
+            "margin": margin, "output_interval": output_interval}
+
+
+def _compress_finish(sim: Simulation, c: dict, vtk_dir=None):
+    """Series, extra variables and attrs of a finished compression (``c`` from
+    :func:`_compress_start`)."""
+    p = sim.particles
+    s = _series(sim, t0=c["t0"], z0=c["z0"])
     force = s["platen_force"][0]
     travel = s["platen_displacement"][0]
     touched = np.nonzero(force > 0)[0]
@@ -346,10 +359,10 @@ def _compress(sim: Simulation, cylinder_radius: float, compression: float, speed
         from dem.results import write_vtp
 
         write_vtp(p, Path(vtk_dir) / "compressed.vtp")
-    attrs = dict(state)
-    attrs.update(platen_start_z_m=z0, platen_speed_m_s=speed, compression_m=compression,
-                 gap_m=gap, margin_m=margin, output_interval_s=output_interval,
-                 first_contact_travel_m=float(ref))
+    attrs = dict(c["bed_state"])
+    attrs.update(platen_start_z_m=c["z0"], platen_speed_m_s=c["speed"],
+                 compression_m=c["compression"], gap_m=c["gap"], margin_m=c["margin"],
+                 output_interval_s=c["output_interval"], first_contact_travel_m=float(ref))
     return s, extra, attrs
 
 
@@ -372,7 +385,7 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
         settle_max: float = 1.0, settle_check: float = 1e-3, output_interval: float = 1e-4,
         skin: float | None = None, record_contacts: bool = False,
         progress: bool | None = None, vtk_dir=None, breakage=None,
-        below_bulk: bool = False, speed_limit: float = 20.0):
+        below_bulk: bool = False, speed_limit: float = 20.0, checkpoint=None, resume=None):
     """Insert, settle and compress a bed of ``n_particles`` spheres in a cylinder.
 
     Insertion: all particles at once, without overlap, at solid fraction 0.25 above
@@ -392,6 +405,11 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
     released from contacts loaded near their strength fly off at 10-30 m/s in a peppercorn
     bed (the elastic energy of a Hertz contact at the crushing force), so breakage runs need
     a higher limit than the 20 m/s default; the overlap check still guards stability.
+    ``checkpoint``: a :class:`dem.checkpoint.Checkpointer` - periodic checkpoints, one at the
+    end of settling (``settled``) and one at the end of compression (``compressed``), and a
+    checkpoint then :class:`~dem.errors.RunInterrupted` on a stop request. ``resume``: a
+    :class:`dem.checkpoint.Checkpoint` written by this run (same parameters, else refused):
+    the run continues from it bit-identically.
     """
     contact = contact or ContactModel()
     rng = np.random.default_rng(seed)
@@ -407,43 +425,101 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
     handler = _attach_breakage(sim, breakage)
     m_mean = float(np.mean(p.view("mass")))
     ke_limit = settle_ke_ratio * n_particles * m_mean * 9.81 * float(np.mean(diam))
-    settled = {"done": False}
+    params = dict(scenario="bed", n_particles=n_particles, d_min=d_min, d_max=d_max,
+                  size_distribution=size_distribution, cylinder_radius=cylinder_radius,
+                  insertion_bottom=insertion_bottom, insertion_speed=insertion_speed,
+                  compression=compression, speed=speed, gap=gap, margin=margin, dt=dt,
+                  seed=seed, settle_ke_ratio=settle_ke_ratio, settle_min=settle_min,
+                  settle_max=settle_max, settle_check=settle_check,
+                  output_interval=output_interval, skin=skin, record_contacts=record_contacts,
+                  below_bulk=below_bulk, speed_limit=speed_limit, **contact.attrs(),
+                  **(handler.model.attrs() if handler else {}))
+    state: dict = {"phase": "settling", "settled": False}
 
     def check(s: Simulation) -> None:
         if s.time >= settle_min and s.kinetic_energy() < ke_limit:
-            settled["done"] = True
+            state["settled"] = True
             s.stop()
 
-    sim.add_output(settle_check, callback=check)
-    sim.run(settle_max, progress=progress)
-    settle_time = sim.time
-    settle_kernel_s = sim.kernel_seconds
-    settle_psteps = sim.particle_steps
-    sim.scheduler = type(sim.scheduler)()
-    sim.scheduler.now = sim.time
-    if handler:
-        handler.schedule_fatigue(sim)
-    if not settled["done"]:
-        warnings.warn(f"bed did not settle within {settle_max} s (KE {sim.kinetic_energy():.3g}"
+    record = handler.record if handler else None
+    if checkpoint is not None:
+        checkpoint.params = params
+        checkpoint.bind(sim, handler, state)
+        state["checkpoint_interval"] = checkpoint.interval
+    if resume is not None:
+        resume.check_params(params)
+        state.update(resume.scenario)
+        resume.restore(sim, handler, _bed_event_handlers(sim, handler, checkpoint, state,
+                                                         settle_check, check, record))
+    else:
+        sim.add_output(settle_check, callback=check)
+        if checkpoint is not None:
+            checkpoint.start(sim)
+    if state["phase"] == "settling":
+        if not state["settled"]:
+            sim.run(settle_max, progress=progress)
+        state.update(phase="settled", settle_time=sim.time,
+                     settle_kernel_s=sim.kernel_seconds, settle_psteps=sim.particle_steps,
+                     settle_ke=sim.kinetic_energy())
+        sim.scheduler = type(sim.scheduler)()
+        sim.scheduler.now = sim.time
+        if handler:
+            handler.schedule_fatigue(sim)
+        if checkpoint is not None:
+            checkpoint.save("settled")
+    if not state["settled"] and resume is None:
+        warnings.warn(f"bed did not settle within {settle_max} s (KE {state['settle_ke']:.3g}"
                       f" J > {ke_limit:.3g} J); compressing anyway", stacklevel=2)
-    settle_ke = sim.kinetic_energy()
-    s, extra, cattrs = _compress(sim, cylinder_radius, compression, speed, gap, margin,
-                                 output_interval, progress, vtk_dir,
-                                 handler.record if handler else None, below_bulk)
+    if state["phase"] == "settled":
+        state["compress"] = _compress_start(sim, cylinder_radius, compression, speed, gap,
+                                            margin, output_interval, record, below_bulk)
+        state["phase"] = "compressing"
+        if checkpoint is not None:
+            checkpoint.start(sim)
+    if state["phase"] == "compressing":
+        sim.run(state["compress"]["until"], progress=progress)
+        state["phase"] = "compressed"
+        if checkpoint is not None:
+            checkpoint.save("compressed")
+    s, extra, cattrs = _compress_finish(sim, state["compress"], vtk_dir)
     attrs = _attrs(contact, sim, scenario="bed", seed=seed, n_particles=n_particles,
                    d_min_m=d_min, d_max_m=d_max, size_distribution=size_distribution,
                    cylinder_radius_m=cylinder_radius, insertion_bottom_m=insertion_bottom,
                    insertion_speed_m_s=insertion_speed, settle_ke_ratio=settle_ke_ratio,
-                   settle_ke_limit_J=ke_limit, settled=int(settled["done"]),
-                   settle_time_s=settle_time, settle_kinetic_energy_J=settle_ke,
-                   settle_kernel_s=settle_kernel_s, settle_particle_steps=settle_psteps,
-                   compress_kernel_s=sim.kernel_seconds - settle_kernel_s,
-                   compress_particle_steps=sim.particle_steps - settle_psteps)
+                   settle_ke_limit_J=ke_limit, settled=int(state["settled"]),
+                   settle_time_s=state["settle_time"],
+                   settle_kinetic_energy_J=state["settle_ke"],
+                   settle_kernel_s=state["settle_kernel_s"],
+                   settle_particle_steps=state["settle_psteps"],
+                   compress_kernel_s=sim.kernel_seconds - state["settle_kernel_s"],
+                   compress_particle_steps=sim.particle_steps - state["settle_psteps"])
     attrs.update(cattrs)
     if handler:
         handler.add_to_results(s, extra, attrs)
     ds = build_dataset(s, p, attrs, extra)
     return (ds, sim) if record_contacts else ds
+
+
+def _bed_event_handlers(sim, handler, checkpoint, state, settle_check, check, record) -> dict:
+    """Handlers of the events a bed checkpoint can hold, by name (see :mod:`dem.checkpoint`):
+    the output of the phase it was written in, fatigue, and the periodic checkpoint (a
+    no-op that keeps its place in the schedule when resuming without a checkpointer)."""
+    settling = state["phase"] == "settling"
+    out = {"output": sim.output_handler(settle_check if settling else
+                                        state["compress"]["output_interval"],
+                                        check if settling else record)}
+    if handler is not None:
+        out["fatigue"] = handler._fatigue_event
+    if checkpoint is not None:
+        out["checkpoint"] = checkpoint.event_handler
+    else:
+        interval = float(state.get("checkpoint_interval", 0.0))
+
+        def keep_place(ev) -> None:
+            sim.schedule(ev.time + interval, keep_place, ev.priority, "checkpoint")
+
+        out["checkpoint"] = keep_place
+    return out
 
 
 def compress_packing(packing: dict, cylinder_radius: float = 0.020,
@@ -468,9 +544,10 @@ def compress_packing(packing: dict, cylinder_radius: float = 0.020,
     height = float(np.max(x[:, 2] + packing["radius"])) + gap + 2e-3
     sim = _bed_simulation(p, cylinder_radius, height, contact, dt, False, skin)
     handler = _attach_breakage(sim, breakage)
-    s, extra, cattrs = _compress(sim, cylinder_radius, compression, speed, gap, margin,
-                                 output_interval, progress, None,
-                                 handler.record if handler else None)
+    c = _compress_start(sim, cylinder_radius, compression, speed, gap, margin, output_interval,
+                        handler.record if handler else None)
+    sim.run(c["until"], progress=progress)
+    s, extra, cattrs = _compress_finish(sim, c)
     attrs = _attrs(contact, sim, scenario="compress_packing", seed=seed,
                    perturbation_m=perturbation, n_particles=n,
                    cylinder_radius_m=cylinder_radius,

@@ -64,12 +64,16 @@ class Simulation:
         Largest accepted overlap as a fraction of the smaller radius.
     record_contacts : bool
         At each output store per-particle max normal force and coordination number.
+    kinetic_energy_limit : float
+        J; total kinetic energy above it after a kernel call is a runaway
+        (:class:`InstabilityError`). Default: no limit (the speed limit still applies).
     """
 
     def __init__(self, particles: Particles, walls: list, contact: ContactModel | None = None,
                  dt: float | None = None, gravity=(0.0, 0.0, -9.81), skin: float | None = None,
                  box=None, break_criterion: str | None = None, speed_limit: float = 20.0,
-                 overlap_fraction: float = 0.5, record_contacts: bool = False):
+                 overlap_fraction: float = 0.5, record_contacts: bool = False,
+                 kinetic_energy_limit: float = math.inf):
         if particles.n == 0:
             raise DemInputError("a simulation needs at least one particle")
         self.particles = particles
@@ -96,6 +100,8 @@ class Simulation:
                 f"{MAX_RAYLEIGH_FRACTION} T_R = {MAX_RAYLEIGH_FRACTION * t_r:.3g} s")
         if break_criterion not in BREAK_CRITERIA:
             raise DemInputError(f"break_criterion must be one of {list(BREAK_CRITERIA)}")
+        if not kinetic_energy_limit > 0:
+            raise DemInputError("kinetic_energy_limit must be > 0 J")
         if not 0 < overlap_fraction <= 1:
             raise DemInputError("overlap_fraction must be in (0, 1]")
         self.dt = float(dt)
@@ -137,6 +143,11 @@ class Simulation:
         self.contact_records: list[dict] = []
         self.record_contacts = record_contacts
         self.break_handler: Callable[[Simulation, np.ndarray], None] | None = None
+        #: Called after every event of :meth:`run` (a checkpointer's stop check).
+        self.after_event: Callable[[Simulation], None] | None = None
+        #: Path and time of the newest checkpoint (named in error messages).
+        self.last_checkpoint: tuple[str, float] | None = None
+        self.kinetic_energy_limit = float(kinetic_energy_limit)
         self._running = False
         self.kernel_seconds = 0.0
         self.steps_run = 0
@@ -305,6 +316,10 @@ class Simulation:
                     and self.iparams[K.I_FORCES_VALID] == 1:
                 return
             status = self._call_kernel(max(remaining, 0))
+            if status in (K.OK, K.BREAK) and self.kinetic_energy_limit < math.inf:
+                ke = self.kinetic_energy()
+                if not ke <= self.kinetic_energy_limit:
+                    self._raise_runaway(ke)
             if status == K.OK:
                 if remaining <= 0:
                     return
@@ -320,25 +335,52 @@ class Simulation:
                 return
             self._raise_status(status)
 
-    def _raise_status(self, status: int) -> None:
+    def _checkpoint_note(self) -> str:
+        if self.last_checkpoint is None:
+            return "no checkpoint has been written in this run"
+        path, t = self.last_checkpoint
+        return f"last valid checkpoint: {path} (t = {t:.6g} s)"
+
+    def _where(self, i: int) -> str:
         p = self.particles
+        return (f"particle index {i} (id {int(p.id[i])}, radius {p.radius[i]:.4g} m, position "
+                f"{np.array2string(p.x[i], precision=5)}, velocity "
+                f"{np.array2string(p.v[i], precision=4)} m/s) at t = {self.time:.6g} s")
+
+    def _raise_runaway(self, ke: float) -> None:
+        p = self.particles
+        n = p.n
+        e = 0.5 * p.mass[:n] * np.sum(p.v[:n] ** 2, axis=1)
+        i = int(np.argmax(np.where(np.isfinite(e), e, np.inf)))
+        raise InstabilityError(
+            f"runaway kinetic energy: {ke:.4g} J > limit {self.kinetic_energy_limit:.4g} J; "
+            f"the most energetic is {self._where(i)}; {self._checkpoint_note()}")
+
+    def _raise_status(self, status: int) -> None:
         i = int(self.err[0])
-        where = f"particle index {i} (id {int(p.id[i])}, radius {p.radius[i]:.4g} m, " \
-                f"position {np.array2string(p.x[i], precision=5)}) at t = {self.time:.6g} s"
+        where = self._where(i)
+        note = self._checkpoint_note()
+        p = self.particles
+        if status == K.NONFINITE or not (np.all(np.isfinite(p.x[i]))
+                                         and np.all(np.isfinite(p.v[i]))):
+            raise InstabilityError(
+                f"non-finite state (NaN or Inf in a position, velocity or force): {where}; "
+                f"check the input (masses, radii, positions) and the time step; {note}")
         if status == K.BLOWUP:
             speed = float(np.linalg.norm(p.v[i]))
             raise InstabilityError(
-                f"energy blow-up: {where} moves at {speed:.3g} m/s > speed limit "
-                f"{self.fparams[K.F_VLIM]:.3g} m/s (kinetic energy above 1/2 m v_lim^2); the time "
-                f"step {self.dt:.3g} s is probably too large for the contact stiffness")
+                f"runaway kinetic energy (energy blow-up): {where} moves at {speed:.3g} m/s > "
+                f"speed limit {self.fparams[K.F_VLIM]:.3g} m/s (kinetic energy above 1/2 m "
+                f"v_lim^2); the time step {self.dt:.3g} s is probably too large for the "
+                f"contact stiffness; {note}")
         if status == K.ESCAPED:
-            raise EscapeError(f"particle escaped the container or search box: {where}; "
-                              f"box {self.box.tolist()}")
+            raise EscapeError(f"particle left the domain (container or search box "
+                              f"{self.box.tolist()} m): {where}; {note}")
         if status == K.UNSTABLE:
             raise InstabilityError(
-                f"overlap too large for a stable step: {where} (limit "
-                f"{self.fparams[K.F_OVERLAP]} x radius or omega dt > 1); reduce dt or the load")
-        raise DemError(f"kernel returned unknown status {status}")
+                f"overlap beyond the bound: {where} (limit {self.fparams[K.F_OVERLAP]} x "
+                f"radius, or omega dt > 1); reduce dt or the load; {note}")
+        raise DemError(f"kernel returned unknown status {status}; {note}")
 
     def _on_break(self, event: Event) -> None:
         if self.break_handler is None:
@@ -359,13 +401,23 @@ class Simulation:
             raise DemInputError("output interval must be > 0")
         t0 = self.time if start is None else start
 
+        self.scheduler.schedule(t0, self.output_handler(interval, callback), OUTPUT, "output",
+                                interval=float(interval))
+
+    def output_handler(self, interval: float,
+                       callback: Callable[[Simulation], None] | None = None
+                       ) -> Callable[[Event], None]:
+        """The handler of :meth:`add_output`'s event (also used to restore a checkpoint's
+        pending output event): record, call ``callback``, schedule the next output."""
+
         def handler(ev: Event) -> None:
             self.record()
             if callback is not None:
                 callback(self)
-            self.scheduler.schedule(ev.time + interval, handler, OUTPUT, "output")
+            self.scheduler.schedule(ev.time + interval, handler, OUTPUT, "output",
+                                    interval=float(interval))
 
-        self.scheduler.schedule(t0, handler, OUTPUT, "output")
+        return handler
 
     def record(self) -> None:
         """Append one output record: time, wall forces (last step and window mean), wall
@@ -431,6 +483,8 @@ class Simulation:
                 if bar is not None:
                     bar.update(int(self.iparams[K.I_STEP]) - s_before)
                 self.scheduler.step()
+                if self.after_event is not None:
+                    self.after_event(self)
         finally:
             self._running = False
             self.scheduler.cancel(stop_ev)

@@ -54,7 +54,8 @@ from dem.particles import Particles
 from dem.scenarios import (
     _bed_simulation,
     _bed_state,
-    _compress,
+    _compress_finish,
+    _compress_start,
     bed_diameters,
     insert_without_overlap,
     load_packing,
@@ -237,8 +238,10 @@ def bed_with_breakage(seed: int = 0, packing: dict | None = None, compression: f
     k0 = sim.kernel_seconds
     ps0 = sim.particle_steps
     t_c = time.perf_counter()
-    series, extra, cattrs = _compress(sim, radius_c, max(total, compression), speed, gap, margin,
-                                      output_interval, False, None)
+    c = _compress_start(sim, radius_c, max(total, compression), speed, gap, margin,
+                        output_interval)
+    sim.run(c["until"], progress=False)
+    series, extra, cattrs = _compress_finish(sim, c)
     compress_seconds = time.perf_counter() - t_c
     fc = cattrs["first_contact_travel_m"]
     ev_t = np.asarray(handler.events["time"])
