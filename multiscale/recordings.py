@@ -208,6 +208,17 @@ def _looks_utf16(raw: bytes) -> bool:
     return len(head) >= 4 and (not any(head[1::2]) or not any(head[0::2])) and any(head)
 
 
+def _spreadsheet_error_row(line: str, header: list[str] | None) -> bool:
+    """After the header, a ``#`` line with as many fields as the header is a data row whose
+    first cell is a spreadsheet error (``#N/A``, ``#VALUE!``), not a comment to skip."""
+    if header is None or len(header) < 2:
+        return False
+    try:
+        return len(next(csv.reader(io.StringIO(line)))) == len(header)
+    except (csv.Error, StopIteration):
+        return False
+
+
 def _read_table(path: str | os.PathLike) -> _Table:
     """Split a recording CSV into metadata, header and rows, remembering line numbers."""
     path = Path(path)
@@ -235,7 +246,7 @@ def _read_table(path: str | os.PathLike) -> _Table:
         stripped = line.strip()
         if not stripped:
             continue
-        if stripped.startswith("#"):
+        if stripped.startswith("#") and not _spreadsheet_error_row(line, header):
             body = stripped[1:].strip()
             key, sep, value = body.partition(":")
             key = "_".join(key.strip().lower().split())
@@ -275,6 +286,20 @@ def _split_unit(column: str) -> tuple[str, str | None]:
     return column.lower(), None
 
 
+def _unknown_unit(column: str, dimensions: dict[str, str]) -> tuple[str, str] | None:
+    """(dimension, unit) when ``column`` is a quantity with a unit (``dimensions``: name ->
+    dimension) followed by something that is not a known unit (``force_lb``,
+    ``diameter_mm_h``, ``force_N_m``); None otherwise (``preload_cycles`` is a name)."""
+    low = column.lower()
+    if low in KNOWN_COVARIATES:
+        return None
+    for name in sorted(dimensions, key=len, reverse=True):
+        if low.startswith(name + "_"):
+            token = column[len(name) + 1 :]
+            return None if token in UNITS else (dimensions[name], token)
+    return None
+
+
 @dataclass
 class _Column:
     index: int
@@ -300,18 +325,16 @@ def _locate_columns(
         if not column:
             raise RecordingError(path, line, f"empty column name (column {index + 1})")
         base, suffix = _split_unit(column)
-        if suffix is None and column.lower() not in KNOWN_COVARIATES:
-            # a recognisable but unknown unit on a quantity with a unit: "<quantity>_<token>"
-            head, _, token = column.rpartition("_")
-            dimension = dimensions.get(head.lower())
-            if dimension is not None and token:
-                raise RecordingError(
-                    path,
-                    line,
-                    f"unknown unit suffix '_{token}' in column {column!r} "
-                    f"(a {dimension}: use one of "
-                    f"{', '.join('_' + s for s, u in UNITS.items() if u[0] == dimension)})",
-                )
+        unknown = _unknown_unit(column, dimensions)
+        if unknown is not None:
+            dimension, token = unknown
+            raise RecordingError(
+                path,
+                line,
+                f"unknown unit suffix '_{token}' in column {column!r} "
+                f"(a {dimension}: use one of "
+                f"{', '.join('_' + s for s, u in UNITS.items() if u[0] == dimension)})",
+            )
         if base in seen:
             raise RecordingError(
                 path, line, f"columns {seen[base]!r} and {column!r} give the same quantity"
@@ -369,6 +392,14 @@ def _locate_columns(
             q.name + (f"_{_FILE_UNIT[q.dimension]}" if q.dimension else "") for q in missing
         )
         hint = ""
+        near = [
+            c
+            for c in table.header
+            for q in missing
+            if c.lower().startswith(q.name + "_") and _split_unit(c)[0] != q.name
+        ]
+        if near:
+            hint = f" ({', '.join(map(repr, near))}: an unknown unit?)"
         if len(table.header) == 1:
             for sep, what in ((";", "';'"), ("\t", "tabs"), ("|", "'|'")):
                 if sep in table.header[0]:
@@ -910,6 +941,16 @@ _SETUP_NUMBERS = {
     "dmax_ratio": (0.0, 1.0),
     "n_particles": (1, math.inf),
 }
+#: recording.toml values that are one number (the diagnosis and the DEM confirmation use them)
+_SETUP_SCALARS = (
+    "die_diameter_mm",
+    "bed_height_mm",
+    "compression_mm",
+    "max_stress_Pa",
+    "max_force_N",
+    "smallest_fragment_mm",
+    "poisson",
+)
 #: recording.toml keys that hold a table, and keys that hold text
 _SETUP_TABLES = ("apparatus", "material_properties", "bed")
 _SETUP_TEXT = ("material", "name", "compression_reference")
@@ -959,8 +1000,13 @@ def read_setup(path: str | os.PathLike) -> dict:
                     fault = f"must be a number in [{low:g}, {high:g}]"
                 elif key == "n_particles" and value != int(value):
                     fault = "must be a whole number"
-            elif "_" in key and suffix in _SETUP_UNITS and not isinstance(value, dict | list):
-                if not number or not math.isfinite(value) or value < 0:
+            elif "_" in key and suffix in _SETUP_UNITS and not isinstance(value, dict):
+                items = value if isinstance(value, list) and key not in _SETUP_SCALARS else [value]
+                if not all(
+                    isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                    and v >= 0
+                    for v in items
+                ):
                     fault = f"must be a finite number >= 0 (in {suffix})"
             if fault is not None:
                 raise RecordingError(path, line_of(key), f"{name} = {value!r}: {fault}")
