@@ -165,10 +165,16 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the process exit code (2 for bad input)."""
+    """Run the command line; returns the process exit code (2 for bad input, 128 + signal
+    for a study stopped by SIGINT/SIGTERM after writing its checkpoints)."""
     args = _parser().parse_args(argv)
+    from multiscale.interrupt import StudyInterrupted
+
     try:
         out = args.handler(args)
+    except StudyInterrupted as err:
+        print(f"multiscale: interrupted: {err}", file=sys.stderr)
+        return err.exit_code
     except MultiscaleError as err:
         print(f"multiscale: error: {err}", file=sys.stderr)
         return 2

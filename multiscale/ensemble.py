@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import xarray as xr
@@ -23,10 +23,33 @@ __all__ = ["BedRun", "PBMRun", "SingleChecks", "pbm_from_bed", "run_beds",
            "single_particle_checks"]
 
 
-def _contact_model(material):
+def _contact_model(material, config: dict | None = None):
+    """The DEM contact model: the material's elasticity with the ``[contact]`` section's
+    density, restitution and friction (the material's own values where it is absent)."""
+    import dataclasses
+
     from dem.contact import ContactModel
 
-    return ContactModel(particle=material.elastic())
+    c = (config or {}).get("contact", {})
+    particle = material.elastic()
+    if "density_kg_m3" in c:
+        particle = dataclasses.replace(particle, density=float(c["density_kg_m3"]))
+    kw = {name: float(c[key]) for name, key in (
+        ("restitution_pp", "restitution_particle"), ("restitution_pw", "restitution_wall"),
+        ("friction_pp", "friction_particle"), ("friction_pw", "friction_wall")) if key in c}
+    return ContactModel(particle=particle, **kw)
+
+
+def apertures(config: dict | None) -> np.ndarray:
+    """Sieve apertures of a study (m, descending, pan 0 last) from ``sieve.apertures_mm``."""
+    mm = (config or {}).get("sieve", {}).get("apertures_mm")
+    if mm is None:
+        return np.asarray(DEFAULT_APERTURES)
+    return np.append(np.sort(np.asarray(mm, dtype=float))[::-1] * 1e-3, 0.0)
+
+
+def _density(material, config: dict | None) -> float:
+    return float((config or {}).get("contact", {}).get("density_kg_m3", material.density))
 
 
 def _breakage_model(config: dict, strength, breakage, seed: int, secondary: bool | None = None):
@@ -66,7 +89,7 @@ def single_particle_checks(config: dict, material, strength, breakage, seed: int
     rng = np.random.default_rng(seed)
     lo, hi = material.size_range
     diameters = rng.uniform(lo, hi, n)
-    contact = _contact_model(material)
+    contact = _contact_model(material, config)
     rows = {k: np.full(n, np.nan) for k in ("strength", "break_force", "platen_force_at_break",
                                             "break_displacement", "n_fragments", "fines_mass")}
     ratios, masses = [], []
@@ -139,7 +162,7 @@ def pbm_from_bed(bed: BedRun, config: dict, strength, breakage,
 
     die = float(config["bed"]["die_diameter_mm"]) * 1e-3
     stats = force_statistics or contact_force_statistics(bed.contacts, bed.dataset, die)
-    grid = SizeGrid.sieves(DEFAULT_APERTURES[:-1], top=8.0e-3).refine(4)
+    grid = SizeGrid.sieves(bed.apertures[:-1], top=8.0e-3).refine(4)
     feed = grid.bin(bed.feed_diameter, bed.feed_mass)
     x, f = bed.curve_displacement, bed.curve_force
     end = float(x[-1]) if compression is None else float(compression)
@@ -151,7 +174,7 @@ def pbm_from_bed(bed: BedRun, config: dict, strength, breakage,
     ds = result.to_dataset(density=bed.density)
     from pbm import regroup
 
-    on_sieves = regroup(ds, DEFAULT_APERTURES)
+    on_sieves = regroup(ds, bed.apertures)
     sieve = on_sieves[["mass_retained", "mass_fraction", "cumulative_passing"]].isel(
         displacement=-1, drop=True)
     feed_classes = grid.bin(bed.feed_diameter) > 0
@@ -177,20 +200,42 @@ class BedRun:
     n_broken_from_bulk_surface: int
     fines_fraction: float
     density: float
+    apertures: np.ndarray = field(default_factory=lambda: np.asarray(DEFAULT_APERTURES))
 
 
 def run_beds(config: dict, material, strength, breakage, seeds: list[int],
-             scheduler: str | None = None) -> list[BedRun]:
-    """Run one bed realisation per seed; in parallel on dask.distributed when more than one."""
-    if len(seeds) == 1:
-        return [run_bed(config, material, strength, breakage, seeds[0])]
-    try:
-        from dask.distributed import Client, LocalCluster
-    except ImportError as exc:  # pragma: no cover - extra not installed
-        from multiscale.errors import MultiscaleError
+             scheduler: str | None = None, checkpoint_root: os.PathLike | str | None = None,
+             stop=None) -> list[BedRun]:
+    """Run one bed realisation per seed; in parallel on dask.distributed when more than one.
 
+    ``checkpoint_root``: each realisation checkpoints into ``<root>/bed_<seed>/`` and
+    continues from its newest checkpoint there. A realisation whose worker dies is run again
+    by dask (up to its ``allowed-failures``) from that checkpoint, so the result is the same;
+    if dask gives up, :class:`~multiscale.errors.MultiscaleError` says which seed was lost.
+    Only finished realisations are returned - never a partial one. ``stop``: a
+    :class:`multiscale.interrupt.StopRequest` (workers watch its stop file); on a request
+    every realisation checkpoints and :class:`dem.errors.RunInterrupted` is raised.
+    """
+    from pathlib import Path
+
+    from dem.errors import RunInterrupted
+    from multiscale.errors import MultiscaleError
+
+    def where(seed):
+        return None if checkpoint_root is None else Path(checkpoint_root) / f"bed_{seed}"
+
+    if len(seeds) == 1:
+        return [run_bed(config, material, strength, breakage, seeds[0],
+                        checkpoint_dir=where(seeds[0]), stop=stop)]
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError as exc:  # pragma: no cover - extra not installed
         raise MultiscaleError("--realisations > 1 needs dask.distributed: "
                               "pip install 'multiscale-breakage[ensemble]'") from exc
+    from multiscale.interrupt import stop_file_exists
+
+    worker_stop = (stop_file_exists(stop.stop_file)
+                   if stop is not None and stop.stop_file is not None else None)
     if scheduler:
         client = Client(scheduler)
         cluster = None
@@ -200,16 +245,31 @@ def run_beds(config: dict, material, strength, breakage, seeds: list[int],
                                dashboard_address=":0")
         client = Client(cluster)
     try:
-        futures = [client.submit(run_bed, config, material, strength, breakage, s,
-                                 progress=False, pure=False) for s in seeds]
-        from dask.distributed import as_completed
+        futures = {client.submit(run_bed, config, material, strength, breakage, s,
+                                 progress=False, checkpoint_dir=where(s), stop=worker_stop,
+                                 pure=False): s for s in seeds}
         from tqdm import tqdm
 
-        done = {}
+        done, interrupted = {}, []
         for fut in tqdm(as_completed(futures), total=len(futures), desc="bed realisations",
                         leave=False):
-            done[fut.key] = fut.result()
-        return [done[f.key] for f in futures]
+            seed = futures[fut]
+            try:
+                done[seed] = fut.result()
+            except RunInterrupted as exc:
+                interrupted.append(exc)
+            except Exception as exc:
+                if type(exc).__name__ != "KilledWorker":
+                    raise
+                raise MultiscaleError(
+                    f"bed realisation seed {seed} was lost: its dask worker died repeatedly "
+                    f"({exc}); no partial result is used - rerun with --resume to continue "
+                    f"from its checkpoints") from exc
+        if interrupted:
+            first = interrupted[0]
+            raise RunInterrupted(f"{len(interrupted)} of {len(seeds)} realisation(s) stopped "
+                                 f"on request ({first})", first.checkpoint, first.time)
+        return [done[s] for s in seeds]
     finally:
         client.close()
         if cluster is not None:
@@ -233,19 +293,21 @@ def _state_at(contacts: xr.Dataset, t: float) -> xr.Dataset:
     return contacts.isel(record=np.sort(rows[::-1][last]))
 
 
-def _sieve_at_time(ds: xr.Dataset, contacts: xr.Dataset, density: float, t: float):
+def _sieve_at_time(ds: xr.Dataset, contacts: xr.Dataset, density: float, t: float,
+                   apertures_m=DEFAULT_APERTURES):
     """Sieve analysis of the particle record nearest ``t`` plus the fines reservoir then."""
     state = _state_at(contacts, t)
     d = state["diameter"].values
     return sieve_analysis(d, density * np.pi / 6.0 * d**3,
-                          fines_mass=_cumulative_fines(ds, float(state["time"].values[0])))
+                          fines_mass=_cumulative_fines(ds, float(state["time"].values[0])),
+                          apertures=apertures_m)
 
 
 def bed_sieve_at(run: BedRun, displacement: float) -> xr.Dataset:
     """Sieve analysis of a bed realisation at a platen displacement after first contact (m)."""
     ds = run.dataset
     t = float(np.interp(displacement, ds["displacement"].values, ds["time"].values))
-    return _sieve_at_time(ds, run.contacts, run.density, t)
+    return _sieve_at_time(ds, run.contacts, run.density, t, run.apertures)
 
 
 def _broken_by(ds: xr.Dataset, displacement: float) -> int:
@@ -261,7 +323,8 @@ def broken_by(run: BedRun, displacement: float) -> int:
 
 
 def run_bed(config: dict, material, strength, breakage, seed: int,
-            count_from_bulk_surface: bool = True, progress: bool | None = None) -> BedRun:
+            count_from_bulk_surface: bool = True, progress: bool | None = None,
+            checkpoint_dir: os.PathLike | str | None = None, stop=None) -> BedRun:
     """One bed realisation: insert, settle, compress with break events (paper Figs 10-13).
 
     The platen descends until ``bed.compression_mm`` past first contact and, with
@@ -270,6 +333,12 @@ def run_bed(config: dict, material, strength, breakage, seed: int,
     ``compression_mm`` past first contact (the paper's definition) or below the bulk surface
     (``bed.compression_reference = "bulk_surface"``, a levelled bed). ``progress``: a tqdm
     bar per DEM phase (None: when the phase looks longer than a few seconds).
+
+    ``checkpoint_dir``: write checkpoints there (every ``bed.checkpoint_interval_s`` simulated
+    seconds and at the end of settling and compression) and, if it already holds a valid
+    one of this realisation, continue from the newest - bit-identically. ``stop``: a callable
+    asked after every event; true writes a checkpoint and raises
+    :class:`dem.errors.RunInterrupted`.
     """
     from dem.scenarios import bed as dem_bed
 
@@ -277,18 +346,27 @@ def run_bed(config: dict, material, strength, breakage, seed: int,
     compression = float(b["compression_mm"]) * 1e-3
     die = float(b["die_diameter_mm"]) * 1e-3
     model = _breakage_model(config, strength, breakage, seed)
+    checkpoint = resume = None
+    if checkpoint_dir is not None:
+        from dem.checkpoint import Checkpointer, newest_checkpoint
+
+        resume = newest_checkpoint(checkpoint_dir)
+        checkpoint = Checkpointer(checkpoint_dir, interval=float(b["checkpoint_interval_s"]),
+                                  stop_requested=stop)
     ds, sim = dem_bed(
         n_particles=int(b["n_particles"]), d_min=float(b["d_min_mm"]) * 1e-3,
         d_max=float(b["d_max_mm"]) * 1e-3, cylinder_radius=die / 2, compression=compression,
         speed=float(b["platen_speed_m_s"]), dt=float(b["time_step_s"]),
-        contact=_contact_model(material), seed=int(seed),
+        contact=_contact_model(material, config), seed=int(seed),
         output_interval=float(b["output_interval_s"]), record_contacts=True,
         progress=progress, breakage=model, speed_limit=float(b["speed_limit_m_s"]),
-        below_bulk=count_from_bulk_surface or b["compression_reference"] == "bulk_surface")
+        below_bulk=count_from_bulk_surface or b["compression_reference"] == "bulk_surface",
+        checkpoint=checkpoint, resume=resume)
     contacts = sim.contact_statistics()
     t_start = float(ds["time"].values[0])
     contacts = contacts.isel(record=np.nonzero(contacts["time"].values >= t_start - 1e-12)[0])
-    density = material.density
+    density = _density(material, config)
+    sieves = apertures(config)
     first = _state_at(contacts, t_start)
     feed_d = first["diameter"].values
     feed_m = density * np.pi / 6.0 * feed_d**3
@@ -299,8 +377,8 @@ def run_bed(config: dict, material, strength, breakage, seed: int,
         z = ds.attrs["platen_start_z_m"] - ds["platen_displacement"].values
         x = ds.attrs["bed_height_m"] - z
     t_end = float(np.interp(compression, x, ds["time"].values))
-    sieve = _sieve_at_time(ds, contacts, density, t_end)
-    sieve_before = sieve_analysis(feed_d, feed_m)
+    sieve = _sieve_at_time(ds, contacts, density, t_end, sieves)
+    sieve_before = sieve_analysis(feed_d, feed_m, apertures=sieves)
     speed = float(b["platen_speed_m_s"])
     ev_t = ds["event_time"].values if "event_time" in ds else np.zeros(0)
     original = ds["parent_generation"].values == 0 if "event_time" in ds else np.zeros(0, bool)
@@ -316,7 +394,8 @@ def run_bed(config: dict, material, strength, breakage, seed: int,
                     compression_reference=b.get("compression_reference", "first_contact"))
     return BedRun(int(seed), ds, contacts, sieve, sieve_before, feed_d, feed_m, x[keep], f[keep],
                   n_fc, n_bulk, float(sieve["mass_retained"].values[-1]
-                                      / sieve["mass_retained"].values.sum()), density)
+                                      / sieve["mass_retained"].values.sum()), density,
+                  sieves)
 
 
 def dem_figures(groups: dict, out_dir) -> list:

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +36,7 @@ from multiscale.calibrate import Calibration, calibrate_folder
 from multiscale.compare import curve_comparison, sieve_comparison
 from multiscale.config import load_config
 from multiscale.errors import MultiscaleError
+from multiscale.interrupt import StopRequest, StudyInterrupted
 from multiscale.materials import get_material
 from multiscale.recordings import builtin_recordings, read_recording_folder
 from multiscale.sieves import FIG13_APERTURES, regroup, sieve_fractions
@@ -115,8 +118,6 @@ def run_study(study: str | os.PathLike, output: os.PathLike | str | None = None,
         Continue each bed realisation from its newest valid checkpoint in
         ``<output>/checkpoints/`` (a fresh start where there is none).
     """
-    from multiscale import ensemble
-
     t_start = time.perf_counter()
     config = load_config(study, quick=quick)
     if seed is not None:
@@ -126,6 +127,52 @@ def run_study(study: str | os.PathLike, output: os.PathLike | str | None = None,
     name = config["study"]["name"] + ("_quick" if quick else "")
     out_dir = Path(output) if output is not None else Path("results") / name
     out_dir.mkdir(parents=True, exist_ok=True)
+    checkpoints = out_dir / "checkpoints"
+    if resume:
+        _say(f"resuming from the checkpoints in {checkpoints}" if checkpoints.is_dir()
+             else f"no checkpoints in {checkpoints}: starting afresh")
+    elif checkpoints.is_dir():
+        shutil.rmtree(checkpoints)
+        _say(f"removed the checkpoints of an earlier, unfinished run in {checkpoints} "
+             "(--resume continues such a run)")
+    again = _resume_command(study, output, quick, recordings, realisations, scheduler, seed)
+    with StopRequest(checkpoints / "STOP") as stop:
+        result = _run_stages(config, name, out_dir, recordings, realisations, scheduler,
+                             checkpoints, stop, again, t_start)
+    shutil.rmtree(checkpoints, ignore_errors=True)  # the archive holds everything now
+    return result
+
+
+def _resume_command(study, output, quick, recordings, realisations, scheduler, seed) -> str:
+    words = ["multiscale", "study", os.fspath(study), "--resume"]
+    if output is not None:
+        words += ["--output", os.fspath(output)]
+    if quick:
+        words.append("--quick")
+    if recordings is not None:
+        words += ["--recordings", os.fspath(recordings)]
+    if realisations != 1:
+        words += ["--realisations", str(realisations)]
+    if scheduler:
+        words += ["--scheduler", scheduler]
+    if seed is not None:
+        words += ["--seed", str(seed)]
+    return " ".join(shlex.quote(w) for w in words)
+
+
+def _check_stop(stop: StopRequest, again: str, where: str) -> None:
+    if stop():
+        raise StudyInterrupted(f"stopped on request {where}; nothing half-written is left. "
+                               f"Continue with:\n  {again}", exit_code=stop.exit_code)
+
+
+def _run_stages(config: dict, name: str, out_dir: Path, recordings, realisations: int,
+                scheduler, checkpoints: Path, stop: StopRequest, again: str,
+                t_start: float) -> StudyResult:
+    """The stages of :func:`run_study` (module docstring), checking for a stop request."""
+    from dem.errors import CheckpointError, DemError, RunInterrupted
+    from multiscale import ensemble
+
     seed0 = int(config["study"]["seed"])
     timings: dict[str, float] = {}
     material = get_material(config["study"]["material"])
@@ -154,8 +201,19 @@ def run_study(study: str | os.PathLike, output: os.PathLike | str | None = None,
     seeds = [seed0 + k for k in range(realisations)]
     _say(f"bed DEM: {config['bed']['n_particles']} particles, "
          f"{config['bed']['compression_mm']} mm, {len(seeds)} realisation(s)")
-    beds = ensemble.run_beds(config, material, strength, breakage, seeds, scheduler=scheduler)
+    _check_stop(stop, again, "before the bed DEM")
+    try:
+        beds = ensemble.run_beds(config, material, strength, breakage, seeds,
+                                 scheduler=scheduler, checkpoint_root=checkpoints, stop=stop)
+    except RunInterrupted as exc:
+        raise StudyInterrupted(f"{exc}. Continue with:\n  {again}",
+                               exit_code=stop.exit_code) from exc
+    except CheckpointError as exc:
+        raise MultiscaleError(f"cannot resume: {exc}") from exc
+    except DemError as exc:
+        raise MultiscaleError(f"the bed DEM stopped: {exc}") from exc
     timings["bed"] = time.perf_counter() - t0
+    _check_stop(stop, again, "after the bed DEM (its checkpoints are complete)")
 
     # -- PBM calibrated on the first realisation -------------------------------------
     t0 = time.perf_counter()
@@ -205,9 +263,13 @@ def run_study(study: str | os.PathLike, output: os.PathLike | str | None = None,
     groups["comparison/broken"] = _broken_comparison(numbers)
     attrs = archive.provenance(config, seed0)
     attrs.update(title=f"multiscale study {name}", realisations=len(seeds),
-                 friction_coefficient=0.5, friction_source="ASSUMPTION (the paper gives none)",
-                 density_kg_m3=material.density, density_source=material.density_source,
+                 friction_coefficient=float(config["contact"]["friction_particle"]),
+                 wall_friction_coefficient=float(config["contact"]["friction_wall"]),
+                 friction_source="ASSUMPTION (the paper gives none)",
+                 density_kg_m3=ensemble._density(material, config),
+                 density_source=material.density_source,
                  recordings=os.fspath(folder), summary_numbers=json.dumps(numbers, default=float))
+    _check_stop(stop, again, "before the archive was written")
     archive_path = archive.write_archive(groups, out_dir / f"{name}.nc", attrs)
     timings["archive"] = time.perf_counter() - t0
     t0 = time.perf_counter()
