@@ -44,7 +44,7 @@ BUILTIN: dict[str, dict] = {
                 "time_step_s": 2.0e-6, "smallest_fragment_mm": 1.0, "criterion": "max",
                 "secondary_breakage": True, "fragment_strength_exponent": 2.0,
                 "speed_limit_m_s": 50.0, "output_interval_s": 2.5e-4,
-                "checkpoint_interval_s": 0.02},
+                "checkpoint_interval_s": 0.1},
         "contact": {"density_kg_m3": 1200.0, "restitution_particle": 0.3,
                     "restitution_wall": 0.5, "friction_particle": 0.5, "friction_wall": 0.5},
         "sieve": {"apertures_mm": [1.18, 1.7, 2.36, 2.8, 3.35, 4.0, 4.75, 5.6]},
