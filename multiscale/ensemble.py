@@ -245,9 +245,8 @@ def run_beds(config: dict, material, strength, breakage, seeds: list[int],
                                dashboard_address=":0")
         client = Client(cluster)
     try:
-        futures = {client.submit(run_bed, config, material, strength, breakage, s,
-                                 progress=False, checkpoint_dir=where(s), stop=worker_stop,
-                                 pure=False): s for s in seeds}
+        futures = {client.submit(_run_bed_task, config, material, strength, breakage, s,
+                                 where(s), worker_stop, pure=False): s for s in seeds}
         from tqdm import tqdm
 
         done, interrupted = {}, []
@@ -255,9 +254,7 @@ def run_beds(config: dict, material, strength, breakage, seeds: list[int],
                         leave=False):
             seed = futures[fut]
             try:
-                done[seed] = fut.result()
-            except RunInterrupted as exc:
-                interrupted.append(exc)
+                result = fut.result()
             except Exception as exc:
                 if type(exc).__name__ != "KilledWorker":
                     raise
@@ -265,6 +262,10 @@ def run_beds(config: dict, material, strength, breakage, seeds: list[int],
                     f"bed realisation seed {seed} was lost: its dask worker died repeatedly "
                     f"({exc}); no partial result is used - rerun with --resume to continue "
                     f"from its checkpoints") from exc
+            if isinstance(result, RunInterrupted):
+                interrupted.append(result)
+            else:
+                done[seed] = result
         if interrupted:
             first = interrupted[0]
             raise RunInterrupted(f"{len(interrupted)} of {len(seeds)} realisation(s) stopped "
@@ -274,6 +275,18 @@ def run_beds(config: dict, material, strength, breakage, seeds: list[int],
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _run_bed_task(config, material, strength, breakage, seed, checkpoint_dir, stop):
+    """:func:`run_bed` on a dask worker; a stop request comes back as a value (the
+    :class:`~dem.errors.RunInterrupted`), not as a failed task with a logged traceback."""
+    from dem.errors import RunInterrupted
+
+    try:
+        return run_bed(config, material, strength, breakage, seed, progress=False,
+                       checkpoint_dir=checkpoint_dir, stop=stop)
+    except RunInterrupted as exc:
+        return exc
 
 
 def _cumulative_fines(ds: xr.Dataset, t: float) -> float:

@@ -107,3 +107,24 @@ def test_without_resume_old_checkpoints_are_discarded(reference, tmp_path):
     assert code == 0, err
     assert "removed the checkpoints of an earlier" in out
     assert_same_archive(reference, tmp_path / "peppercorn_quick.nc")
+
+
+@pytest.mark.slow
+def test_sigint_stops_dask_realisations_and_resume_gives_the_same_archive(tmp_path):
+    """With --realisations 2 the beds run in dask worker processes, which never see the
+    signal: they stop at the stop file the main process writes, each after a checkpoint."""
+    ref = tmp_path / "reference"
+    code, _, err = _finish(_study(ref, "--realisations", "2"))
+    assert code == 0, err
+    run = tmp_path / "run"
+    proc = _study(run, "--realisations", "2")
+    _wait_for_checkpoint(run, 1, proc)
+    proc.send_signal(signal.SIGINT)
+    code, _, err = _finish(proc)
+    assert code == 130, err
+    assert "realisation(s) stopped on request" in err and "--resume" in err
+    assert "Traceback" not in err  # a stop is not a failed task
+    assert not (run / "peppercorn_quick.nc").exists()
+    code, _, err = _finish(_study(run, "--realisations", "2", "--resume"))
+    assert code == 0, err
+    assert_same_archive(ref / "peppercorn_quick.nc", run / "peppercorn_quick.nc")
