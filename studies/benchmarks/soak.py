@@ -30,12 +30,15 @@ order the handler itself uses):
   fragments' contact energy ``elastic_energy_after`` against its design bound
   ``1/2 (m_p - m_fines) release_speed^2`` (:mod:`dem.breakage`), and the fastest particle.
 
-Memory: current RSS (``/proc/self/statm``) and peak RSS (``getrusage`` max RSS) after a warm-up
-bed (compilation, first event) and after the last bed, plus the current RSS after every bed;
-``rss_growth_mb`` = current RSS after - before (a leak grows it across beds).
+Memory: current RSS (``/proc/self/statm``) and peak RSS (``getrusage`` max RSS) after a
+warm-up bed (compilation, allocator high-water mark) and after the last bed, plus the current
+RSS after every bed, each after ``gc.collect()`` (a simulation and its handler form reference
+cycles, freed only by the cyclic collector); ``rss_growth_mb`` = current RSS after - before,
+and ``rss_slope_mb_per_bed`` the least-squares slope of the per-bed RSS: a leak grows both
+across beds. The per-event record kept for the figures takes 56 bytes per event.
 
     python studies/benchmarks/soak.py [--json] [--events N] [--seed S] [--no-progress]
-                                      [--json-file PATH]
+                                      [--json-file PATH] [--warm-up-events N]
 
 ``--json`` prints one JSON object instead of the table, ``--json-file`` also writes it to a
 file (keys ``events``, ``max_mass_error``,
@@ -53,6 +56,7 @@ import os
 import resource
 import sys
 import time
+from array import array
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -72,6 +76,18 @@ SPEED_LIMIT = 100.0  # m/s: fragments may fly (dem.scenarios.bed docstring); ove
 
 class MassBalanceError(RuntimeError):
     """The mass balance failed after a break event."""
+
+
+def mass_balance_failure(exc: BaseException) -> MassBalanceError | None:
+    """The :class:`MassBalanceError` behind ``exc`` (itself or a cause/context: the event
+    loop may wrap a failing handler's exception), else None."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, MassBalanceError):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 @dataclass(frozen=True)
@@ -218,7 +234,13 @@ def run_bed(packing: dict, setup: SoakSetup, seed: int, angle: float, strength_a
     handler = BreakageHandler(_model(setup, seed, strength_a)).attach(sim)
     sim.break_handler = CheckedHandler(handler, m0, stats, target, tolerance, bar)
     sim.set_wall("platen", velocity=(0.0, 0.0, -PLATEN_SPEED))
-    sim.run(setup.compression / PLATEN_SPEED, progress=False)
+    try:
+        sim.run(setup.compression / PLATEN_SPEED, progress=False)
+    except Exception as exc:
+        failure = mass_balance_failure(exc)
+        if failure is None or failure is exc:
+            raise
+        raise failure from exc
     p = sim.particles
     r_min = float(p.radius[: p.n].min())
     gen = handler.events["parent_generation"]
@@ -237,8 +259,7 @@ def run_bed(packing: dict, setup: SoakSetup, seed: int, angle: float, strength_a
                 r_min, sim.contact.particle),
             "max_parent_generation": int(max(gen)) if gen else -1,
             "fines_fraction": handler.fines_mass / m0,
-            "fragments_moved": int(np.sum(handler.events["n_fragments_moved"])),
-            "rss_mb": current_rss_mb()}
+            "fragments_moved": int(np.sum(handler.events["n_fragments_moved"]))}
 
 
 def _ratio_max(energy: np.ndarray, bound: np.ndarray) -> float:
@@ -250,20 +271,29 @@ def _ratio_max(energy: np.ndarray, bound: np.ndarray) -> float:
     return float(ratio.max())
 
 
-def _warm_up(packing: dict, setup: SoakSetup) -> None:
-    """Compile the kernels and run the event path once (a bed until 3 events)."""
+def _warm_up(packing: dict, setup: SoakSetup, events: int | None = None) -> None:
+    """One bed with the first strength scale (the weakest by default, the most fragments),
+    whole (``events`` None) or until ``events`` events: compiles the kernels and (whole) brings
+    the allocator to a bed's high-water mark, so that the memory measured after it is the
+    steady state of the beds that follow."""
     stats = _new_stats()
     run_bed(packing, setup, seed=2**31 - 1, angle=0.0, strength_a=setup.strength_a[0],
-            stats=stats, target=3)
+            stats=stats, target=2**62 if events is None else events)
 
 
 def _new_stats() -> dict:
-    return {"events": 0, "mass_error": [], "delta_ke": [], "delta_elastic": [],
-            "fragment_energy": [], "release_bound": [], "max_speed": []}
+    """The per-event accumulator of :class:`CheckedHandler` (compact float arrays: 56 bytes
+    per event, so that the record itself does not look like a leak)."""
+    names = ("mass_error", "delta_ke", "delta_elastic", "fragment_energy", "release_bound",
+             "max_speed")
+    stats: dict = {name: array("d") for name in names}
+    stats["events"] = 0
+    return stats
 
 
 def soak(events: int = 10_000, seed: int = 0, setup: SoakSetup | None = None,
-         tolerance: float = TOLERANCE, progress: bool = True, max_beds: int = 10_000) -> dict:
+         tolerance: float = TOLERANCE, progress: bool = True, max_beds: int = 10_000,
+         warm_up_events: int | None = None) -> dict:
     """Run weak beds in sequence until ``events`` break events; every event checked.
 
     Parameters
@@ -280,6 +310,9 @@ def soak(events: int = 10_000, seed: int = 0, setup: SoakSetup | None = None,
         A tqdm bar over the events (stderr).
     max_beds : int
         Give up (RuntimeError) if this many beds did not reach the target.
+    warm_up_events : int, optional
+        End the warm-up bed after this many events (default: the whole bed; a short warm-up
+        only compiles, so the first beds' allocations then count as RSS growth).
 
     Returns
     -------
@@ -299,7 +332,7 @@ def soak(events: int = 10_000, seed: int = 0, setup: SoakSetup | None = None,
     setup = setup or SoakSetup()
     packing = load_packing(PACKING)
     t_w = time.perf_counter()
-    _warm_up(packing, setup)
+    _warm_up(packing, setup, warm_up_events)
     warm_up_s = time.perf_counter() - t_w
     gc.collect()
     rss_before, peak_before = current_rss_mb(), peak_rss_mb()
@@ -322,6 +355,8 @@ def soak(events: int = 10_000, seed: int = 0, setup: SoakSetup | None = None,
             strength_a = float(setup.strength_a[len(beds) % len(setup.strength_a)])
             beds.append(run_bed(packing, setup, bed_seed, angle, strength_a, stats, events,
                                 tolerance, bar))
+            gc.collect()  # a bed's simulation and handler form reference cycles
+            beds[-1]["rss_mb"] = current_rss_mb()
             if bar is not None:
                 bar.set_postfix(beds=len(beds), particles=beds[-1]["particles_end"],
                                 rss_mb=f"{beds[-1]['rss_mb']:.0f}", refresh=False)
@@ -447,9 +482,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     ap.add_argument("--json-file", type=Path, help="also write the JSON object to this file")
+    ap.add_argument("--warm-up-events", type=int, default=None,
+                    help="end the warm-up bed after N events (default: the whole bed)")
     args = ap.parse_args(argv)
     try:
-        result = soak(events=args.events, seed=args.seed, progress=not args.no_progress)
+        result = soak(events=args.events, seed=args.seed, tolerance=TOLERANCE,
+                      progress=not args.no_progress, warm_up_events=args.warm_up_events)
     except MassBalanceError as exc:
         print(f"MASS BALANCE FAILED: {exc}", file=sys.stderr)
         return 1
