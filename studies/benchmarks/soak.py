@@ -323,7 +323,8 @@ def soak(events: int = 10_000, seed: int = 0, setup: SoakSetup | None = None,
         ``max_fragment_energy_J`` and ``max_fragment_energy_over_bound``; ``max_speed_m_s``;
         memory (MiB): ``rss_before_mb``, ``rss_after_mb``, ``rss_growth_mb``,
         ``peak_rss_before_mb``, ``peak_rss_after_mb``, ``rss_slope_mb_per_bed``; times
-        ``wall_s``, ``warm_up_s``, ``events_per_s``; ``per_bed`` (list of dicts).
+        ``wall_s``, ``cpu_s`` (process CPU time of the beds), ``warm_up_s``,
+        ``events_per_s``; ``per_bed`` (list of dicts).
     """
     from dem.scenarios import load_packing
 
@@ -345,7 +346,7 @@ def soak(events: int = 10_000, seed: int = 0, setup: SoakSetup | None = None,
         from tqdm import tqdm
 
         bar = tqdm(total=events, unit="event", desc="soak", mininterval=2.0, file=sys.stderr)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         while stats["events"] < events:
             if len(beds) >= max_beds:
@@ -363,14 +364,14 @@ def soak(events: int = 10_000, seed: int = 0, setup: SoakSetup | None = None,
     finally:
         if bar is not None:
             bar.close()
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     gc.collect()
     rss_after, peak_after = current_rss_mb(), peak_rss_mb()
-    return _figures(stats, beds, setup, wall, warm_up_s, rss_before, rss_after, peak_before,
+    return _figures(stats, beds, setup, wall, cpu, warm_up_s, rss_before, rss_after, peak_before,
                     peak_after, seed, tolerance)
 
 
-def _figures(stats, beds, setup, wall, warm_up_s, rss_before, rss_after, peak_before,
+def _figures(stats, beds, setup, wall, cpu, warm_up_s, rss_before, rss_after, peak_before,
              peak_after, seed, tolerance) -> dict:
     err = np.abs(np.asarray(stats["mass_error"]))
     inj = np.asarray(stats["delta_ke"]) + np.asarray(stats["delta_elastic"])
@@ -394,7 +395,8 @@ def _figures(stats, beds, setup, wall, warm_up_s, rss_before, rss_after, peak_be
         "max_fragment_energy_over_bound": _ratio_max(frag, bound),
         "by_strength": _by_strength(beds),
         "max_speed_m_s": float(np.max(stats["max_speed"])),
-        "wall_s": wall, "warm_up_s": warm_up_s, "events_per_s": stats["events"] / wall,
+        "wall_s": wall, "cpu_s": cpu, "warm_up_s": warm_up_s,
+        "events_per_s": stats["events"] / wall,
         "rss_before_mb": rss_before, "rss_after_mb": rss_after,
         "rss_growth_mb": rss_after - rss_before, "rss_slope_mb_per_bed": slope,
         "peak_rss_before_mb": peak_before, "peak_rss_after_mb": peak_after,
@@ -438,7 +440,8 @@ def _table(r: dict) -> str:
     rows = [
         ("events", f"{r['events']} in {r['beds']} beds (per bed min/median/max "
                    f"{ev.min()}/{int(np.median(ev))}/{ev.max()}), seed {r['seed']}"),
-        ("wall time", f"{r['wall_s']:.1f} s ({r['events_per_s']:.1f} events/s; kernel "
+        ("wall time", f"{r['wall_s']:.1f} s, CPU {r['cpu_s']:.1f} s "
+                      f"({r['events_per_s']:.1f} events/s; kernel "
                       f"{r['kernel_s']:.1f} s, handler {r['handler_s']:.1f} s; warm-up "
                       f"{r['warm_up_s']:.1f} s)"),
         ("max |mass error|", f"{r['max_mass_error']:.2e} relative (tolerance "
