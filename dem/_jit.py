@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numba
 
-from dem.results import _atomic_write  # numpy-only module: no import cycle with the kernels
+from dem.results import atomic_write  # numpy-only module: no import cycle with the kernels
 
 #: Options shared by every compiled kernel. ``cache=True`` keeps compiled code on disk so
 #: a second run does not recompile; ``error_model='numpy'`` avoids per-division checks;
@@ -43,7 +43,7 @@ def _invalidate_stale_cache() -> None:
                 f.unlink()
         cache.mkdir(exist_ok=True)
         # atomic (temporary name, then rename): concurrent imports never read half a stamp
-        _atomic_write(stamp, lambda tmp: tmp.write_text(stamp_text, encoding="ascii"))
+        atomic_write(stamp, lambda tmp: tmp.write_text(stamp_text, encoding="ascii"))
     except OSError:  # read-only install: numba falls back to its user cache directory
         pass
 

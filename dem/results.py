@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -121,18 +122,50 @@ def _umask() -> int:
                     return int(line.split()[1], 8)
     except (OSError, ValueError):
         pass
-    umask = os.umask(0o022)
+    umask = os.umask(0o022)  # elsewhere: set and restore (not thread-safe, but brief)
     os.umask(umask)
     return umask
 
 
-def _atomic_write(path, write) -> Path:
-    """``write(tmp)`` on ``.NAME.XXXXXXXX.tmp`` beside ``path``, then rename it to ``path``.
+def _fsync(path: str | os.PathLike) -> None:
+    """Flush a file (or a folder's entries) to disk; a no-op where the system refuses."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
-    The same contract as ``multiscale.archive.atomic_write`` (which dem may not import): the
-    temporary file is flushed to disk, given the permissions of a normal new file and renamed
-    with :func:`os.replace` (atomic on POSIX); on any exception, ``KeyboardInterrupt``
-    included, it is removed and ``path`` keeps its previous content.
+
+def atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path:
+    """Call ``write(tmp)`` on a temporary path beside ``path``, then rename it to ``path``.
+
+    The one atomic writer of ``dem`` and ``multiscale`` (``multiscale.archive`` re-exports
+    it; ``pbm``, which may import neither, keeps a private copy of the same contract).
+
+    The temporary file is ``.NAME.XXXXXXXX.tmp`` in the target's folder (created if needed);
+    it is flushed to disk, given the permissions of a normal new file (``0o666 & ~umask``)
+    and renamed over ``path`` with :func:`os.replace`, which is atomic on POSIX: a reader sees
+    the previous complete file or the new one, never a partial file. On any exception
+    (``KeyboardInterrupt`` included) the temporary file is removed and ``path`` is untouched;
+    a process killed outright (SIGKILL, power loss) may leave a ``.NAME.*.tmp`` behind, which
+    later writes ignore (each takes a fresh random name).
+
+    Parameters
+    ----------
+    path : path-like
+        The target file.
+    write : callable
+        ``write(tmp)`` writes the complete file at ``tmp`` (a :class:`~pathlib.Path`).
+
+    Returns
+    -------
+    Path
+        ``path``.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -140,23 +173,20 @@ def _atomic_write(path, write) -> Path:
     os.close(fd)
     try:
         write(Path(tmp))
-        try:
-            with open(tmp, "rb") as fh:
-                os.fsync(fh.fileno())
-        except OSError:
-            pass
+        _fsync(tmp)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.remove(tmp)
         raise
+    _fsync(path.parent)
     return path
 
 
 def write_netcdf(ds, path) -> Path:
     """Write ``ds`` to netCDF atomically (temporary name beside ``path``, then rename)."""
-    return _atomic_write(path, lambda tmp: ds.to_netcdf(tmp))
+    return atomic_write(path, lambda tmp: ds.to_netcdf(tmp))
 
 
 def write_vtp(particles, path) -> Path:
@@ -198,4 +228,4 @@ def write_vtp(particles, path) -> Path:
         "</VTKFile>",
     ]
     text = "\n".join(lines)
-    return _atomic_write(path, lambda tmp: tmp.write_text(text, encoding="ascii"))
+    return atomic_write(path, lambda tmp: tmp.write_text(text, encoding="ascii"))

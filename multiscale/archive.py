@@ -15,13 +15,13 @@ import datetime as _dt
 import json
 import os
 import subprocess
-import tempfile
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
+from dem.results import atomic_write
 from multiscale import __version__
 from multiscale.errors import MultiscaleError
 
@@ -34,74 +34,6 @@ __all__ = [
     "write_archive",
     "write_dataset",
 ]
-
-
-def _process_umask() -> int:
-    """The process umask, read without changing it where the system allows (Linux)."""
-    try:
-        with open("/proc/self/status", encoding="ascii") as fh:
-            for line in fh:
-                if line.startswith("Umask:"):
-                    return int(line.split()[1], 8)
-    except (OSError, ValueError):
-        pass
-    umask = os.umask(0o022)  # elsewhere: set and restore (not thread-safe, but brief)
-    os.umask(umask)
-    return umask
-
-
-def _fsync(path: str | os.PathLike) -> None:
-    """Flush a file (or a folder's entries) to disk; a no-op where the system refuses."""
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp)`` on a temporary path beside ``path``, then rename it to ``path``.
-
-    The temporary file is ``.NAME.XXXXXXXX.tmp`` in the target's folder (created if needed);
-    it is flushed to disk, given the permissions of a normal new file (``0o666 & ~umask``)
-    and renamed over ``path`` with :func:`os.replace`, which is atomic on POSIX: a reader sees
-    the previous complete file or the new one, never a partial file. On any exception
-    (``KeyboardInterrupt`` included) the temporary file is removed and ``path`` is untouched;
-    a process killed outright (SIGKILL, power loss) may leave a ``.NAME.*.tmp`` behind, which
-    later writes ignore (each takes a fresh random name).
-
-    Parameters
-    ----------
-    path : path-like
-        The target file.
-    write : callable
-        ``write(tmp)`` writes the complete file at ``tmp`` (a :class:`~pathlib.Path`).
-
-    Returns
-    -------
-    Path
-        ``path``.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        _fsync(tmp)
-        os.chmod(tmp, 0o666 & ~_process_umask())  # mkstemp creates 0600
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-    _fsync(path.parent)
-    return path
 
 
 def _attr_value(value):

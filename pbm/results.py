@@ -182,7 +182,7 @@ def _umask() -> int:
 def _atomic_write(path, write) -> Path:
     """``write(tmp)`` on ``.NAME.XXXXXXXX.tmp`` beside ``path``, then rename it to ``path``.
 
-    The same contract as ``multiscale.archive.atomic_write`` (which pbm may not import): the
+    The same contract as ``dem.results.atomic_write`` (which pbm may not import): the
     temporary file is flushed to disk, given the permissions of a normal new file and renamed
     with :func:`os.replace` (atomic on POSIX); on any exception, ``KeyboardInterrupt``
     included, it is removed and ``path`` keeps its previous content.

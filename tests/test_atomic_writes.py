@@ -279,7 +279,7 @@ def test_stale_temporaries_do_not_break_writing_or_reading(tmp_path):
 
 
 def _helpers():
-    from dem.results import _atomic_write as dem_atomic
+    from dem.results import atomic_write as dem_atomic
     from multiscale.archive import atomic_write
     from pbm.results import _atomic_write as pbm_atomic
 
