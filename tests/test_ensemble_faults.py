@@ -67,13 +67,20 @@ def _kill_a_busy_worker(cluster, root) -> int:
     return pid
 
 
-def test_killed_worker_realisation_is_rerun_from_its_checkpoint(tmp_path):
+def _run_and_kill_a_worker(root) -> dict:
+    """The ensemble on a 2-worker LocalCluster, one worker SIGKILLed mid-realisation;
+    returns ``{"beds": [...]}`` or ``{"error": exception}``."""
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                       dashboard_address=":0") as cluster:
         outcome: dict = {}
-        thread = _run_in_thread(cluster, tmp_path, outcome)
-        _kill_a_busy_worker(cluster, tmp_path)
+        thread = _run_in_thread(cluster, root, outcome)
+        _kill_a_busy_worker(cluster, root)
         thread.join(timeout=600)
+    return outcome
+
+
+def test_killed_worker_realisation_is_rerun_from_its_checkpoint(tmp_path):
+    outcome = _run_and_kill_a_worker(tmp_path)
     assert "error" not in outcome, outcome.get("error")
     beds = outcome["beds"]
     assert [b.seed for b in beds] == SEEDS
@@ -89,12 +96,7 @@ def test_killed_worker_realisation_is_rerun_from_its_checkpoint(tmp_path):
 
 def test_lost_realisation_stops_with_a_clear_message(tmp_path):
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
-        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                          dashboard_address=":0") as cluster:
-            outcome: dict = {}
-            thread = _run_in_thread(cluster, tmp_path, outcome)
-            _kill_a_busy_worker(cluster, tmp_path)
-            thread.join(timeout=600)
+        outcome = _run_and_kill_a_worker(tmp_path)
     assert "beds" not in outcome  # nothing partial is returned
     err = outcome["error"]
     assert isinstance(err, MultiscaleError)
