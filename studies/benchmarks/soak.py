@@ -92,7 +92,7 @@ def mass_balance_failure(exc: BaseException) -> MassBalanceError | None:
 
 @dataclass(frozen=True)
 class SoakSetup:
-    """The weak bed of the soak (see the module docstring); SI units."""
+    """The beds of the soak (see the module docstring); SI units."""
 
     strength_a: tuple = (0.1, 1.0, 10.0, 56.44)  # N, logistic scale of bed k: [k % len]
     strength_b: float | None = None  # logistic shape; None = Table 4's peppercorn value
@@ -164,7 +164,8 @@ class CheckedHandler:
     initial_mass : float
         Mass of the bed before any event (kg), summed independently of the handler.
     stats : dict
-        Shared accumulator: ``events`` (int), lists ``mass_error``, ``delta_ke``,
+        Shared accumulator (:func:`_new_stats`): ``events`` (int), float arrays ``mass_error``,
+        ``delta_ke``,
         ``delta_elastic``, ``fragment_energy``, ``release_bound``, ``max_speed``.
     target : int
         Stop the simulation (after the current batch) once ``stats["events"]`` reaches it.
@@ -222,7 +223,7 @@ class CheckedHandler:
 
 def run_bed(packing: dict, setup: SoakSetup, seed: int, angle: float, strength_a: float,
             stats: dict, target: int, tolerance: float = TOLERANCE, bar=None) -> dict:
-    """Compress one weak bed with checked break events until the platen has travelled
+    """Compress one bed with checked break events until the platen has travelled
     ``setup.compression`` or ``stats["events"]`` reaches ``target``; returns the bed's figures
     (events, particles at the end, simulated and wall time, time-step changes, ...)."""
     from dem.breakage import BreakageHandler
@@ -294,7 +295,7 @@ def _new_stats() -> dict:
 def soak(events: int = 10_000, seed: int = 0, setup: SoakSetup | None = None,
          tolerance: float = TOLERANCE, progress: bool = True, max_beds: int = 10_000,
          warm_up_events: int | None = None) -> dict:
-    """Run weak beds in sequence until ``events`` break events; every event checked.
+    """Run beds in sequence until ``events`` break events; every event checked.
 
     Parameters
     ----------
@@ -303,7 +304,7 @@ def soak(events: int = 10_000, seed: int = 0, setup: SoakSetup | None = None,
     seed : int
         Seeds the generator of every bed's strength/fragment seed and rotation angle.
     setup : SoakSetup, optional
-        The weak bed (default ``SoakSetup()``).
+        The beds (default ``SoakSetup()``).
     tolerance : float
         Largest accepted relative mass error after any event (:class:`MassBalanceError`).
     progress : bool
