@@ -165,8 +165,7 @@ class CheckedHandler:
         Mass of the bed before any event (kg), summed independently of the handler.
     stats : dict
         Shared accumulator (:func:`_new_stats`): ``events`` (int), float arrays ``mass_error``,
-        ``delta_ke``,
-        ``delta_elastic``, ``fragment_energy``, ``release_bound``, ``max_speed``.
+        ``delta_ke``, ``delta_elastic``, ``fragment_energy``, ``release_bound``, ``max_speed``.
     target : int
         Stop the simulation (after the current batch) once ``stats["events"]`` reaches it.
     tolerance : float
