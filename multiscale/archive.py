@@ -111,13 +111,23 @@ def write_dataset(ds: xr.Dataset, path: str | os.PathLike) -> Path:
     return atomic_write(path, lambda tmp: storable.to_netcdf(tmp, engine="netcdf4"))
 
 
+def _unreadable(path: Path, exc: Exception) -> MultiscaleError:
+    """The package's error for a file the netCDF library cannot read (empty, text, truncated,
+    a missing group): the file and what the library said."""
+    return MultiscaleError(f"{path}: not a readable netCDF archive ({type(exc).__name__}: "
+                           f"{exc})")
+
+
 def read_dataset(path: str | os.PathLike, group: str | None = None) -> xr.Dataset:
     """Read a Dataset (or one group of an archive) fully into memory and close the file."""
     path = Path(path)
     if not path.is_file():
         raise MultiscaleError(f"{path}: no such archive")
-    with xr.open_dataset(path, group=group, engine="netcdf4") as ds:
-        return ds.load()
+    try:
+        with xr.open_dataset(path, group=group, engine="netcdf4") as ds:
+            return ds.load()
+    except (OSError, ValueError, RuntimeError, KeyError) as exc:
+        raise _unreadable(path, exc) from exc
 
 
 def write_archive(
@@ -146,11 +156,14 @@ def read_archive(path: str | os.PathLike) -> tuple[dict[str, xr.Dataset], dict]:
     path = Path(path)
     if not path.is_file():
         raise MultiscaleError(f"{path}: no such archive")
-    with xr.open_datatree(path, engine="netcdf4") as dt:
-        groups = {
-            node.path.lstrip("/"): node.to_dataset().load()
-            for node in dt.subtree
-            if node.path != "/" and (node.has_data or node.attrs)
-        }
-        attrs = dict(dt.attrs)
+    try:
+        with xr.open_datatree(path, engine="netcdf4") as dt:
+            groups = {
+                node.path.lstrip("/"): node.to_dataset().load()
+                for node in dt.subtree
+                if node.path != "/" and (node.has_data or node.attrs)
+            }
+            attrs = dict(dt.attrs)
+    except (OSError, ValueError, RuntimeError, KeyError) as exc:
+        raise _unreadable(path, exc) from exc
     return groups, attrs
