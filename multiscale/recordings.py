@@ -321,9 +321,22 @@ def _locate_columns(
     found: dict[str, _Column] = {}
     covariates: list[_Column] = []
     seen: dict[str, str] = {}
+    if len(table.header) == 1:
+        for sep, what in ((";", "';'"), ("\t", "tabs"), ("|", "'|'")):
+            if sep in table.header[0]:
+                raise RecordingError(
+                    path,
+                    line,
+                    f"missing column(s): the header is one column: separated by {what}? "
+                    "use commas",
+                )
     for index, column in enumerate(table.header):
         if not column:
             raise RecordingError(path, line, f"empty column name (column {index + 1})")
+        if not column.isprintable():
+            raise RecordingError(
+                path, line, f"column {index + 1} name {column[:40]!r} has a control character"
+            )
         base, suffix = _split_unit(column)
         unknown = _unknown_unit(column, dimensions)
         if unknown is not None:
@@ -391,20 +404,13 @@ def _locate_columns(
         names = ", ".join(
             q.name + (f"_{_FILE_UNIT[q.dimension]}" if q.dimension else "") for q in missing
         )
-        hint = ""
         near = [
             c
             for c in table.header
             for q in missing
             if c.lower().startswith(q.name + "_") and _split_unit(c)[0] != q.name
         ]
-        if near:
-            hint = f" ({', '.join(map(repr, near))}: an unknown unit?)"
-        if len(table.header) == 1:
-            for sep, what in ((";", "';'"), ("\t", "tabs"), ("|", "'|'")):
-                if sep in table.header[0]:
-                    hint = f" (the header is one column: separated by {what}? use commas)"
-                    break
+        hint = f" ({', '.join(map(repr, near))}: an unknown unit?)" if near else ""
         raise RecordingError(path, line, f"missing column(s): {names}{hint}")
     return found, covariates
 
@@ -1000,7 +1006,7 @@ def read_setup(path: str | os.PathLike) -> dict:
                     fault = f"must be a number in [{low:g}, {high:g}]"
                 elif key == "n_particles" and value != int(value):
                     fault = "must be a whole number"
-            elif "_" in key and suffix in _SETUP_UNITS and not isinstance(value, dict):
+            elif "_" in key and suffix in _SETUP_UNITS:
                 items = value if isinstance(value, list) and key not in _SETUP_SCALARS else [value]
                 if not all(
                     isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)

@@ -38,12 +38,18 @@ from multiscale.recordings import (
 
 
 def fuzz(n: int):
-    """Derandomized (same examples every run), fast enough for the default suite."""
+    """Derandomized (same examples every run), fast enough for the default suite. Function
+    fixtures (capsys, monkeypatch) are shared by the examples on purpose: each example reads
+    and clears capsys itself, and the monkeypatched guard is the same for all."""
     return settings(
         max_examples=n,
         derandomize=True,
         deadline=None,
-        suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+        suppress_health_check=[
+            HealthCheck.too_slow,
+            HealthCheck.filter_too_much,
+            HealthCheck.function_scoped_fixture,
+        ],
     )
 
 
@@ -94,10 +100,12 @@ COVARIATES = {"crushing": ["preload_N", "depth_mm"], "curves": ["loading_rate_mm
 FINITE = {
     "crushing": ["diameter", "crushing_force"],
     "fragments": ["parent_diameter", "fragment_size"],
-    "curves": ["time", "displacement", "force", "diameter"],
+    "curves": ["time", "displacement", "force"],
     "sieve": [],
-    "bed_curve": ["displacement", "force", "base_force"],
+    "bed_curve": ["displacement", "force"],
 }
+#: optional variables: finite when their column is there, absent (or all NaN) otherwise
+OPTIONAL = {"curves": ["diameter"], "bed_curve": ["base_force"]}
 UNITS = re.compile(r"_(mm|um|m|N|kN|mN|g|kg|mg|s|ms|min|mm_s|m_s|mm_min)$")
 
 
@@ -157,6 +165,10 @@ def sane(kind: str, ds: xr.Dataset) -> None:
     assert isinstance(ds, xr.Dataset)
     for name in FINITE[kind]:
         assert np.isfinite(ds[name].values).all(), name
+    for name in OPTIONAL.get(kind, []):
+        if name in ds:
+            finite = np.isfinite(ds[name].values)
+            assert finite.all() or not finite.any(), name
     for name, var in ds.variables.items():
         column = var.attrs.get("file_column", "")
         if UNITS.search(column):
@@ -561,7 +573,11 @@ def netcdf_files(tmp_path_factory):
 
 
 def garble_netcdf(raw: bytes, data) -> bytes:
-    how = data.draw(st.sampled_from(["truncate", "flip", "zero", "junk", "empty"]))
+    """Garbage from a valid file. Bytes are overwritten only in netCDF-3 files: a few 0xff
+    bytes in an HDF5 object header made the HDF5 library loop forever in ``open`` (found by
+    this fuzzing, /tmp/hang.nc; not something a Python reader can guard against cheaply)."""
+    kinds = ["truncate", "junk", "empty"] + (["flip", "zero"] if raw[:3] == b"CDF" else [])
+    how = data.draw(st.sampled_from(kinds))
     if how == "truncate":
         return raw[: data.draw(st.integers(0, len(raw) - 1))]
     if how == "empty":
@@ -601,17 +617,10 @@ def test_read_netcdf_folder_missing_and_text(tmp_path):
     fails(read_netcdf, write(tmp_path, "t.nc", VALID["crushing"]), None, ["netCDF"])
 
 
-ARCHIVE_BUG = (
-    "multiscale.archive.read_archive/read_dataset let netCDF4's OSError ('NetCDF: Unknown file "
-    "format', 'HDF error') escape for an empty, text or truncated file (archive.py: not this "
-    "helper's file; reported)"
-)
-
-
-@pytest.mark.xfail(reason=ARCHIVE_BUG, strict=True, raises=OSError)
 @pytest.mark.parametrize("reader", [read_archive, read_dataset])
 @pytest.mark.parametrize("content", ["empty", "text", "truncated"])
 def test_archive_readers_refuse_garbage(tmp_path, netcdf_files, reader, content):
+    """Found by this fuzzing (netCDF4's OSError escaped); fixed in archive.py (2946165)."""
     files, _ = netcdf_files
     raw = {"empty": b"", "text": b"a,b\n1,2\n", "truncated": files["archive"][:2000]}[content]
     fails(reader, write(tmp_path, "bad.nc", raw), exc=MultiscaleError)

@@ -1,0 +1,346 @@
+"""Every entry point of ``multiscale`` fed garbage: exit code 0 with a result, or exit code 2
+and one line ``multiscale: error: ...`` on stderr naming the file; never a traceback.
+
+``fit strength|breakage|curve FILE``, ``show ARCHIVE``, ``diagnose DIR`` and ``study
+FILE.toml``. ``study`` and ``diagnose`` are only given inputs that fail while reading (a
+guard makes the test fail instead of starting a real run).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from test_fuzz_readers import (
+    BAD_NUMBERS,
+    HUGE,
+    REQUIRED,
+    REQUIRED_NUMBERS,
+    SETUP,
+    UNITS,
+    VALID,
+    fuzz,
+    join,
+    split,
+    write,
+)
+
+import multiscale.study
+from multiscale.archive import write_archive, write_dataset
+from multiscale.cli import main
+from multiscale.curves import synthetic_curve
+
+
+def _curves_text() -> str:
+    """Two texture-analyser curves (60 samples each) that ``fit curve`` analyses."""
+    rng = np.random.default_rng(20261212)
+    rows = ["particle_id,time_s,displacement_mm,force_N,diameter_mm"]
+    for pid, (d, force) in enumerate([(4.1e-3, 50.0), (3.8e-3, 42.0)], 1):
+        t, x, f = synthetic_curve(rng, d, 0.54e9, force, rate=20.0)
+        rows += [f"{pid},{a:.6g},{b * 1e3:.6g},{c:.6g},{d * 1e3:.6g}" for a, b, c in zip(
+            t, x, f, strict=True)]
+    return "\n".join(rows) + "\n"
+
+
+FIT = {  # sub-command -> (file kind, valid text)
+    "strength": ("crushing", VALID["crushing"]),
+    "breakage": ("fragments", VALID["fragments"]),
+    "curve": ("curves", _curves_text()),
+}
+
+
+def run(capsys, argv) -> tuple[int, str, str]:
+    """``main(argv)``: any exception other than the package's own escapes and fails the test."""
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err
+    return code, out, err
+
+
+def refused(code: int, err: str, path, *, one_line: bool = True) -> str:
+    assert code == 2, (code, err)
+    lines = err.strip().splitlines()
+    assert lines and lines[0].startswith("multiscale: error: "), err
+    assert str(path) in lines[0], err
+    if one_line:
+        assert len(lines) == 1, err
+    return lines[0]
+
+
+def result_or_refused(code: int, out: str, err: str, path) -> None:
+    if code == 0:
+        assert out.strip() and not err.strip(), (out, err)
+    else:
+        refused(code, err, path)
+
+
+# ----------------------------------------------------------------------------- garbage
+
+
+def must_fail(kind: str, text: str, data) -> bytes:
+    """A mutation of a valid file that every reader must refuse."""
+    meta, header, rows = split(text)
+    how = data.draw(st.sampled_from(["separator", "utf16", "units row", "cell", "unit",
+                                     "duplicate", "missing", "nul", "empty", "header only"]))
+    if how == "separator":
+        return text.replace(",", data.draw(st.sampled_from([";", "\t"]))).encode()
+    if how == "utf16":
+        return text.encode(data.draw(st.sampled_from(["utf-16", "utf-16-le"])))
+    if how == "nul":
+        return text.replace("\n", "\n\x00", 1).encode()
+    if how == "empty":
+        return b""
+    if how == "header only":
+        return join(meta, header, []).encode()
+    if how == "units row":
+        units = [m.group(1) if (m := UNITS.search(h)) else "" for h in header]
+        return join(meta, header, [units] + rows).encode()
+    if how == "cell":
+        r = data.draw(st.integers(0, len(rows) - 1))
+        c = header.index(data.draw(st.sampled_from(REQUIRED_NUMBERS[kind])))
+        rows[r][c] = data.draw(st.sampled_from([b for b in BAD_NUMBERS if "," not in b]))
+    elif how == "unit":
+        c = header.index(data.draw(st.sampled_from([h for h in header if UNITS.search(h)])))
+        header[c] = UNITS.sub("_" + data.draw(st.sampled_from(["furlong", "in", "MM"])), header[c])
+    elif how == "duplicate":
+        c = data.draw(st.integers(0, len(header) - 1))
+        header.append(header[c])
+        for row in rows:
+            row.append(row[c])
+    else:
+        c = header.index(data.draw(st.sampled_from(REQUIRED[kind])))
+        header.pop(c)
+        for row in rows:
+            row.pop(c)
+    return join(meta, header, rows).encode()
+
+
+def any_garbage(kind: str, text: str, data) -> bytes:
+    """A mutation that may or may not leave a readable file."""
+    if data.draw(st.booleans()):
+        return must_fail(kind, text, data)
+    meta, header, rows = split(text)
+    raw = text.encode()
+    how = data.draw(st.sampled_from(["huge", "bom", "crlf", "truncate", "junk", "cell"]))
+    if how == "bom":
+        return b"\xef\xbb\xbf" + raw
+    if how == "crlf":
+        return raw.replace(b"\n", b"\r\n")
+    if how == "truncate":
+        return raw[: data.draw(st.integers(len(raw) // 2, len(raw) - 1))]
+    if how == "junk":
+        at = data.draw(st.integers(0, len(raw)))
+        return raw[:at] + data.draw(st.binary(min_size=1, max_size=8)) + raw[at:]
+    r = data.draw(st.integers(0, len(rows) - 1))
+    c = data.draw(st.integers(0, len(header) - 1))
+    cells = HUGE if how == "huge" else ["0", "-0", "1e-9", "1e9", "-5", "", "x"]
+    rows[r][c] = data.draw(st.sampled_from(cells))
+    return join(meta, header, rows).encode()
+
+
+# ----------------------------------------------------------------------------- fit
+
+
+@pytest.mark.parametrize("what", sorted(FIT))
+def test_fit_valid_file_exits_0(tmp_path, capsys, what):
+    kind, text = FIT[what]
+    path = write(tmp_path, f"{kind}.csv", text)
+    code, out, err = run(capsys, ["fit", what, path, "--json"])
+    assert code == 0 and out.startswith("{") and not err
+
+
+@pytest.mark.parametrize("what", sorted(FIT))
+@fuzz(12)
+@given(data=st.data())
+def test_fit_refuses_garbage_in_one_line_naming_the_file(tmp_path_factory, capsys, what, data):
+    kind, text = FIT[what]
+    path = write(tmp_path_factory.mktemp(what), f"{kind}.csv", must_fail(kind, text, data))
+    refused(*run(capsys, ["fit", what, path])[::2], path)
+
+
+@pytest.mark.parametrize("what", sorted(FIT))
+@fuzz(12)
+@given(data=st.data())
+def test_fit_any_garbage_gives_a_result_or_one_error_line(tmp_path_factory, capsys, what, data):
+    kind, text = FIT[what]
+    path = write(tmp_path_factory.mktemp(what), f"{kind}.csv", any_garbage(kind, text, data))
+    extra = data.draw(st.sampled_from([[], ["--json"], ["--form", "all"], ["--method", "lsq"]]))
+    if what != "strength":
+        extra = [e for e in extra if e == "--json"]
+    result_or_refused(*run(capsys, ["fit", what, path, *extra]), path)
+
+
+@pytest.mark.parametrize("what", sorted(FIT))
+def test_fit_folder_missing_path_and_wrong_kind(tmp_path, capsys, what):
+    kind, _ = FIT[what]
+    refused(*run(capsys, ["fit", what, tmp_path])[::2], tmp_path)
+    refused(*run(capsys, ["fit", what, tmp_path / "absent.csv"])[::2], tmp_path / "absent.csv")
+    other = next(k for k in VALID if k != kind and k not in ("bed_curve",))
+    path = write(tmp_path, "other.csv", VALID[other])
+    line = refused(*run(capsys, ["fit", what, path])[::2], path)
+    assert "missing column" in line
+
+
+def test_fit_degenerate_data_is_refused_naming_the_file(tmp_path, capsys):
+    """Readable files that no fit can use: the fit's fault also names the file."""
+    path = write(tmp_path, "crushing.csv", "particle_id,diameter_mm,crushing_force_N\n"
+                 "1,4,0\n2,4,0\n3,4,0\n")
+    refused(*run(capsys, ["fit", "strength", path])[::2], path)
+    path = write(tmp_path, "curves.csv", "time_s,displacement_mm,force_N\n0,0,0\n1,0.1,1\n")
+    line = refused(*run(capsys, ["fit", "curve", path])[::2], path)
+    assert "particle 0" in line
+
+
+# ----------------------------------------------------------------------------- show
+
+
+@pytest.fixture(scope="module")
+def archives(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("archives")
+    import xarray as xr
+
+    ds = xr.Dataset({"force": ("sample", np.linspace(0.0, 5.0, 40), {"units": "N"})})
+    write_archive({"dem": ds}, folder / "archive.nc", {"title": "fuzz"})
+    write_dataset(ds, folder / "plain.nc")
+    return {p.name: p.read_bytes() for p in folder.glob("*.nc")}
+
+
+def test_show_missing_path_and_folder(tmp_path, capsys):
+    refused(*run(capsys, ["show", tmp_path / "absent.nc"])[::2], tmp_path / "absent.nc")
+    refused(*run(capsys, ["show", tmp_path])[::2], tmp_path)
+
+
+@pytest.mark.parametrize("content", ["empty", "text", "truncated"])
+def test_show_garbage_archive_is_refused(tmp_path, capsys, archives, content):
+    """An OSError of netCDF4 escaped here until archive.py 2946165."""
+    raw = {"empty": b"", "text": b"a,b\n1,2\n", "truncated": archives["archive.nc"][:3000]}
+    path = write(tmp_path, "bad.nc", raw[content])
+    refused(*run(capsys, ["show", path, "--figures", tmp_path / "fig"])[::2], path)
+
+
+FOREIGN_ARCHIVE = (
+    "a readable netCDF that is not a study archive (summary_numbers not JSON, a known group "
+    "without its variables): multiscale.study.show_archive/draw_figures raise JSONDecodeError "
+    "or KeyError (study.py: the lead's file; reported)"
+)
+
+
+@pytest.mark.xfail(reason=FOREIGN_ARCHIVE, strict=True, raises=(ValueError, KeyError))
+@pytest.mark.parametrize("case", ["summary_numbers", "comparison/sieve_fig13",
+                                  "recordings/crushing"])
+def test_show_foreign_archive_is_refused(tmp_path, capsys, case):
+    import xarray as xr
+
+    ds = xr.Dataset({"force": ("sample", np.linspace(0.0, 5.0, 40), {"units": "N"})})
+    attrs = {"title": "foreign"}
+    if case == "summary_numbers":
+        groups, attrs["summary_numbers"] = {"dem": ds}, "{not json"
+    else:
+        groups = {case: ds}
+    path = write_archive(groups, tmp_path / "foreign.nc", attrs)
+    result_or_refused(*run(capsys, ["show", path, "--figures", tmp_path / "fig"]), path)
+
+
+# ----------------------------------------------------------------------------- diagnose
+
+
+def valid_folder(folder):
+    folder.mkdir(parents=True, exist_ok=True)
+    for kind, text in VALID.items():
+        (folder / f"{kind}.csv").write_text(text)
+    (folder / "recording.toml").write_text(SETUP)
+    return folder
+
+
+@pytest.fixture
+def no_diagnosis(monkeypatch):
+    """Reading must fail first: a diagnosis that starts is a test failure, not a long run."""
+    import multiscale.diagnose.run as run_module
+
+    def started(*args, **kwargs):
+        raise AssertionError("the diagnosis started: the garbage was read as valid")
+
+    monkeypatch.setattr(run_module, "diagnose_components", started)
+
+
+@pytest.mark.parametrize("kind", sorted(VALID))
+@fuzz(6)
+@given(data=st.data())
+def test_diagnose_refuses_a_garbage_recording(tmp_path_factory, capsys, no_diagnosis, kind,
+                                              data):
+    folder = valid_folder(tmp_path_factory.mktemp("rec"))
+    path = write(folder, f"{kind}.csv", must_fail(kind, VALID[kind], data))
+    refused(*run(capsys, ["diagnose", folder])[::2], path)
+
+
+@pytest.mark.parametrize(
+    "setup",
+    ["die_diameter_mm = nan", 'die_diameter_mm = "40 mm"', "poisson_ratio = 2",
+     "material_properties = 3", "[bed\nn_particles = 3", "bed_height_mm = [1, 2]"],
+)
+def test_diagnose_refuses_a_garbage_recording_toml(tmp_path, capsys, no_diagnosis, setup):
+    folder = valid_folder(tmp_path)
+    path = write(folder, "recording.toml", setup + "\n")
+    line = refused(*run(capsys, ["diagnose", folder])[::2], path)
+    assert ", line 1:" in line
+
+
+@pytest.mark.parametrize("content", ["empty", "text", "truncated"])
+def test_diagnose_refuses_a_garbage_simulation(tmp_path, capsys, archives, no_diagnosis,
+                                               content):
+    folder = valid_folder(tmp_path / "rec")
+    raw = {"empty": b"", "text": b"a,b\n1,2\n", "truncated": archives["archive.nc"][:3000]}
+    path = write(tmp_path, "sim.nc", raw[content])
+    refused(*run(capsys, ["diagnose", folder, "--simulation", path])[::2], path)
+
+
+def test_diagnose_folder_faults(tmp_path, capsys, no_diagnosis):
+    refused(*run(capsys, ["diagnose", tmp_path / "absent"])[::2], tmp_path / "absent")
+    path = write(tmp_path, "file.csv", VALID["crushing"])
+    refused(*run(capsys, ["diagnose", path])[::2], path)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    line = refused(*run(capsys, ["diagnose", empty])[::2], empty)
+    assert "no recording files" in line
+
+
+# ----------------------------------------------------------------------------- study
+
+
+@pytest.fixture
+def no_study(monkeypatch):
+    """Config loading must fail first: a study that starts its stages fails the test."""
+
+    def started(*args, **kwargs):
+        raise AssertionError("the study started: the garbage configuration was accepted")
+
+    monkeypatch.setattr(multiscale.study, "_run_stages", started)
+
+
+STUDY_GARBAGE = {
+    "syntax": b"[study\nname = 'x'\n",
+    "utf16": "[study]\nname = 'x'\n".encode("utf-16"),
+    "binary": bytes(range(256)),
+    "nul": b"[study]\x00\n",
+    "bad value": b"[study]\nmaterial = 3\n",
+    "nan": b"[study]\nseed = nan\n",
+    "table as value": b"study = 3\n",
+}
+
+
+@pytest.mark.parametrize("name", sorted(STUDY_GARBAGE))
+def test_study_refuses_a_garbage_toml(tmp_path, capsys, no_study, name):
+    path = write(tmp_path, "my.toml", STUDY_GARBAGE[name])
+    code, _, err = run(capsys, ["study", path, "--output", tmp_path / "out"])
+    # the configuration lists all its faults, one per line under the first
+    refused(code, err, path, one_line=False)
+
+
+def test_study_refuses_missing_folder_and_other_suffix(tmp_path, capsys, no_study):
+    for path in (tmp_path / "absent.toml", tmp_path, write(tmp_path, "s.csv", "a,b\n")):
+        code, _, err = run(capsys, ["study", path, "--output", tmp_path / "out"])
+        refused(code, err, path)
+    (tmp_path / "dir.toml").mkdir()
+    code, _, err = run(capsys, ["study", tmp_path / "dir.toml", "--output", tmp_path / "out"])
+    refused(code, err, tmp_path / "dir.toml")
