@@ -232,7 +232,7 @@ def run_beds(config: dict, material, strength, breakage, seeds: list[int],
     except ImportError as exc:  # pragma: no cover - extra not installed
         raise MultiscaleError("--realisations > 1 needs dask.distributed: "
                               "pip install 'multiscale-breakage[ensemble]'") from exc
-    from multiscale.interrupt import stop_file_exists
+    from multiscale.interrupt import children_ignore_sigint, stop_file_exists
 
     worker_stop = (stop_file_exists(stop.stop_file)
                    if stop is not None and stop.stop_file is not None else None)
@@ -241,8 +241,9 @@ def run_beds(config: dict, material, strength, breakage, seeds: list[int],
         cluster = None
     else:
         workers = min(len(seeds), os.cpu_count() or 1)
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=":0")
+        with children_ignore_sigint():
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=":0")
         client = Client(cluster)
     try:
         futures = {client.submit(_run_bed_task, config, material, strength, breakage, s,

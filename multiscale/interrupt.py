@@ -4,21 +4,24 @@ Inside :class:`StopRequest` (a context manager, main thread only) the first SIGI
 sets a flag and creates the stop file. Simulations ask ``stop_request()`` after every event
 (:class:`dem.checkpoint.Checkpointer`); on a request they finish the kernel call in progress,
 write a checkpoint and raise :class:`dem.errors.RunInterrupted`. Bed realisations on dask
-workers - other processes, which never see the signal - watch the stop file instead
-(:func:`stop_file_exists`). A second signal interrupts at once (``KeyboardInterrupt``), for a
-user who does not want to wait for the checkpoint.
+workers - other processes, started with SIGINT ignored (:func:`children_ignore_sigint`) so
+that a terminal's Ctrl-C to the whole process group does not kill them - watch the stop file
+instead (:func:`stop_file_exists`). A second signal interrupts at once
+(``KeyboardInterrupt``), for a user who does not want to wait for the checkpoint.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 from multiscale.errors import MultiscaleError
 
-__all__ = ["StopRequest", "StudyInterrupted", "stop_file_exists"]
+__all__ = ["StopRequest", "StudyInterrupted", "children_ignore_sigint", "stop_file_exists"]
 
 
 class StudyInterrupted(MultiscaleError):
@@ -37,6 +40,26 @@ class stop_file_exists:  # noqa: N801 - a picklable callable, named for what it 
 
     def __call__(self) -> bool:
         return os.path.exists(self.path)
+
+
+@contextlib.contextmanager
+def children_ignore_sigint() -> Iterator[None]:
+    """Processes started inside the context (dask workers) ignore SIGINT.
+
+    A Ctrl-C in a terminal goes to the whole process group; without this, each dask worker
+    would die of a ``KeyboardInterrupt`` in the middle of its realisation. An ignored signal
+    stays ignored across ``exec`` (and neither Python nor asyncio install a handler over an
+    ignored SIGINT), so the workers keep running until they see the stop file the main
+    process writes, then checkpoint and stop.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 class StopRequest:

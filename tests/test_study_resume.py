@@ -23,8 +23,10 @@ CLOCK = ("created", "kernel_s", "seconds", "git_revision")
 
 
 def _study(out: Path, *extra: str) -> subprocess.Popen:
+    """The quick study in a process group of its own (as a terminal would start it)."""
     return subprocess.Popen([sys.executable, *STUDY, "--output", os.fspath(out), *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
 
 
 def _finish(proc: subprocess.Popen) -> tuple[int, str, str]:
@@ -111,15 +113,16 @@ def test_without_resume_old_checkpoints_are_discarded(reference, tmp_path):
 
 @pytest.mark.slow
 def test_sigint_stops_dask_realisations_and_resume_gives_the_same_archive(tmp_path):
-    """With --realisations 2 the beds run in dask worker processes, which never see the
-    signal: they stop at the stop file the main process writes, each after a checkpoint."""
+    """With --realisations 2 the beds run in dask worker processes. The SIGINT goes to the
+    whole process group, as a terminal's Ctrl-C does; the workers ignore it and stop at the
+    stop file the main process writes, each after a checkpoint."""
     ref = tmp_path / "reference"
     code, _, err = _finish(_study(ref, "--realisations", "2"))
     assert code == 0, err
     run = tmp_path / "run"
     proc = _study(run, "--realisations", "2")
     _wait_for_checkpoint(run, 1, proc)
-    proc.send_signal(signal.SIGINT)
+    os.killpg(proc.pid, signal.SIGINT)
     code, _, err = _finish(proc)
     assert code == 130, err
     assert "realisation(s) stopped on request" in err and "--resume" in err
