@@ -25,8 +25,25 @@ from multiscale import __version__
 from multiscale.errors import MultiscaleError
 
 
+def _check_file_options(args: argparse.Namespace, *names: str) -> None:
+    """``--output``/``--plot`` name files: a folder there (or a file where their folder should
+    be) is the user's fault, reported before any work rather than as an OSError after it."""
+    for name in names:
+        path = getattr(args, name, None)
+        if path is None:
+            continue
+        option = "--" + name
+        if path.is_dir():
+            raise MultiscaleError(f"{path}: {option} is a folder; give a file name")
+        parent = next((q for q in path.parents if q.exists()), None)
+        if parent is not None and not parent.is_dir():
+            raise MultiscaleError(f"{path}: {option}: {parent} is a file, not a folder")
+
+
 def _fit_strength(args: argparse.Namespace) -> dict | str:
     from multiscale import calibrate
+
+    _check_file_options(args, "output", "plot")
 
     result = calibrate.fit_strength_file(
         args.file, form=args.form, method=args.method, seed=args.seed, output=args.output
@@ -41,6 +58,8 @@ def _fit_strength(args: argparse.Namespace) -> dict | str:
 def _fit_breakage(args: argparse.Namespace) -> dict | str:
     from multiscale import calibrate
 
+    _check_file_options(args, "output", "plot")
+
     result = calibrate.fit_breakage_file(args.file, output=args.output)
     if args.plot:
         from multiscale import figures
@@ -51,6 +70,8 @@ def _fit_breakage(args: argparse.Namespace) -> dict | str:
 
 def _fit_curve(args: argparse.Namespace) -> dict | str:
     from multiscale import calibrate
+
+    _check_file_options(args, "output", "plot")
 
     result = calibrate.fit_curve_file(args.file, output=args.output)
     if args.plot:
@@ -85,6 +106,7 @@ def _show(args: argparse.Namespace) -> dict | str:
 def _diagnose(args: argparse.Namespace) -> dict | str:
     from multiscale.diagnose import diagnose
 
+    _check_file_options(args, "output", "plot")
     report = diagnose(Path(args.recordings), simulation=args.simulation, rng_seed=args.seed,
                       confirm_dem=args.confirm_dem, dem_seeds=tuple(range(args.dem_seeds)))
     if args.output:

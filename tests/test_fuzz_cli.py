@@ -182,6 +182,17 @@ def test_fit_folder_missing_path_and_wrong_kind(tmp_path, capsys, what):
     assert "missing column" in line
 
 
+@pytest.mark.parametrize("what", sorted(FIT))
+@pytest.mark.parametrize("option", ["--output", "--plot"])
+def test_fit_output_to_a_folder_or_under_a_file_is_refused(tmp_path, capsys, what, option):
+    """Found by this fuzzing: ``--output DIR`` ended in an IsADirectoryError traceback."""
+    kind, text = FIT[what]
+    path = write(tmp_path, f"{kind}.csv", text)
+    refused(*run(capsys, ["fit", what, path, option, tmp_path])[::2], tmp_path)
+    under = path / "out.nc"
+    refused(*run(capsys, ["fit", what, path, option, under])[::2], under)
+
+
 def test_fit_degenerate_data_is_refused_naming_the_file(tmp_path, capsys):
     """Readable files that no fit can use: the fit's fault also names the file."""
     path = write(tmp_path, "crushing.csv", "particle_id,diameter_mm,crushing_force_N\n"
@@ -293,6 +304,11 @@ def test_diagnose_refuses_a_garbage_simulation(tmp_path, capsys, archives, no_di
     raw = {"empty": b"", "text": b"a,b\n1,2\n", "truncated": archives["archive.nc"][:3000]}
     path = write(tmp_path, "sim.nc", raw[content])
     refused(*run(capsys, ["diagnose", folder, "--simulation", path])[::2], path)
+
+
+def test_diagnose_output_to_a_folder_is_refused(tmp_path, capsys, no_diagnosis):
+    folder = valid_folder(tmp_path / "rec")
+    refused(*run(capsys, ["diagnose", folder, "--output", tmp_path])[::2], tmp_path)
 
 
 def test_diagnose_folder_faults(tmp_path, capsys, no_diagnosis):

@@ -301,7 +301,9 @@ def only_own_errors(reader, path):
         reader(path)
     except RecordingError as err:
         assert err.fault and err.path == str(path)
-        assert err.line is None or err.line >= 1
+        assert err.line is None or 1 <= err.line <= path.read_bytes().count(b"\n") + 1
+        where = f"{path}, line {err.line}: " if err.line is not None else f"{path}: "
+        assert str(err).startswith(where) and "\n" not in str(err)
 
 
 @given(data=st.binary(max_size=400), which=st.sampled_from(READERS))
