@@ -180,6 +180,10 @@ _COVARIATE_DIMENSION = {
 }
 
 _INT_LIMIT = 2**62
+#: a fragment's Feret diameter above this multiple of its parent's diameter is a fault (a
+#: unit slip, a misplaced decimal point): a fragment cannot be that much larger than the
+#: particle it came from, whatever the size definitions (built-in data: at most 0.97)
+_FRAGMENT_LIMIT = 2.0
 #: a number as a CSV cell may write it: ASCII decimal, optional exponent, or nan/inf.
 #: Stricter than :func:`float`, which also takes "1_000" and non-ASCII digits ("١").
 _NUMBER = re.compile(
@@ -692,7 +696,8 @@ def read_fragments(path: str | os.PathLike, min_fragments: int = 2) -> xr.Datase
         CSV with ``particle_id, parent_diameter_<length>, fragment_size_<length>``, one row
         per fragment; the parent diameter is constant within a particle.
     min_fragments : int
-        Fewest fragments per particle accepted (fitting c of Eq 4 needs at least 2).
+        Fewest fragments per particle accepted (fitting c of Eq 4 needs at least 2). A
+        fragment more than twice its parent's diameter is refused (a unit slip).
 
     Returns
     -------
@@ -707,6 +712,12 @@ def read_fragments(path: str | os.PathLike, min_fragments: int = 2) -> xr.Datase
     _check(table, parent <= 0, found["parent_diameter"], "diameter must be positive")
     size = _floats(table, found["fragment_size"])
     _check(table, size <= 0, found["fragment_size"], "fragment size must be positive")
+    _check(
+        table,
+        size > _FRAGMENT_LIMIT * parent,
+        found["fragment_size"],
+        f"more than {_FRAGMENT_LIMIT:g} times the parent diameter (a unit slip?)",
+    )
     _check_constant_per_group(table, ids, parent, found["parent_diameter"])
     unique, counts = np.unique(ids, return_counts=True)
     if (counts < min_fragments).any():

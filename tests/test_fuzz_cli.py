@@ -151,7 +151,7 @@ def test_fit_valid_file_exits_0(tmp_path, capsys, what):
 
 
 @pytest.mark.parametrize("what", sorted(FIT))
-@fuzz(12)
+@fuzz(25)
 @given(data=st.data())
 def test_fit_refuses_garbage_in_one_line_naming_the_file(tmp_path_factory, capsys, what, data):
     kind, text = FIT[what]
@@ -160,7 +160,7 @@ def test_fit_refuses_garbage_in_one_line_naming_the_file(tmp_path_factory, capsy
 
 
 @pytest.mark.parametrize("what", sorted(FIT))
-@fuzz(12)
+@fuzz(25)
 @given(data=st.data())
 def test_fit_any_garbage_gives_a_result_or_one_error_line(tmp_path_factory, capsys, what, data):
     kind, text = FIT[what]
@@ -276,7 +276,7 @@ def no_diagnosis(monkeypatch):
 
 
 @pytest.mark.parametrize("kind", sorted(VALID))
-@fuzz(6)
+@fuzz(10)
 @given(data=st.data())
 def test_diagnose_refuses_a_garbage_recording(tmp_path_factory, capsys, no_diagnosis, kind,
                                               data):

@@ -248,7 +248,7 @@ BAD_NUMBERS = ["nan", "NaN", "-nan", "inf", "-Infinity", "1e400", "-1e400", "", 
 
 
 @pytest.mark.parametrize("kind", KINDS)
-@fuzz(25)
+@fuzz(50)
 @given(data=st.data())
 def test_bad_required_number_is_refused_on_its_line(tmp_path_factory, kind, data):
     meta, header, rows = split(VALID[kind])
@@ -261,7 +261,7 @@ def test_bad_required_number_is_refused_on_its_line(tmp_path_factory, kind, data
 
 
 @pytest.mark.parametrize("kind", sorted(COVARIATES))
-@fuzz(20)
+@fuzz(80)
 @given(data=st.data())
 def test_covariates_missing_is_nan_infinite_or_text_is_refused(tmp_path_factory, kind, data):
     meta, header, rows = split(VALID[kind])
@@ -283,7 +283,7 @@ HUGE = ["1e308", "-1e308", "1.7976931348623157e308", "9" * 400, "1e-320", "0." +
 
 
 @pytest.mark.parametrize("kind", KINDS)
-@fuzz(25)
+@fuzz(50)
 @given(data=st.data())
 def test_huge_and_tiny_numbers_give_a_result_or_a_fault(tmp_path_factory, kind, data):
     meta, header, rows = split(VALID[kind])
@@ -303,7 +303,7 @@ def test_huge_and_tiny_numbers_give_a_result_or_a_fault(tmp_path_factory, kind, 
 
 
 @pytest.mark.parametrize("kind", KINDS)
-@fuzz(25)
+@fuzz(50)
 @given(data=st.data())
 def test_unknown_unit_is_refused_naming_the_column(tmp_path_factory, kind, data):
     meta, header, rows = split(VALID[kind])
@@ -318,7 +318,7 @@ def test_unknown_unit_is_refused_naming_the_column(tmp_path_factory, kind, data)
 
 
 @pytest.mark.parametrize("kind", KINDS)
-@fuzz(20)
+@fuzz(80)
 @given(data=st.data())
 def test_duplicated_column_is_refused(tmp_path_factory, kind, data):
     meta, header, rows = split(VALID[kind])
@@ -338,7 +338,7 @@ def test_duplicated_column_is_refused(tmp_path_factory, kind, data):
 
 
 @pytest.mark.parametrize("kind", KINDS)
-@fuzz(15)
+@fuzz(60)
 @given(data=st.data())
 def test_missing_required_column_is_refused_naming_it(tmp_path_factory, kind, data):
     meta, header, rows = split(VALID[kind])
@@ -363,7 +363,7 @@ def test_excel_units_row_under_the_header_is_refused(tmp_path, kind, style):
 
 
 @pytest.mark.parametrize("kind", KINDS)
-@fuzz(15)
+@fuzz(60)
 @given(data=st.data())
 def test_extra_text_column_keeps_the_data(tmp_path_factory, kind, data):
     meta, header, rows = split(VALID[kind])
@@ -384,7 +384,7 @@ def test_extra_text_column_keeps_the_data(tmp_path_factory, kind, data):
 
 
 @pytest.mark.parametrize("kind", KINDS)
-@fuzz(25)
+@fuzz(50)
 @given(data=st.data())
 def test_truncated_or_junk_gives_a_result_or_a_fault_on_a_line(tmp_path_factory, kind, data):
     raw = VALID[kind].encode()
@@ -430,7 +430,7 @@ FACTORS = {
 
 
 @pytest.mark.parametrize("kind", KINDS)
-@fuzz(20)
+@fuzz(80)
 @given(data=st.data())
 def test_any_known_units_give_the_same_si_result(tmp_path_factory, kind, data):
     """The file in mm, N, g, s and the same file in m, kN, mg, min (mixed per column)."""
@@ -523,7 +523,7 @@ def test_recording_toml_syntax_bom_and_folder(tmp_path):
     fails(read_recording_folder, write(tmp_path, "file", "x"), None, ["not a folder"])
 
 
-@fuzz(20)
+@fuzz(80)
 @given(data=st.data())
 def test_recording_toml_random_edits_give_a_setup_or_a_fault(tmp_path_factory, data):
     lines = SETUP.splitlines()
@@ -591,7 +591,7 @@ def garble_netcdf(raw: bytes, data) -> bytes:
     return bytes(out)
 
 
-@fuzz(30)
+@fuzz(60)
 @given(data=st.data())
 def test_read_netcdf_garbage_gives_a_dataset_or_a_fault(tmp_path_factory, netcdf_files, data):
     files, _ = netcdf_files
@@ -699,7 +699,7 @@ def test_packing_folder_and_missing_path(tmp_path):
     fails(load_packing, tmp_path / "absent.csv", None, ["cannot read"], exc=DemInputError)
 
 
-@fuzz(40)
+@fuzz(80)
 @given(data=st.data())
 def test_packing_garbage_gives_a_packing_or_a_dem_fault(tmp_path_factory, data):
     meta, header, rows = split(PACKING)
@@ -728,3 +728,15 @@ def test_packing_garbage_gives_a_packing_or_a_dem_fault(tmp_path_factory, data):
         assert (result["radius"] > 0).all() and (result["mass"] > 0).all()
         assert np.isfinite(result["x"]).all() and np.isfinite(result["v"]).all()
         assert np.unique(result["id"]).size == n
+
+
+@pytest.mark.parametrize("size", ["8.5", "4.2e3", "1e308"])
+def test_fragment_far_larger_than_its_parent_is_refused(tmp_path, size):
+    """Found by the CLI fuzzing: a 1e308 mm fragment gave ``fit breakage`` NaN with exit 0."""
+    meta, header, rows = split(VALID["fragments"])
+    rows[1][2] = size  # parent 4.2 mm
+    path = write(tmp_path, "fragments.csv", join(meta, header, rows))
+    fails(read_fragments, path, header_line("fragments") + 2, ["fragment_size_mm", "parent"])
+    rows[1][2] = "8.4"  # twice the parent: still read (Feret vs sphere-equivalent diameters)
+    ds = read_fragments(write(tmp_path, "ok.csv", join(meta, header, rows)))
+    assert ds["fragment_size"].values[1] == pytest.approx(8.4e-3, rel=1e-12)
