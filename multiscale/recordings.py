@@ -9,21 +9,32 @@ File conventions
 * One header row; units in the column names (``diameter_mm``, ``crushing_force_N``).
   Known unit suffixes: length ``_mm _um _m``, force ``_N _kN _mN``, mass ``_g _kg _mg``,
   time ``_s _ms _min``, speed ``_mm_s _m_s _mm_min``. A required quantity may come in any
-  known unit of its dimension (``diameter_um``); an unknown suffix on a required quantity
-  (``diameter_in``) is an error naming the suffix. Suffixes are case-sensitive (``MM`` is
-  not ``mm``); quantity names are not.
+  known unit of its dimension (``diameter_um``); an unknown suffix on a quantity that has a
+  unit - required, optional or a covariate of known meaning - (``diameter_in``,
+  ``base_force_lb``, ``depth_furlong``, ``force_N_m``) is an error naming the column.
+  Suffixes are case-sensitive (``MM`` is not ``mm``); quantity names are not. Two columns
+  of one quantity (``diameter_mm`` and ``Diameter_um``) are an error.
+* UTF-8 text, with or without a byte-order mark, any line ending. UTF-16 (a spreadsheet's
+  "Unicode text"), ``;``/tab separators and a units row under the header (``mm``, ``(N)``)
+  are refused with a hint. Numbers are ASCII decimals (``1.5e-3``; not ``1,5``, ``1_0`` or
+  non-ASCII digits); ``nan``/``inf`` are never a value of a required quantity.
 * Lines starting with ``#`` are metadata ``key: value`` pairs (keys lower-cased, spaces
   become ``_``) and go into ``Dataset.attrs``; ``#`` lines without a colon are comments,
-  joined into ``attrs["comments"]``. Blank lines are ignored.
+  joined into ``attrs["comments"]``. Blank lines are ignored. After the header, a ``#`` line
+  with as many fields as the header is a data row (a spreadsheet's ``#N/A`` in the first
+  column), refused by the number check rather than skipped.
 * Any extra column is a covariate kept as a variable on the file's row dimension: numeric
-  columns (empty cells become NaN) are SI-converted when they carry a known unit suffix
+  columns (empty or ``nan`` cells become NaN; ``inf`` is refused; text in a column with a
+  unit is refused) are SI-converted when they carry a known unit suffix
   (``depth_mm`` -> variable ``depth`` in m; the file column is kept in the ``file_column``
   attribute); other columns are kept as strings. ``preload_N``, ``preload_cycles``,
   ``loading_rate_mm_s``, ``layer``, ``depth_mm``, ``compression_mm`` and ``cycle`` get their
   documented long names.
 * Forces in ``crushing.csv`` must be finite and >= 0. Forces in force-displacement curves
   (``curves.csv``, ``bed_curve.csv``) must be finite but may be slightly negative: a tared
-  load cell reads noise around zero before contact.
+  load cell reads noise around zero before contact. A fragment more than twice its parent's
+  diameter is refused (a unit slip).
+* ``recording.toml`` is checked by :func:`read_setup` (numbers with a unit finite and >= 0).
 * ``sieve.csv``: within each (test, stage) the rows must list apertures in strictly
   monotonic order, and the same direction throughout the file (descending as a sieve stack
   is stacked, pan last, or ascending, pan first); the Dataset is always descending with the
