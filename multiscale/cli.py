@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -186,6 +187,18 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _strict_json(value):
+    """NaN and infinities (an undefined spread, a fit that failed) as ``null``: ``--json``
+    output is standard JSON that any parser (``jq``, JavaScript) reads."""
+    if isinstance(value, dict):
+        return {k: _strict_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_strict_json(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the process exit code (2 for bad input, 128 + signal
     for a study stopped by SIGINT/SIGTERM after writing its checkpoints)."""
@@ -201,7 +214,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"multiscale: error: {err}", file=sys.stderr)
         return 2
     if isinstance(out, dict):
-        print(json.dumps(out, indent=None, default=float))
+        out = _strict_json(json.loads(json.dumps(out, default=float)))
+        print(json.dumps(out, indent=None, allow_nan=False))
     elif out:
         print(out)
     return 0

@@ -8,6 +8,8 @@ guard makes the test fail instead of starting a real run).
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -71,6 +73,8 @@ def refused(code: int, err: str, path, *, one_line: bool = True) -> str:
 def result_or_refused(code: int, out: str, err: str, path) -> None:
     if code == 0:
         assert out.strip() and not err.strip(), (out, err)
+        if out.startswith("{"):
+            strict_json(out)
     else:
         refused(code, err, path)
 
@@ -148,6 +152,22 @@ def test_fit_valid_file_exits_0(tmp_path, capsys, what):
     path = write(tmp_path, f"{kind}.csv", text)
     code, out, err = run(capsys, ["fit", what, path, "--json"])
     assert code == 0 and out.startswith("{") and not err
+
+
+def strict_json(text: str):
+    def refuse(constant):
+        raise AssertionError(f"{constant} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_fit_json_is_standard_json(tmp_path, capsys):
+    """One curve: its spread is undefined; ``--json`` printed a bare NaN (not JSON)."""
+    _, text = FIT["curve"]
+    meta, header, rows = split(text)
+    path = write(tmp_path, "curves.csv", join(meta, header, [r for r in rows if r[0] == "1"]))
+    code, out, _ = run(capsys, ["fit", "curve", path, "--json"])
+    assert code == 0 and strict_json(out)["E_std"] is None
 
 
 @pytest.mark.parametrize("what", sorted(FIT))
