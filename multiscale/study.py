@@ -373,9 +373,26 @@ def draw_figures(groups: dict, out_dir: Path, cal: Calibration | None = None) ->
 
 
 def show_archive(path: os.PathLike | str, figures_dir: os.PathLike | str | None = None) -> str:
-    """Summary of a study archive; its figures are redrawn into ``figures_dir``."""
+    """Summary of a study archive; its figures are redrawn into ``figures_dir``.
+
+    A readable netCDF file that is not a study archive (no JSON ``summary_numbers``, groups
+    without the variables a study writes) is refused with :class:`MultiscaleError`."""
     groups, attrs = archive.read_archive(path)
-    numbers = json.loads(attrs.get("summary_numbers", "{}"))
+    try:
+        numbers = json.loads(attrs.get("summary_numbers", "{}"))
+    except (json.JSONDecodeError, TypeError) as exc:
+        raise MultiscaleError(f"{path}: not a study archive (attribute summary_numbers is "
+                              f"not JSON: {exc})") from exc
+    if not isinstance(numbers, dict):
+        raise MultiscaleError(f"{path}: not a study archive (summary_numbers is not a table)")
+    try:
+        return _show(path, groups, attrs, numbers, figures_dir)
+    except (KeyError, ValueError, IndexError) as exc:  # a group without the study's variables
+        raise MultiscaleError(f"{path}: not a study archive (its groups lack what a study "
+                              f"writes: {type(exc).__name__} {exc})") from exc
+
+
+def _show(path, groups: dict, attrs: dict, numbers: dict, figures_dir) -> str:
     lines = [f"{attrs.get('title', 'archive')} ({path})",
              f"  created {attrs.get('created')}, package {attrs.get('package_version')}, "
              f"git {attrs.get('git_revision')}, seed {attrs.get('seed')}",

@@ -250,17 +250,11 @@ def test_show_garbage_archive_is_refused(tmp_path, capsys, archives, content):
     refused(*run(capsys, ["show", path, "--figures", tmp_path / "fig"])[::2], path)
 
 
-FOREIGN_ARCHIVE = (
-    "a readable netCDF that is not a study archive (summary_numbers not JSON, a known group "
-    "without its variables): multiscale.study.show_archive/draw_figures raise JSONDecodeError "
-    "or KeyError (study.py: the lead's file; reported)"
-)
-
-
-@pytest.mark.xfail(reason=FOREIGN_ARCHIVE, strict=True, raises=(ValueError, KeyError))
 @pytest.mark.parametrize("case", ["summary_numbers", "comparison/sieve_fig13",
                                   "recordings/crushing"])
 def test_show_foreign_archive_is_refused(tmp_path, capsys, case):
+    """A readable netCDF that is not a study archive (summary_numbers not JSON, a known group
+    without its variables) is refused naming the file, not a JSONDecodeError/KeyError."""
     import xarray as xr
 
     ds = xr.Dataset({"force": ("sample", np.linspace(0.0, 5.0, 40), {"units": "N"})})
