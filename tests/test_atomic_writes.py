@@ -166,7 +166,7 @@ def _patch_blocking(kind: str, marker: str) -> None:
 
 
 def _patch_open(marker: str) -> None:
-    import multiscale.recordings
+    import multiscale.recording_files  # where write_csv opens its file
 
     class _BlockOnClose:
         def __init__(self, fh, path):
@@ -186,7 +186,7 @@ def _patch_open(marker: str) -> None:
         fh = builtins.open(file, mode, *args, **kwargs)
         return _BlockOnClose(fh, file) if "w" in mode else fh
 
-    multiscale.recordings.open = blocking_open  # shadows the builtin in that module only
+    multiscale.recording_files.open = blocking_open  # shadows the builtin in that module only
 
 
 def _child(name: str, target: str, marker: str) -> None:
