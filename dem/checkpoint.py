@@ -16,7 +16,9 @@ resuming scenario binds each name to its handler again (:meth:`Scheduler.restore
 requested (``stop_requested()`` true after an event: SIGINT/SIGTERM or a stop file), after
 which the run raises :class:`~dem.errors.RunInterrupted`. Files are ``ckpt_NNNNNN.nc`` in one
 folder; the newest ``keep`` are kept. :func:`newest_checkpoint` skips files that do not load.
-The files contain only numbers and JSON text: nothing in them is executed.
+The files contain only numbers and JSON text: nothing in them is executed. Every variable
+carries a Fletcher-32 checksum, so a damaged file fails to load (and is skipped) rather than
+resuming from wrong numbers.
 """
 
 from __future__ import annotations
@@ -326,7 +328,7 @@ class Checkpointer:
         t0 = time.perf_counter()
         self.number += 1
         ds = _dataset(self.sim, self.handler, phase, self.scenario, self.params, self.number)
-        path = write_netcdf(ds, self.directory / f"ckpt_{self.number:06d}.nc")
+        path = write_netcdf(ds, self.directory / f"ckpt_{self.number:06d}.nc", checksums=True)
         self.sim.last_checkpoint = (str(path), self.sim.time)
         self.written.append(path)
         for old in checkpoint_files(self.directory)[self.keep:]:

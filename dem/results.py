@@ -184,8 +184,17 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path
     return path
 
 
-def write_netcdf(ds, path) -> Path:
-    """Write ``ds`` to netCDF atomically (temporary name beside ``path``, then rename)."""
+def write_netcdf(ds, path, checksums: bool = False) -> Path:
+    """Write ``ds`` to netCDF atomically (temporary name beside ``path``, then rename).
+
+    ``checksums``: store a Fletcher-32 checksum with every variable (netCDF4/HDF5), so that
+    reading a damaged file fails instead of returning wrong numbers.
+    """
+    if checksums:
+        encoding = {name: {"fletcher32": True} for name in ds.variables
+                    if ds[name].dtype.kind in "biuf" and ds[name].ndim}
+        return atomic_write(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4",
+                                                           encoding=encoding))
     return atomic_write(path, lambda tmp: ds.to_netcdf(tmp))
 
 

@@ -139,3 +139,19 @@ def test_checkpoint_of_another_run_is_refused(reference):
     saved = load_checkpoint(checkpoint_files(reference[2].directory)[-1])
     with pytest.raises(CheckpointError, match="seed"):
         run_bed(resume=saved, seed=4)
+
+
+def test_damaged_numbers_are_caught_by_the_checksums(reference, tmp_path):
+    """One flipped bit in the stored particle state (the first particle's row of the packed
+    float array, found in the file by its bytes) makes the checkpoint unreadable - it is never
+    resumed with wrong numbers."""
+    source = checkpoint_files(reference[2].directory)[0]
+    raw = bytearray(source.read_bytes())
+    row = load_checkpoint(source).ds["p_float"].values[0].tobytes()  # x, v, ... of particle 0
+    at = raw.find(row)
+    assert at > 0  # the data are stored uncompressed, so their bytes are in the file
+    raw[at + 6] ^= 0x08  # a bit of its x coordinate
+    damaged = tmp_path / "ckpt_000001.nc"
+    damaged.write_bytes(raw)
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        load_checkpoint(damaged)
