@@ -10,19 +10,16 @@ import signal
 import threading
 import time
 
+import dask
 import numpy as np
 import pytest
+from dask.distributed import Client, LocalCluster
 
-pytest.importorskip("dask.distributed")
-
-import dask  # noqa: E402
-from dask.distributed import Client, LocalCluster  # noqa: E402
-
-from dem.checkpoint import checkpoint_files  # noqa: E402
-from multiscale.config import load_config  # noqa: E402
-from multiscale.ensemble import run_bed, run_beds  # noqa: E402
-from multiscale.errors import MultiscaleError  # noqa: E402
-from multiscale.materials import get_material  # noqa: E402
+from dem.checkpoint import checkpoint_files
+from multiscale.config import load_config
+from multiscale.ensemble import run_bed, run_beds
+from multiscale.errors import MultiscaleError
+from multiscale.materials import get_material
 
 MAT = get_material("peppercorn")
 SEEDS = [11, 12]
