@@ -216,7 +216,11 @@ def bed_figure(before: dict, after: dict, path: str | os.PathLike,
         ``position`` (n, 3) m, ``diameter`` (n,) m and ``broken`` (n,) bool (before: the
         particles that will break; after: fragments).
     """
-    fig, axes = plt.subplots(1, 2, figsize=(8.5, 4.2), sharey=True)
+    top = max(float(np.max(before["position"][:, 2] + before["diameter"])), 1e-3)
+    panel = 3.9  # inches per panel; the height follows the bed's aspect (equal axes)
+    height = panel * 1.05 * top / (2 * die_radius) + 1.3
+    fig, axes = plt.subplots(1, 2, figsize=(2 * panel + 0.7, height), sharey=True,
+                             layout="constrained")
     for ax, state, title in ((axes[0], before, "before compression"),
                              (axes[1], after, "after compression")):
         pos, d, broken = state["position"], state["diameter"], np.asarray(state["broken"])
@@ -228,7 +232,6 @@ def bed_figure(before: dict, after: dict, path: str | os.PathLike,
         ax.set_xlim(-die_radius * 1e3, die_radius * 1e3)
         for xw in (-die_radius, die_radius):
             ax.axvline(xw * 1e3, color="k", lw=1)
-    top = max(float(np.max(before["position"][:, 2] + before["diameter"])), 1e-3)
     axes[0].set_ylim(0, top * 1e3 * 1.05)
     axes[0].set_ylabel("z (mm)")
     fig.suptitle(f"bed, central {slab * 1e3:g} mm slab seen from the side: broken particles and "
