@@ -191,11 +191,16 @@ def write_netcdf(ds, path, checksums: bool = False) -> Path:
     reading a damaged file fails instead of returning wrong numbers.
     """
     if checksums:
-        encoding = {name: {"fletcher32": True} for name in ds.variables
-                    if ds[name].dtype.kind in "biuf" and ds[name].ndim}
         return atomic_write(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4",
-                                                           encoding=encoding))
+                                                           encoding=checksum_encoding(ds)))
     return atomic_write(path, lambda tmp: ds.to_netcdf(tmp))
+
+
+def checksum_encoding(ds) -> dict:
+    """netCDF4 encoding giving every numeric array variable of ``ds`` a Fletcher-32 checksum
+    (HDF5 then refuses to read a damaged chunk instead of returning wrong numbers)."""
+    return {name: {"fletcher32": True, "contiguous": False} for name in ds.variables
+            if ds[name].dtype.kind in "biuf" and ds[name].ndim}
 
 
 def write_vtp(particles, path) -> Path:

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from dem.results import atomic_write
+from dem.results import atomic_write, checksum_encoding
 from multiscale import __version__
 from multiscale.errors import MultiscaleError
 
@@ -106,9 +106,10 @@ def provenance(configuration: Mapping | None = None, seed: int | None = None) ->
 
 
 def write_dataset(ds: xr.Dataset, path: str | os.PathLike) -> Path:
-    """Write one Dataset to netCDF4 atomically; returns the path."""
+    """Write one Dataset to netCDF4 atomically, with checksums; returns the path."""
     storable = _storable(ds)
-    return atomic_write(path, lambda tmp: storable.to_netcdf(tmp, engine="netcdf4"))
+    return atomic_write(path, lambda tmp: storable.to_netcdf(
+        tmp, engine="netcdf4", encoding=checksum_encoding(storable)))
 
 
 def _unreadable(path: Path, exc: Exception) -> MultiscaleError:
@@ -133,7 +134,8 @@ def read_dataset(path: str | os.PathLike, group: str | None = None) -> xr.Datase
 def write_archive(
     groups: Mapping[str, xr.Dataset], path: str | os.PathLike, attrs: Mapping | None = None
 ) -> Path:
-    """Write several Datasets as the groups of one netCDF4 file, atomically.
+    """Write several Datasets as the groups of one netCDF4 file, atomically, with a
+    Fletcher-32 checksum on every numeric array (a damaged file fails to read).
 
     Parameters
     ----------
@@ -148,7 +150,9 @@ def write_archive(
     for name, ds in groups.items():
         tree["/" + name.strip("/")] = _storable(ds)
     dt = xr.DataTree.from_dict(tree)
-    return atomic_write(path, lambda tmp: dt.to_netcdf(tmp, engine="netcdf4"))
+    encoding = {group: checksum_encoding(ds) for group, ds in tree.items()}
+    return atomic_write(path, lambda tmp: dt.to_netcdf(tmp, engine="netcdf4",
+                                                       encoding=encoding))
 
 
 def read_archive(path: str | os.PathLike) -> tuple[dict[str, xr.Dataset], dict]:

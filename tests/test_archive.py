@@ -68,3 +68,25 @@ def test_attributes_become_storable_and_missing_file_is_an_error(tmp_path):
     assert back.attrs["cfg"] == '{"a": [1, 2]}' and back.attrs["p"] == str(tmp_path)
     with pytest.raises(MultiscaleError, match="no such archive"):
         archive.read_archive(tmp_path / "missing.nc")
+
+
+def test_damaged_archive_data_are_refused_not_returned(tmp_path):
+    """Every numeric array carries a Fletcher-32 checksum: one flipped bit in the stored
+    numbers (found in the file by their bytes) makes reading fail with the package's error."""
+    groups = _groups()
+    path = archive.write_archive(groups, tmp_path / "a.nc", {"seed": 1})
+    raw = bytearray(path.read_bytes())
+    numbers = groups["comparison/sieve"]["mass_fraction"].values.tobytes()
+    at = raw.find(numbers)
+    assert at > 0
+    raw[at + 13] ^= 0x10
+    damaged = tmp_path / "damaged.nc"
+    damaged.write_bytes(raw)
+    with pytest.raises(MultiscaleError, match="damaged.nc"):
+        archive.read_archive(damaged)
+    one = archive.write_dataset(groups["comparison/sieve"], tmp_path / "one.nc")
+    raw = bytearray(one.read_bytes())
+    raw[raw.find(numbers) + 13] ^= 0x10
+    one.write_bytes(raw)
+    with pytest.raises(MultiscaleError, match="one.nc"):
+        archive.read_dataset(one)
