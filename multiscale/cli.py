@@ -27,8 +27,9 @@ from multiscale.errors import MultiscaleError
 
 
 def _check_file_options(args: argparse.Namespace, *names: str) -> None:
-    """``--output``/``--plot`` name files: a folder there (or a file where their folder should
-    be) is the user's fault, reported before any work rather than as an OSError after it."""
+    """``--output``/``--plot`` of the sub-commands that take them (``common`` in the parser)
+    name files: a folder there (or a file where their folder should be) is the user's fault,
+    reported before any work rather than as an OSError after it."""
     for name in names:
         path = getattr(args, name, None)
         if path is None:
@@ -44,8 +45,6 @@ def _check_file_options(args: argparse.Namespace, *names: str) -> None:
 def _fit_strength(args: argparse.Namespace) -> dict | str:
     from multiscale import calibrate
 
-    _check_file_options(args, "output", "plot")
-
     result = calibrate.fit_strength_file(
         args.file, form=args.form, method=args.method, seed=args.seed, output=args.output
     )
@@ -59,8 +58,6 @@ def _fit_strength(args: argparse.Namespace) -> dict | str:
 def _fit_breakage(args: argparse.Namespace) -> dict | str:
     from multiscale import calibrate
 
-    _check_file_options(args, "output", "plot")
-
     result = calibrate.fit_breakage_file(args.file, output=args.output)
     if args.plot:
         from multiscale import figures
@@ -71,8 +68,6 @@ def _fit_breakage(args: argparse.Namespace) -> dict | str:
 
 def _fit_curve(args: argparse.Namespace) -> dict | str:
     from multiscale import calibrate
-
-    _check_file_options(args, "output", "plot")
 
     result = calibrate.fit_curve_file(args.file, output=args.output)
     if args.plot:
@@ -107,7 +102,6 @@ def _show(args: argparse.Namespace) -> dict | str:
 def _diagnose(args: argparse.Namespace) -> dict | str:
     from multiscale.diagnose import diagnose
 
-    _check_file_options(args, "output", "plot")
     report = diagnose(Path(args.recordings), simulation=args.simulation, rng_seed=args.seed,
                       confirm_dem=args.confirm_dem, dem_seeds=tuple(range(args.dem_seeds)))
     if args.output:
@@ -132,6 +126,7 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--output", type=Path, help="write the result to this netCDF file")
         if plot:
             p.add_argument("--plot", type=Path, help="draw the paper-style figure to this PNG")
+        p.set_defaults(file_options=("output", "plot") if plot else ("output",))
         p.add_argument("--seed", type=int, default=20261212, help="seed of every random draw")
 
     fit = sub.add_parser("fit", help="fit a comminution function or a curve from a recording")
@@ -206,6 +201,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from multiscale.interrupt import StudyInterrupted
 
     try:
+        _check_file_options(args, *getattr(args, "file_options", ()))
         out = args.handler(args)
     except StudyInterrupted as err:
         print(f"multiscale: interrupted: {err}", file=sys.stderr)
