@@ -251,7 +251,12 @@ def checkpoint_files(directory) -> list[Path]:
     if not d.is_dir():
         return []
     files = [f for f in d.iterdir() if _NAME.match(f.name)]
-    return sorted(files, key=lambda f: int(_NAME.match(f.name).group(1)), reverse=True)
+    return sorted(files, key=checkpoint_number, reverse=True)
+
+
+def checkpoint_number(path) -> int:
+    """The sequence number in a checkpoint file's name (``ckpt_000012.nc`` -> 12)."""
+    return int(_NAME.match(Path(path).name).group(1))
 
 
 def newest_checkpoint(directory) -> Checkpoint | None:
@@ -295,7 +300,7 @@ class Checkpointer:
         self.params = dict(params or {})
         self.stop_requested = stop_requested
         existing = checkpoint_files(self.directory)
-        self.number = int(_NAME.match(existing[0].name).group(1)) if existing else 0
+        self.number = checkpoint_number(existing[0]) if existing else 0
         self.sim = None
         self.handler = None
         self.scenario: dict = {}

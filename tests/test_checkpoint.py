@@ -13,7 +13,13 @@ import numpy as np
 import pytest
 
 from dem.breakage import BreakageModel
-from dem.checkpoint import Checkpointer, checkpoint_files, load_checkpoint, newest_checkpoint
+from dem.checkpoint import (
+    Checkpointer,
+    checkpoint_files,
+    checkpoint_number,
+    load_checkpoint,
+    newest_checkpoint,
+)
 from dem.contact import ContactModel
 from dem.errors import CheckpointError, RunInterrupted
 from dem.scenarios import bed
@@ -98,7 +104,7 @@ def _kill_when(directory: Path, n_files: int, proc) -> None:
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
         files = checkpoint_files(directory)
-        if files and int(files[0].stem.split("_")[1]) >= n_files:
+        if files and checkpoint_number(files[0]) >= n_files:
             proc.send_signal(signal.SIGKILL)
             proc.wait()
             return

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from dask.distributed import Client, LocalCluster
 
-from dem.checkpoint import checkpoint_files
+from dem.checkpoint import checkpoint_files, checkpoint_number
 from multiscale.config import load_config
 from multiscale.ensemble import run_bed, run_beds
 from multiscale.errors import MultiscaleError
@@ -51,11 +51,12 @@ def _kill_a_busy_worker(cluster, root) -> int:
     """SIGKILL the worker process of the first realisation once it has two checkpoints."""
     where = root / f"bed_{SEEDS[0]}"
     deadline = time.monotonic() + 240
-    while len(checkpoint_files(where)) < 2 or int(
-            checkpoint_files(where)[0].stem.split("_")[1]) < 2:
+    files = checkpoint_files(where)
+    while len(files) < 2 or checkpoint_number(files[0]) < 2:
         if time.monotonic() > deadline:
             raise AssertionError("no checkpoint appeared")
         time.sleep(0.01)
+        files = checkpoint_files(where)
     with Client(cluster) as client:
         busy = [w for w, keys in client.processing().items() if keys]
         pids = client.run(os.getpid, workers=busy[:1])

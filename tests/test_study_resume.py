@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from dem.checkpoint import checkpoint_files
+from dem.checkpoint import checkpoint_files, checkpoint_number
 
 STUDY = ["-m", "multiscale.cli", "study", "peppercorn", "--quick"]
 SEED = 20261212
@@ -52,7 +52,7 @@ def _wait_for_checkpoint(out: Path, number: int, proc: subprocess.Popen) -> None
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline:
         files = checkpoint_files(where)
-        if files and int(files[0].stem.split("_")[1]) >= number:
+        if files and checkpoint_number(files[0]) >= number:
             return
         if proc.poll() is not None:
             raise AssertionError(f"the study ended before checkpoint {number}: "
