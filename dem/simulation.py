@@ -401,8 +401,7 @@ class Simulation:
             raise DemInputError("output interval must be > 0")
         t0 = self.time if start is None else start
 
-        self.scheduler.schedule(t0, self.output_handler(interval, callback), OUTPUT, "output",
-                                interval=float(interval))
+        self.scheduler.schedule(t0, self.output_handler(interval, callback), OUTPUT, "output")
 
     def output_handler(self, interval: float,
                        callback: Callable[[Simulation], None] | None = None
@@ -414,8 +413,7 @@ class Simulation:
             self.record()
             if callback is not None:
                 callback(self)
-            self.scheduler.schedule(ev.time + interval, handler, OUTPUT, "output",
-                                    interval=float(interval))
+            self.scheduler.schedule(ev.time + interval, handler, OUTPUT, "output")
 
         return handler
 
