@@ -31,9 +31,7 @@ def _contact_model(material, config: dict | None = None):
     from dem.contact import ContactModel
 
     c = (config or {}).get("contact", {})
-    particle = material.elastic()
-    if "density_kg_m3" in c:
-        particle = dataclasses.replace(particle, density=float(c["density_kg_m3"]))
+    particle = dataclasses.replace(material.elastic(), density=_density(material, config))
     kw = {name: float(c[key]) for name, key in (
         ("restitution_pp", "restitution_particle"), ("restitution_pw", "restitution_wall"),
         ("friction_pp", "friction_particle"), ("friction_pw", "friction_wall")) if key in c}
@@ -49,6 +47,7 @@ def apertures(config: dict | None) -> np.ndarray:
 
 
 def _density(material, config: dict | None) -> float:
+    """Particle density (kg/m^3): ``contact.density_kg_m3``, else the material's."""
     return float((config or {}).get("contact", {}).get("density_kg_m3", material.density))
 
 
