@@ -1,9 +1,14 @@
 """Recording files besides the CSV tables: ``recording.toml`` (the set-up of a recording
 folder), the CSV and netCDF writers and the netCDF reader.
 
-:func:`read_setup` checks the set-up's values (numbers with a unit finite and >= 0, text
-where text belongs) and names the file and line of a fault. The writers write atomically
-(:func:`multiscale.archive.atomic_write`): a temporary file beside the target, then a rename.
+:func:`read_setup` reads the set-up as labs write it: keys the code does not use are kept as
+metadata (and listed by :func:`setup_report`), a free-text value where a table is expected
+(``apparatus = "TA XTPlus texture analyser"``) is kept as that table's ``description`` with
+a warning, and only the values a computation uses are checked hard (type, dimension,
+range), naming the file, line and key. ``[columns]`` maps headers to canonical names and
+``[file."NAME"]`` gives per-file instructions (kind, stage, delimiter, decimal, values,
+basis, label). The writers write atomically (:func:`multiscale.archive.atomic_write`): a
+temporary file beside the target, then a rename.
 """
 
 from __future__ import annotations
@@ -20,42 +25,38 @@ import numpy as np
 import xarray as xr
 
 from multiscale.archive import atomic_write
+from multiscale.columns import KINDS
 from multiscale.errors import MultiscaleError, RecordingError
-from multiscale.tables import _FILE_UNIT, _SI_SUFFIX, KINDS, UNITS, _split_unit
+from multiscale.tables import FILE_UNIT
+from multiscale.units import parse_unit, split_header
 
-#: unit suffixes of recording.toml values (besides those of the CSV columns)
-_SETUP_UNITS = set(UNITS) | {"Pa", "kPa", "MPa", "GPa", "Hz", "kg_m3", "g_cm3", "J", "deg"}
-#: unitless recording.toml values that must be numbers: name -> (low, high) bounds
-_SETUP_NUMBERS = {
-    "poisson": (-1.0, 0.5),
-    "poisson_ratio": (-1.0, 0.5),
-    "wall_poisson_ratio": (-1.0, 0.5),
-    "dmax_ratio": (0.0, 1.0),
-    "n_particles": (1, math.inf),
+#: recording.toml values a computation uses, with their check: a number >= 0 in the key's
+#: unit ("unit"), a number in [low, high], or text. Looked up at the top level and in [bed]
+#: (the DEM confirmation) and [material_properties].
+_USED_NUMBERS = {
+    "die_diameter_mm": "unit", "bed_height_mm": "unit", "compression_mm": "unit",
+    "max_stress_Pa": "unit", "max_force_N": "unit", "smallest_fragment_mm": "unit",
+    "youngs_modulus_GPa": "unit", "wall_youngs_modulus_GPa": "unit",
+    "poisson": (-1.0, 0.5), "poisson_ratio": (-1.0, 0.5), "wall_poisson_ratio": (-1.0, 0.5),
+    "dmax_ratio": (0.0, 1.0), "n_particles": (1, math.inf), "particle_density_kg_m3": "unit",
 }
-#: recording.toml values that are one number (the diagnosis and the DEM confirmation use them)
-_SETUP_SCALARS = (
-    "die_diameter_mm",
-    "bed_height_mm",
-    "compression_mm",
-    "max_stress_Pa",
-    "max_force_N",
-    "smallest_fragment_mm",
-    "poisson",
-)
-#: recording.toml keys that hold a table, and keys that hold text
-_SETUP_TABLES = ("apparatus", "material_properties", "bed")
-_SETUP_TEXT = ("material", "name", "compression_reference")
+_USED_TEXT = ("material", "name", "compression_reference")
+#: keys that hold a table (free text there becomes the table's description)
+_SETUP_TABLES = ("apparatus", "material_properties", "bed", "columns", "file")
+_FILE_KEYS = {
+    "kind": (*KINDS, "ignore"), "delimiter": (",", ";", "\t", "tab", "comma", "semicolon"),
+    "decimal": (".", ",", "point", "comma"),
+    "values": ("mass_retained", "percent_retained", "cumulative_passing"),
+    "basis": ("number", "volume", "mass", "area"), "stage": None, "label": None,
+    "sheet": None,
+}
 
 
-def read_setup(path: str | os.PathLike) -> dict:
-    """Read and check a ``recording.toml`` (material, apparatus, set-up).
+def setup_report(path: str | os.PathLike) -> tuple[dict, list[str], dict]:
+    """Read ``recording.toml``: ``(setup, warnings, unused)``.
 
-    Values whose key ends in a unit (``die_diameter_mm``, ``max_stress_Pa``,
-    ``youngs_modulus_GPa``) must be finite numbers >= 0; ``poisson_ratio`` (and ``poisson``)
-    lie in [-1, 0.5], ``dmax_ratio`` in [0, 1], ``n_particles`` is a whole number >= 1;
-    ``material`` is text; ``[apparatus]``, ``[material_properties]`` and ``[bed]`` are
-    tables. A fault names the file and, where the key is found, its line.
+    ``unused`` maps the dotted keys no computation reads to their values (kept as metadata);
+    ``warnings`` say what was kept in another form than written.
     """
     path = Path(path)
     try:
@@ -76,37 +77,91 @@ def read_setup(path: str | os.PathLike) -> dict:
         pattern = re.compile(rf"^\s*[\"']?{re.escape(key)}[\"']?\s*=")
         return next((i + 1 for i, t in enumerate(lines) if pattern.match(t)), None)
 
+    def fail(key: str, name: str, value, fault: str):
+        raise RecordingError(path, line_of(key), f"{name} = {value!r}: {fault}")
+
+    warnings: list[str] = []
+    unused: dict = {}
+    for key in _SETUP_TABLES:
+        if key in setup and not isinstance(setup[key], dict):
+            if key in ("columns", "file"):
+                if key == "file" and isinstance(setup[key], list):
+                    continue  # an old-style list of file names: metadata
+                fail(key, key, setup[key], "must be a table ([columns] header = name; "
+                     "[file.\"NAME\"] kind = ...)")
+            warnings.append(f"{path.name}: {key} = {setup[key]!r} is text, not a table: kept "
+                            f"as {key}.description")
+            setup[key] = {"description": setup[key]}
+
     def check(table: dict, prefix: str) -> None:
         for key, value in table.items():
             name = prefix + key
-            fault = None
-            suffix = key.rpartition("_")[2]
-            number = isinstance(value, int | float) and not isinstance(value, bool)
-            if key in _SETUP_TABLES and not isinstance(value, dict):
-                fault = "must be a table"
-            elif key in _SETUP_TEXT and not isinstance(value, str):
-                fault = "must be text"
-            elif key in _SETUP_NUMBERS:
-                low, high = _SETUP_NUMBERS[key]
-                if not number or not low <= value <= high:
-                    fault = f"must be a number in [{low:g}, {high:g}]"
-                elif key == "n_particles" and value != int(value):
-                    fault = "must be a whole number"
-            elif "_" in key and suffix in _SETUP_UNITS:
-                items = value if isinstance(value, list) and key not in _SETUP_SCALARS else [value]
-                if not all(
-                    isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-                    and v >= 0
-                    for v in items
-                ):
-                    fault = f"must be a finite number >= 0 (in {suffix})"
-            if fault is not None:
-                raise RecordingError(path, line_of(key), f"{name} = {value!r}: {fault}")
             if isinstance(value, dict):
+                if prefix == "" and key in ("columns", "file"):
+                    continue
                 check(value, name + ".")
+                continue
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            rule = _USED_NUMBERS.get(key)
+            if rule == "unit":
+                if not (number and math.isfinite(value) and value >= 0):
+                    fail(key, name, value, f"must be a finite number >= 0 (in "
+                         f"{key.rpartition('_')[2]})")
+            elif rule is not None:
+                low, high = rule
+                if not number or not low <= value <= high:
+                    fail(key, name, value, f"must be a number in [{low:g}, {high:g}]")
+                if key == "n_particles" and value != int(value):
+                    fail(key, name, value, "must be a whole number")
+            elif key in _USED_TEXT and prefix == "":
+                if not isinstance(value, str):
+                    fail(key, name, value, "must be text")
+            else:
+                unused[name] = value
 
     check(setup, "")
-    return setup
+    columns = setup.get("columns", {})
+    for header, target in columns.items():
+        if not isinstance(target, str) or not target.strip():
+            fail(header, f"columns.{header}", target, "must be a canonical column name "
+                 "(e.g. \"crushing_force_N\")")
+        _, unit, bad = split_header(target)
+        if bad is not None:
+            fail(header, f"columns.{header}", target, f"unit {bad!r} not understood")
+    files = setup.get("file", {}) if isinstance(setup.get("file"), dict) else {}
+    for name, entry in files.items():
+        if not isinstance(entry, dict):
+            fail(name, f"file.{name}", entry, "must be a table (kind = ..., stage = ...)")
+        for key, value in entry.items():
+            allowed = _FILE_KEYS.get(key, ())
+            if key not in _FILE_KEYS:
+                warnings.append(f"{path.name}: file.{name}.{key} is not a file instruction "
+                                f"({', '.join(_FILE_KEYS)}): kept, not used")
+                unused[f"file.{name}.{key}"] = value
+            elif allowed is None:
+                if not isinstance(value, str | int | float) or isinstance(value, bool):
+                    fail(key, f"file.{name}.{key}", value, "must be text or a number")
+            elif value not in allowed:
+                fail(key, f"file.{name}.{key}", value, f"use one of {', '.join(allowed)}")
+    return setup, warnings, unused
+
+
+def read_setup(path: str | os.PathLike) -> dict:
+    """Read and check a ``recording.toml`` (material, apparatus, set-up): the dict of
+    :func:`setup_report` (a fault names the file and, where the key is found, its line)."""
+    return setup_report(path)[0]
+
+
+def file_options(setup: dict, name: str) -> dict:
+    """The ``[file."NAME"]`` instructions of a file, in the readers' spelling."""
+    files = setup.get("file", {}) if isinstance(setup.get("file"), dict) else {}
+    entry = dict(files.get(name, {}))
+    spell = {"tab": "\t", "\\t": "\t", "comma": ",", "semicolon": ";", "point": "."}
+    if "delimiter" in entry:
+        entry["delimiter"] = spell.get(entry["delimiter"], entry["delimiter"])
+    if "decimal" in entry:
+        entry["decimal"] = {"comma": ",", "point": "."}.get(entry["decimal"], entry["decimal"])
+    return entry
 
 
 # --------------------------------------------------------------------------- writers
@@ -118,18 +173,31 @@ def _format(value) -> str:
     return str(value)
 
 
-def _file_column(name: str, var: xr.DataArray) -> tuple[str, float]:
-    """Column name and SI->file factor for writing a variable."""
+def _file_unit(dimension: str) -> tuple[str, float, float]:
+    """The column suffix a writer uses for a dimension, and its (scale, offset) to SI."""
+    suffix = FILE_UNIT[dimension]
+    unit = parse_unit(suffix.replace("_", "/") if suffix != "1_s" else "1/s")
+    return suffix, unit.scale, unit.offset
+
+
+def _file_column(name: str, var: xr.DataArray) -> tuple[str, float, float]:
+    """Column name and the SI -> file (scale, offset) for writing a variable: the file's own
+    column name when the variable carries one, else the name with its SI unit."""
     file_column = var.attrs.get("file_column")
     if file_column:
-        _, suffix = _split_unit(file_column)
-        if suffix is not None:
-            return file_column, 1.0 / UNITS[suffix][1]
-        return file_column, 1.0
+        _, unit, _ = split_header(file_column)
+        if unit is not None:
+            return file_column, unit.scale, unit.offset
+        return file_column, 1.0, 0.0
     units = var.attrs.get("units", "1")
-    if units in _SI_SUFFIX:
-        return f"{name}_{_SI_SUFFIX[units]}", 1.0
-    return name, 1.0
+    dimension = {"m": "length", "N": "force", "kg": "mass", "s": "time", "m s-1": "speed",
+                 "s-1": "rate"}.get(units)
+    if dimension is not None:
+        suffix, scale, offset = _file_unit(dimension)
+        return f"{name}_{suffix}", scale, offset
+    if units not in ("1", ""):
+        return f"{name} ({units})", 1.0, 0.0
+    return name, 1.0, 0.0
 
 
 def write_csv(ds: xr.Dataset, path: str | os.PathLike, kind: str | None = None) -> None:
@@ -146,7 +214,8 @@ def write_csv(ds: xr.Dataset, path: str | os.PathLike, kind: str | None = None) 
     _, dim, quantities = KINDS[kind]
     lines = []
     for key, value in ds.attrs.items():
-        if key in ("source_file", "recording_kind", "aperture_order_in_file"):
+        if key in ("source_file", "recording_kind", "aperture_order_in_file",
+                   "sieve_table_shape"):
             continue
         if key == "comments":
             lines += [f"# {c}" for c in str(value).splitlines()]
@@ -169,20 +238,20 @@ def write_csv(ds: xr.Dataset, path: str | os.PathLike, kind: str | None = None) 
         quantity_names.add(q.name)
         var = table[q.name]
         if q.dimension is None:
-            name, factor = q.name, 1.0
+            name, scale, offset = q.name, 1.0, 0.0
+        elif var.attrs.get("units") == "1" and q.dimension != "fraction":
+            name, scale, offset = f"{q.name}_pct", 0.01, 0.0  # fractions of a percent table
         else:
-            name, factor = (
-                f"{q.name}_{_FILE_UNIT[q.dimension]}",
-                1.0 / UNITS[_FILE_UNIT[q.dimension]][1],
-            )
+            suffix, scale, offset = _file_unit(q.dimension)
+            name = f"{q.name}_{suffix}"
         names.append(name)
-        columns.append(var.values * factor if var.dtype.kind == "f" else var.values)
+        columns.append((var.values - offset) / scale if var.dtype.kind == "f" else var.values)
     for vname, var in table.variables.items():
         if vname in quantity_names or vname == dim or var.dims != (dim,):
             continue
-        name, factor = _file_column(str(vname), var)
+        name, scale, offset = _file_column(str(vname), var)
         names.append(name)
-        columns.append(var.values * factor if var.dtype.kind == "f" else var.values)
+        columns.append((var.values - offset) / scale if var.dtype.kind == "f" else var.values)
     buffer = io.StringIO()
     for line in lines:
         buffer.write(line + "\n")

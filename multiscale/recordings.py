@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -67,23 +68,26 @@ __all__ = [
     "read_recording_folder",
     "read_setup",
     "read_sieve",
+    "read_size_distribution",
     "write_csv",
     "write_netcdf",
 ]
 
+from multiscale.columns import KINDS, locate
 from multiscale.recording_files import read_netcdf, read_setup, write_csv, write_netcdf
+from multiscale.sieve_tables import read_sieve
 from multiscale.tables import (
     _FRAGMENT_LIMIT,
-    KINDS,
     _attrs,
     _check,
     _Column,
     _covariate_vars,
+    _flags,
     _floats,
-    _ints,
+    _labels,
     _need_rows,
     _parse_float,
-    _prepare,
+    _read_table,
     _Table,
     _var,
 )
@@ -91,41 +95,72 @@ from multiscale.tables import (
 # --------------------------------------------------------------------------- readers
 
 
-def read_crushing(path: str | os.PathLike, min_tests: int = 3) -> xr.Dataset:
+def _prepare(source, kind: str, columns: dict | None = None, report: dict | None = None):
+    """Table, row dimension, quantities, located columns and covariates of one table."""
+    _, dim, quantities = KINDS[kind]
+    table = source if isinstance(source, _Table) else _read_table(source)
+    located = locate(table, kind, columns)
+    if report is not None:
+        report.update(_table_report(table, kind, located))
+    return table, dim, {q.name: q for q in quantities}, located.found, located.covariates
+
+
+def _table_report(table: _Table, kind: str, located) -> dict:
+    """What was understood of one table, for :mod:`multiscale.understanding`."""
+    return {
+        "file": str(table.path), "sheet": table.sheet, "kind": kind,
+        "delimiter": {",": "comma", ";": "semicolon", "\t": "tab"}.get(table.delimiter,
+                                                                      table.delimiter),
+        "decimal": "comma" if table.decimal == "," else "point",
+        "header_line": table.header_line, "n_rows": len(table.rows),
+        "columns": located.report,
+        "unused": [{"column": c, "why": why} for c, why in located.unused],
+        "notes": list(table.notes),
+        "metadata": {k: v for k, v in table.metadata.items() if k != "comments"},
+    }
+
+
+def read_crushing(path, min_tests: int = 3, *, columns: dict | None = None,
+                  report: dict | None = None) -> xr.Dataset:
     """Read a single-particle strength file (``crushing.csv``).
 
     Parameters
     ----------
-    path : path-like
+    path : path-like or table
         CSV with ``particle_id, diameter_<length>, crushing_force_<force>`` and optionally
-        ``broken`` (1 broke at that force, 0 had not broken: right-censored; default 1).
+        ``broken`` (1 broke at that force, 0 had not broken: right-censored; default 1), or
+        any synonyms of them (:data:`multiscale.columns.KINDS`: ``specimen``,
+        ``peak_force_N``, ``Force at break (kN)``, ``failed`` with Y/N, ...).
     min_tests : int
         Fewest broken tests accepted; a two-parameter strength distribution (paper Table 1)
         needs at least 3.
+    columns : dict, optional
+        ``[columns]`` of ``recording.toml`` (header -> canonical name).
+    report : dict, optional
+        Filled with what was understood (:func:`_table_report`).
 
     Returns
     -------
     xarray.Dataset
-        Dimension ``test`` (n,): coordinate ``particle_id`` (int64), variables ``diameter``
+        Dimension ``test`` (n,): coordinate ``particle_id`` (text labels), variables ``diameter``
         (m), ``crushing_force`` (N), ``broken`` (int8) and any covariates; ``attrs`` hold the
         ``#`` metadata and ``source_file``.
     """
-    table, dim, q, found, covariates = _prepare(path, "crushing")
-    ids = _ints(table, found["particle_id"])
+    table, dim, q, found, covariates = _prepare(path, "crushing", columns, report)
+    ids = _labels(table, found["particle_id"])
     _check_unique(table, ids, found["particle_id"])
     diameter = _floats(table, found["diameter"])
     _check(table, diameter <= 0, found["diameter"], "diameter must be positive")
     force = _floats(table, found["crushing_force"])
     _check(table, force < 0, found["crushing_force"], "negative force")
     if "broken" in found:
-        broken = _ints(table, found["broken"])
-        _check(table, (broken != 0) & (broken != 1), found["broken"], "broken must be 1 or 0")
+        broken = _flags(table, found["broken"])
     else:
         broken = np.ones(len(ids), dtype=np.int64)
     n_broken = int(broken.sum())
     if n_broken < min_tests:
-        raise RecordingError(
-            table.path, None, f"too few tests to fit: {n_broken} broken, need at least {min_tests}"
+        raise table.error(
+            None, f"too few tests to fit: {n_broken} broken, need at least {min_tests}"
         )
     data = {
         "diameter": _var(dim, diameter, "m", q["diameter"].long_name),
@@ -138,55 +173,58 @@ def read_crushing(path: str | os.PathLike, min_tests: int = 3) -> xr.Dataset:
 
 
 def _check_unique(table: _Table, ids: np.ndarray, col: _Column) -> None:
-    first: dict[int, int] = {}
+    first: dict[str, int] = {}
     for i, value in enumerate(ids.tolist()):
         if value in first:
-            raise RecordingError(
-                table.path,
+            raise table.error(
                 table.lines[i],
-                f"duplicate {col.file_column} {value} (first on line {table.lines[first[value]]})",
+                f"duplicate {col.file_column} {value!r} (first on line "
+                f"{table.lines[first[value]]})",
             )
         first[value] = i
 
 
 def _check_constant_per_group(table, groups: np.ndarray, values: np.ndarray, col: _Column):
     """Every row of a group must carry the group's first value (NaN equal to NaN)."""
-    first: dict[int, int] = {}
+    first: dict[str, int] = {}
     for i, g in enumerate(groups.tolist()):
         j = first.setdefault(g, i)
         a, b = values[i], values[j]
         if not (a == b or (np.isnan(a) and np.isnan(b))):
-            raise RecordingError(
-                table.path,
+            raise table.error(
                 table.lines[i],
-                f"{col.file_column} changes within id {g} "
+                f"{col.file_column} changes within {g!r} "
                 f"({table.rows[j][col.index]!r} on line {table.lines[j]})",
             )
 
 
 def _check_time_increasing(table, groups, time, col, what="time"):
-    last: dict[int, int] = {}
+    last: dict[str, int] = {}
     for i, g in enumerate(groups.tolist()):
         j = last.get(g)
         if j is not None and not time[i] > time[j]:
-            raise RecordingError(
-                table.path,
+            raise table.error(
                 table.lines[i],
                 f"{col.file_column} does not increase within "
-                f"id {g} (line {table.lines[j]} has {table.rows[j][col.index]!r})",
+                f"{g!r} (line {table.lines[j]} has {table.rows[j][col.index]!r})",
             )
         last[g] = i
 
 
-def read_curves(path: str | os.PathLike) -> xr.Dataset:
+def read_curves(path, *, label: str | None = None, columns: dict | None = None,
+                report: dict | None = None) -> xr.Dataset:
     """Read a texture-analyser force-displacement export (``curves.csv``).
 
     Parameters
     ----------
-    path : path-like
-        CSV with ``time_<time>, displacement_<length>, force_<force>`` and optionally
-        ``particle_id`` (several curves in one file; default 0) and ``diameter_<length>`` of
-        the tested particle (needed for the modulus; constant within a curve).
+    path : path-like or table
+        CSV with ``time_<time>, displacement_<length>, force_<force>`` (or synonyms:
+        ``Time (sec)``, ``Distance (mm)``, ``Force (N)``) and optionally ``particle_id``
+        (several curves in one file) and ``diameter_<length>`` of the tested particle
+        (needed for the modulus only; constant within a curve).
+    label : str, optional
+        Label of the one curve of a file without an id column (default: ``"0"``; the folder
+        reader passes the file's stem or ``recording.toml``'s ``label``).
 
     Returns
     -------
@@ -196,10 +234,13 @@ def read_curves(path: str | os.PathLike) -> xr.Dataset:
         increase strictly within each curve; forces must be finite (small negative values,
         the tare noise of the load cell, are allowed).
     """
-    table, dim, q, found, covariates = _prepare(path, "curves")
+    table, dim, q, found, covariates = _prepare(path, "curves", columns, report)
     _need_rows(table, 2, "samples")
     n = len(table.rows)
-    ids = _ints(table, found["particle_id"]) if "particle_id" in found else np.zeros(n, np.int64)
+    if "particle_id" in found:
+        ids = _labels(table, found["particle_id"])
+    else:
+        ids = np.full(n, label if label is not None else "0")
     time = _floats(table, found["time"])
     displacement = _floats(table, found["displacement"])
     force = _floats(table, found["force"])
@@ -221,7 +262,8 @@ def read_curves(path: str | os.PathLike) -> xr.Dataset:
     return xr.Dataset(data, coords=coords, attrs=_attrs(table, "curves"))
 
 
-def read_fragments(path: str | os.PathLike, min_fragments: int = 2) -> xr.Dataset:
+def read_fragments(path, min_fragments: int = 2, *, columns: dict | None = None,
+                   report: dict | None = None) -> xr.Dataset:
     """Read the Feret diameters of the fragments of broken particles (``fragments.csv``).
 
     Parameters
@@ -239,9 +281,9 @@ def read_fragments(path: str | os.PathLike, min_fragments: int = 2) -> xr.Datase
         Dimension ``fragment`` (n,): coordinate ``particle_id``, variables
         ``parent_diameter`` (m) and ``fragment_size`` (m).
     """
-    table, dim, q, found, covariates = _prepare(path, "fragments")
+    table, dim, q, found, covariates = _prepare(path, "fragments", columns, report)
     _need_rows(table, 1, "fragments")
-    ids = _ints(table, found["particle_id"])
+    ids = _labels(table, found["particle_id"])
     parent = _floats(table, found["parent_diameter"])
     _check(table, parent <= 0, found["parent_diameter"], "diameter must be positive")
     size = _floats(table, found["fragment_size"])
@@ -255,11 +297,10 @@ def read_fragments(path: str | os.PathLike, min_fragments: int = 2) -> xr.Datase
     _check_constant_per_group(table, ids, parent, found["parent_diameter"])
     unique, counts = np.unique(ids, return_counts=True)
     if (counts < min_fragments).any():
-        bad = int(unique[np.argmax(counts < min_fragments)])
-        raise RecordingError(
-            table.path,
+        bad = str(unique[np.argmax(counts < min_fragments)])
+        raise table.error(
             None,
-            f"too few fragments to fit: particle {bad} has "
+            f"too few fragments to fit: particle {bad!r} has "
             f"{int(counts[unique == bad][0])}, need at least {min_fragments}",
         )
     data = {
@@ -271,142 +312,8 @@ def read_fragments(path: str | os.PathLike, min_fragments: int = 2) -> xr.Datase
     return xr.Dataset(data, coords=coords, attrs=_attrs(table, "fragments"))
 
 
-def _stage_label(cell: str) -> tuple[str, float]:
-    """``"Before"`` -> ("before", -inf); ``"2.50"`` -> ("2.5", 2.5); else ValueError."""
-    word = cell.strip().lower()
-    if word == "before":
-        return "before", -math.inf
-    if word == "after":
-        return "after", math.inf
-    value = _parse_float(word)
-    if value is None or not math.isfinite(value):
-        raise ValueError(word)
-    value += 0.0  # -0.0 -> 0.0
-    return repr(value).removesuffix(".0") if value == int(value) else repr(value), value
-
-
-def read_sieve(path: str | os.PathLike) -> xr.Dataset:
-    """Read a sieve analysis before/after bed compression (``sieve.csv``).
-
-    Parameters
-    ----------
-    path : path-like
-        CSV with ``test_id, stage, aperture_<length>, mass_<mass>``; ``stage`` is ``before``,
-        ``after`` or a number (compression in mm, or a cycle); aperture 0 is the pan.
-        Within a (test, stage) the rows list the apertures in strictly monotonic order, in the
-        same direction throughout the file; (test, stage, aperture) appears at most once.
-
-    Returns
-    -------
-    xarray.Dataset
-        Dimensions ``test`` (t,), ``stage`` (s,), ``aperture`` (a,): ``mass_retained`` (kg,
-        NaN where a stack lacks that sieve or a test lacks that stage), coordinates ``test``
-        (int), ``stage`` (str: "before", numbers ascending, "after"), ``stage_value`` (float,
-        -inf/+inf for before/after) and ``aperture`` (m, descending, pan 0 last). Covariates
-        (``layer``, ``depth``, ``compression``, ...) must be constant within a (test, stage)
-        and become variables on (test, stage).
-    """
-    table, _, q, found, covariates = _prepare(path, "sieve")
-    _need_rows(table, 1, "sieve rows")
-    tests = _ints(table, found["test_id"])
-    col_stage = found["stage"]
-    labels, values = [], []
-    for i, row in enumerate(table.rows):
-        try:
-            label, value = _stage_label(row[col_stage.index])
-        except ValueError:
-            raise RecordingError(
-                table.path,
-                table.lines[i],
-                f"stage {row[col_stage.index][:40]!r}: use before, after or a number",
-            ) from None
-        labels.append(label)
-        values.append(value)
-    aperture = _floats(table, found["aperture"])
-    _check(table, aperture < 0, found["aperture"], "negative aperture")
-    mass = _floats(table, found["mass"])
-    _check(table, mass < 0, found["mass"], "negative mass")
-
-    blocks: dict[tuple[int, str], list[int]] = {}
-    for i, key in enumerate(zip(tests.tolist(), labels, strict=True)):
-        blocks.setdefault(key, []).append(i)
-    direction = 0  # -1 descending, +1 ascending, 0 not yet known
-    for key, rows in blocks.items():
-        for a, b in zip(rows[:-1], rows[1:], strict=True):
-            if aperture[b] == aperture[a]:
-                raise RecordingError(
-                    table.path,
-                    table.lines[b],
-                    f"duplicate aperture {aperture[b]:g} m for "
-                    f"test {key[0]}, stage {key[1]} (line {table.lines[a]})",
-                )
-            step = 1 if aperture[b] > aperture[a] else -1
-            if direction == 0:
-                direction = step
-            elif step != direction:
-                order = "descending" if direction < 0 else "ascending"
-                raise RecordingError(
-                    table.path,
-                    table.lines[b],
-                    f"apertures not monotonic: test {key[0]}, stage "
-                    f"{key[1]} breaks the {order} order of the file (line {table.lines[a]})",
-                )
-
-    test_coord = np.unique(tests)
-    stage_pairs = sorted(set(zip(values, labels, strict=True)))
-    stage_coord = np.array([label for _, label in stage_pairs], dtype=str)
-    stage_value = np.array([v for v, _ in stage_pairs])
-    aperture_coord = np.unique(aperture)[::-1]
-    ti = np.searchsorted(test_coord, tests)
-    si = np.array([stage_coord.tolist().index(lab) for lab in labels])
-    ai = np.searchsorted(-aperture_coord, -aperture)
-    grid = np.full((test_coord.size, stage_coord.size, aperture_coord.size), np.nan)
-    grid[ti, si, ai] = mass
-
-    data = {
-        "mass_retained": (
-            ("test", "stage", "aperture"),
-            grid,
-            {"units": "kg", "long_name": "mass retained on the sieve"},
-        )
-    }
-    for name, var in _covariate_vars(table, covariates, "row").items():
-        block_values = np.full((test_coord.size, stage_coord.size), np.nan)
-        if var.dtype.kind in "US":
-            block_values = np.full(block_values.shape, "", dtype=object)
-        for (t, s), rows in blocks.items():
-            first = rows[0]
-            for r in rows[1:]:
-                a, b = var.values[r], var.values[first]
-                if not (a == b or (var.dtype.kind == "f" and np.isnan(a) and np.isnan(b))):
-                    raise RecordingError(
-                        table.path,
-                        table.lines[r],
-                        f"{var.attrs['file_column']} changes within "
-                        f"test {t}, stage {s} (line {table.lines[first]})",
-                    )
-            block_values[np.searchsorted(test_coord, t), stage_coord.tolist().index(s)] = (
-                var.values[first]
-            )
-        if block_values.dtype == object:
-            block_values = block_values.astype(str)
-        data[name] = (("test", "stage"), block_values, dict(var.attrs))
-    coords = {
-        "test": ("test", test_coord, {"units": "1", "long_name": q["test_id"].long_name}),
-        "stage": ("stage", stage_coord, {"units": "1", "long_name": q["stage"].long_name}),
-        "stage_value": (
-            "stage",
-            stage_value,
-            {"units": "1", "long_name": "stage as a number (before -inf, after inf)"},
-        ),
-        "aperture": ("aperture", aperture_coord, {"units": "m", "long_name": "sieve aperture"}),
-    }
-    attrs = _attrs(table, "sieve")
-    attrs["aperture_order_in_file"] = "ascending" if direction > 0 else "descending"
-    return xr.Dataset(data, coords=coords, attrs=attrs)
-
-
-def read_bed_curve(path: str | os.PathLike) -> xr.Dataset:
+def read_bed_curve(path, *, columns: dict | None = None, report: dict | None = None
+                   ) -> xr.Dataset:
     """Read the platen force during bed compression (``bed_curve.csv``).
 
     Parameters
@@ -422,9 +329,9 @@ def read_bed_curve(path: str | os.PathLike) -> xr.Dataset:
         ``force`` (N) and ``base_force`` (N) when given. Forces must be finite (tare noise
         may be slightly negative).
     """
-    table, dim, q, found, covariates = _prepare(path, "bed_curve")
+    table, dim, q, found, covariates = _prepare(path, "bed_curve", columns, report)
     _need_rows(table, 2, "samples")
-    tests = _ints(table, found["test_id"])
+    tests = _labels(table, found["test_id"])
     displacement = _floats(table, found["displacement"])
     force = _floats(table, found["force"])
     data = {
@@ -440,12 +347,143 @@ def read_bed_curve(path: str | os.PathLike) -> xr.Dataset:
     return xr.Dataset(data, coords=coords, attrs=_attrs(table, "bed_curve"))
 
 
+_BASIS_WORDS = (
+    ("volume", re.compile(r"\bq3\b|volume|\bvol\b", re.I)),
+    ("number", re.compile(r"\bq0\b|number|count", re.I)),
+    ("mass", re.compile(r"\bmass\b|weight", re.I)),
+    ("area", re.compile(r"\bq2\b|\barea\b", re.I)),
+)
+
+
+def _basis(texts: list[str]) -> str | None:
+    said = {b for b, pattern in _BASIS_WORDS for t in texts if pattern.search(t)}
+    return said.pop() if len(said) == 1 else None
+
+
+def read_size_distribution(path, *, basis: str | None = None, stage: str | None = None,
+                           columns: dict | None = None, report: dict | None = None
+                           ) -> xr.Dataset:
+    """Read an instrument's cumulative size distribution (laser diffraction, image analysis).
+
+    Parameters
+    ----------
+    path : path-like or table
+        Long table: ``size`` (a length: ``circular_diameter_um``, ``x (µm)``) and a
+        cumulative fraction undersize (``cumulative_fraction``, ``Q3 (%)``,
+        ``Undersize (%)``), optionally a test label and a stage; within a (test, stage)
+        sizes increase strictly and the cumulative fraction does not fall.
+    basis : str, optional
+        ``number``, ``volume``, ``mass`` or ``area`` when the file does not say
+        (``recording.toml`` ``[file."NAME"] basis``). Where neither says, the basis is
+        ``"unknown"`` and the report asks for it.
+    stage : str, optional
+        Stage of a file without a stage column (default ``"after"``... stated in the report).
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimension ``point`` (n,): coordinates ``test_id`` and ``stage`` (text), variables
+        ``size`` (m) and ``cumulative_fraction`` (1, in [0, 1]); ``attrs["basis"]``.
+    """
+    table, dim, q, found, covariates = _prepare(path, "size_distribution", columns, report)
+    _need_rows(table, 2, "points")
+    n = len(table.rows)
+    tests = (_labels(table, found["test_id"]) if "test_id" in found else
+             np.full(n, table.path.stem))
+    stages = (np.array([" ".join(r[found["stage"].index].lower().split()) or "after"
+                        for r in table.rows], dtype=str) if "stage" in found else
+              np.full(n, str(stage) if stage is not None else "after"))
+    size = _floats(table, found["size"])
+    _check(table, size <= 0, found["size"], "size must be positive")
+    col = found["cumulative_fraction"]
+    cumulative = _floats(table, col)
+    if col.units == "1" and col.factor == 1.0 and not col.conversion and cumulative.max() > 1.0:
+        raise table.error(table.lines[int(np.argmax(cumulative))], f"{col.file_column}: "
+                          "cumulative fraction above 1 with no unit: percent? write "
+                          f"'{col.file_column} (%)'")
+    _check(table, (cumulative < -1e-9) | (cumulative > 1 + 1e-6), col,
+           "cumulative fraction outside [0, 1]")
+    groups = np.array([f"{t}\x00{s}" for t, s in zip(tests, stages, strict=True)])
+    last: dict[str, int] = {}
+    keep = np.ones(n, dtype=bool)
+    notes = []
+    for i, g in enumerate(groups.tolist()):
+        j = last.get(g)
+        if j is not None and size[i] == size[j] and cumulative[i] == cumulative[j]:
+            keep[i] = False  # a digitised point given twice: one point
+            notes.append(f"line {table.lines[i]} repeats line {table.lines[j]}: read once")
+            continue
+        if j is not None and (size[i] <= size[j] or cumulative[i] < cumulative[j] - 1e-9):
+            raise table.error(table.lines[i], f"{found['size'].file_column}/{col.file_column}: "
+                              "sizes must increase and the cumulative fraction must not fall "
+                              f"within a test (line {table.lines[j]})")
+        last[g] = i
+    if not keep.all():
+        table.rows = [r for r, k in zip(table.rows, keep, strict=True) if k]
+        table.lines = [x for x, k in zip(table.lines, keep, strict=True) if k]
+        tests, stages, size, cumulative = tests[keep], stages[keep], size[keep], cumulative[keep]
+    said = _basis([col.file_column] + list(table.metadata.values()))
+    if basis is not None:
+        notes.append(f"basis {basis} (recording.toml)")
+    elif said is not None:
+        basis = said
+        notes.append(f"basis {basis} (the file says so)")
+    else:
+        basis = "unknown"
+        notes.append("the basis (number or volume) is not stated: state basis = \"volume\" "
+                     f"(or number) in recording.toml [file.\"{table.path.name}\"]")
+    if "stage" not in found:
+        notes.append(f"no stage column: every point is stage {str(stages[0])!r}")
+    data = {"size": _var(dim, size, "m", q["size"].long_name),
+            "cumulative_fraction": _var(dim, cumulative, "1",
+                                        q["cumulative_fraction"].long_name)}
+    data.update(_covariate_vars(table, covariates, dim))
+    coords = {"test_id": _var(dim, tests, "1", q["test_id"].long_name),
+              "stage": _var(dim, stages, "1", q["stage"].long_name)}
+    attrs = _attrs(table, "size_distribution")
+    attrs["basis"] = basis
+    if report is not None:
+        report["basis"] = basis
+        report["notes"] = report.get("notes", []) + notes
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def mass_basis(ds: xr.Dataset) -> tuple[xr.Dataset, str | None]:
+    """A size distribution on a mass (volume) basis, and the assumption made, if any.
+
+    A number-based cumulative distribution Q0 becomes mass-based by weighting each size
+    interval with d³ (equal density and shape at every size): Q3(x_k) =
+    Σ_{i<=k} ΔQ0_i d̄_i³ / Σ_i ΔQ0_i d̄_i³, d̄_i the interval's geometric mean size (the
+    first point's own size for its step).
+    """
+    if ds.attrs.get("basis") in ("volume", "mass"):
+        return ds, None
+    if ds.attrs.get("basis") != "number":
+        raise MultiscaleError(f"{ds.attrs.get('source_file', 'size distribution')}: basis "
+                              f"{ds.attrs.get('basis')!r}: cannot convert to a mass basis")
+    out = ds.copy(deep=True)
+    key = np.char.add(np.char.add(ds["test_id"].values.astype(str), "\x00"),
+                      ds["stage"].values.astype(str))
+    q = out["cumulative_fraction"].values
+    for g in dict.fromkeys(key.tolist()):
+        idx = np.flatnonzero(key == g)
+        d = ds["size"].values[idx]
+        dq = np.diff(np.concatenate([[0.0], ds["cumulative_fraction"].values[idx]]))
+        mid = np.concatenate([[d[0]], np.sqrt(d[1:] * d[:-1])])
+        w = np.cumsum(dq * mid**3)
+        q[idx] = w / w[-1] if w[-1] > 0 else w
+    out.attrs["basis"] = "mass"
+    return out, "number distribution converted to mass by d^3 weighting (equal density " \
+        "and shape at every size)"
+
+
 _READERS = {
     "crushing": read_crushing,
     "curves": read_curves,
     "fragments": read_fragments,
     "sieve": read_sieve,
     "bed_curve": read_bed_curve,
+    "size_distribution": read_size_distribution,
 }
 
 
@@ -461,25 +499,19 @@ def read_recording(path: str | os.PathLike, kind: str | None = None) -> xr.Datas
 
 
 def read_recording_folder(directory: str | os.PathLike) -> dict[str, xr.Dataset | dict]:
-    """Read every recording in a folder.
+    """Read every recording in a folder, whatever its files are called.
 
     Returns
     -------
     dict
-        Keys ``"crushing"``, ``"curves"``, ``"fragments"``, ``"sieve"``, ``"bed_curve"`` for
-        the files present (any subset) and ``"setup"``: the dict of ``recording.toml``
-        (empty when absent).
+        Keys ``"crushing"``, ``"curves"``, ``"fragments"``, ``"sieve"``, ``"bed_curve"``,
+        ``"size_distribution"`` for the kinds present (any subset), ``"setup"``: the dict of
+        ``recording.toml`` (empty when absent), and ``"report"``: what was understood
+        (:func:`multiscale.folders.read_folder`, :func:`multiscale.folders.format_report`).
     """
-    directory = Path(directory)
-    if not directory.is_dir():
-        raise RecordingError(directory, None, "not a folder")
-    out: dict[str, xr.Dataset | dict] = {}
-    for kind, (name, _, _) in KINDS.items():
-        if (directory / name).is_file():
-            out[kind] = _READERS[kind](directory / name)
-    setup_path = directory / "recording.toml"
-    out["setup"] = read_setup(setup_path) if setup_path.exists() else {}
-    return out
+    from multiscale.folders import read_folder
+
+    return read_folder(directory)
 
 
 def builtin_recordings(material: str) -> Path:

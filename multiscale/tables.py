@@ -1,11 +1,16 @@
-"""The table layer of the recording formats: CSV text to checked, SI-converted columns.
+"""The table layer of the recording formats: a file's text (or a workbook's sheet) to rows.
 
-:func:`_read_table` reads a recording's text (encoding, separators, ``#`` metadata, a units
-row refused), :func:`_locate_columns` maps header columns to the quantities of a recording
-kind (:data:`KINDS`) with the units in their names (:data:`UNITS`), and the number parsers and
-checks raise :class:`~multiscale.errors.RecordingError` naming the file, the 1-based line and
-the fault. The readers of :mod:`multiscale.recordings` are built from these pieces; the
-conventions are in that module's docstring.
+:func:`read_tables` reads a CSV/TSV text file or an ``.xlsx`` workbook into :class:`_Table`
+objects: the separator (comma, semicolon or tab) and the decimal mark (a decimal comma
+where the separator is not a comma) are detected per file, or taken from
+``recording.toml`` (``[file."NAME"] delimiter = ";"``, ``decimal = ","``); ``#`` lines and
+the preamble lines an instrument writes above its table (``Sample ID:,B3-2``) become
+metadata; a units row under the header (``(s)``, ``mm``, ``[N]``) is moved into the column
+names. What was detected is recorded on the table, for the report.
+
+The number parsers and checks raise :class:`~multiscale.errors.RecordingError` naming the
+file (and sheet), the 1-based line (row) and the fault. The readers of
+:mod:`multiscale.recordings` are built from these pieces.
 """
 
 from __future__ import annotations
@@ -15,37 +20,15 @@ import io
 import math
 import os
 import re
-from dataclasses import dataclass
+from collections import Counter
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
 from multiscale.errors import RecordingError
-
-#: unit suffix -> (dimension, factor to SI, SI unit)
-UNITS: dict[str, tuple[str, float, str]] = {
-    "mm": ("length", 1e-3, "m"),
-    "um": ("length", 1e-6, "m"),
-    "m": ("length", 1.0, "m"),
-    "N": ("force", 1.0, "N"),
-    "kN": ("force", 1e3, "N"),
-    "mN": ("force", 1e-3, "N"),
-    "g": ("mass", 1e-3, "kg"),
-    "kg": ("mass", 1.0, "kg"),
-    "mg": ("mass", 1e-6, "kg"),
-    "s": ("time", 1.0, "s"),
-    "ms": ("time", 1e-3, "s"),
-    "min": ("time", 60.0, "s"),
-    "mm_s": ("speed", 1e-3, "m s-1"),
-    "m_s": ("speed", 1.0, "m s-1"),
-    "mm_min": ("speed", 1e-3 / 60.0, "m s-1"),
-}
-# longest first so that "rate_mm_s" splits as ("rate", "mm_s"), not ("rate_mm", "s")
-_SUFFIXES = sorted(UNITS, key=len, reverse=True)
-#: the unit each kind's writer uses for a dimension (the DESIGN.md file units)
-_FILE_UNIT = {"length": "mm", "force": "N", "mass": "g", "time": "s", "speed": "mm_s"}
-_SI_SUFFIX = {"m": "m", "N": "N", "kg": "kg", "s": "s", "m s-1": "m_s"}
+from multiscale.units import parse_unit, split_header
 
 #: long names of the covariates with a documented meaning (DESIGN.md)
 KNOWN_COVARIATES: dict[str, str] = {
@@ -57,84 +40,16 @@ KNOWN_COVARIATES: dict[str, str] = {
     "compression": "bed compression",
     "cycle": "compression cycle of the same bed",
 }
-
-
-@dataclass(frozen=True)
-class _Quantity:
-    name: str  # variable name in the Dataset
-    dimension: str | None  # None: dimensionless / identifier
-    long_name: str
-    required: bool = True
-    kind: str = "float"  # "float", "int", "str"
-
-
-#: kind -> (file name, row dimension, quantities)
-KINDS: dict[str, tuple[str, str, tuple[_Quantity, ...]]] = {
-    "crushing": (
-        "crushing.csv",
-        "test",
-        (
-            _Quantity("particle_id", None, "particle identifier", kind="int"),
-            _Quantity("diameter", "length", "particle diameter"),
-            _Quantity("crushing_force", "force", "crushing force"),
-            _Quantity(
-                "broken",
-                None,
-                "particle broke at this force (0: right-censored)",
-                required=False,
-                kind="int",
-            ),
-        ),
-    ),
-    "curves": (
-        "curves.csv",
-        "sample",
-        (
-            _Quantity("particle_id", None, "particle identifier", required=False, kind="int"),
-            _Quantity("time", "time", "time"),
-            _Quantity("displacement", "length", "probe displacement"),
-            _Quantity("force", "force", "probe force"),
-            _Quantity("diameter", "length", "particle diameter", required=False),
-        ),
-    ),
-    "fragments": (
-        "fragments.csv",
-        "fragment",
-        (
-            _Quantity("particle_id", None, "parent particle identifier", kind="int"),
-            _Quantity("parent_diameter", "length", "parent particle diameter"),
-            _Quantity("fragment_size", "length", "fragment Feret diameter"),
-        ),
-    ),
-    "sieve": (
-        "sieve.csv",
-        "row",
-        (
-            _Quantity("test_id", None, "sieve test identifier", kind="int"),
-            _Quantity("stage", None, "stage of the test (before/after or a number)", kind="str"),
-            _Quantity("aperture", "length", "sieve aperture (0: pan)"),
-            _Quantity("mass", "mass", "mass retained"),
-        ),
-    ),
-    "bed_curve": (
-        "bed_curve.csv",
-        "sample",
-        (
-            _Quantity("test_id", None, "bed test identifier", kind="int"),
-            _Quantity("displacement", "length", "platen displacement"),
-            _Quantity("force", "force", "platen force"),
-            _Quantity("base_force", "force", "force on the base", required=False),
-        ),
-    ),
-}
-
 #: dimension of the covariates with a documented meaning that carry a unit (DESIGN.md)
-_COVARIATE_DIMENSION = {
+COVARIATE_DIMENSION = {
     "preload": "force",
     "loading_rate": "speed",
     "depth": "length",
     "compression": "length",
 }
+#: the unit each dimension is written in by the CSV writer (the DESIGN.md file units)
+FILE_UNIT = {"length": "mm", "force": "N", "mass": "g", "time": "s", "speed": "mm_s",
+             "rate": "1_s", "fraction": "pct"}
 
 _INT_LIMIT = 2**62
 #: a fragment's Feret diameter above this multiple of its parent's diameter is a fault (a
@@ -146,19 +61,38 @@ _FRAGMENT_LIMIT = 2.0
 _NUMBER = re.compile(
     r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?|[+-]?(nan|inf|infinity)", re.IGNORECASE
 )
-
-
-# --------------------------------------------------------------------------- table level
+_COMMA_NUMBER = re.compile(r"[+-]?[0-9]*,[0-9]+([eE][+-]?[0-9]+)?")
+_POINT_NUMBER = re.compile(r"[+-]?[0-9]*\.[0-9]+([eE][+-]?[0-9]+)?")
+_THOUSANDS = re.compile(r"[+-]?[1-9][0-9]{0,2},[0-9]{3}")
+_DELIMITERS = {",": "comma", ";": "semicolon", "\t": "tab"}
 
 
 @dataclass
 class _Table:
+    """One table: a CSV file or one sheet of a workbook, split into header and rows.
+
+    ``lines`` are the 1-based line numbers in the file (row numbers in a sheet) of ``rows``;
+    ``where`` names the file, and the sheet of a workbook, in messages.
+    """
+
     path: Path
     metadata: dict[str, str]
     header: list[str]
     header_line: int
     rows: list[list[str]]
     lines: list[int]
+    sheet: str | None = None
+    delimiter: str = ","
+    decimal: str = "."
+    units_row: list[str] | None = None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def where(self) -> str:
+        return f"{self.path} [sheet {self.sheet}]" if self.sheet else str(self.path)
+
+    def error(self, line: int | None, fault: str) -> RecordingError:
+        return RecordingError(self.where, line, fault)
 
 
 def _looks_utf16(raw: bytes) -> bool:
@@ -169,211 +103,293 @@ def _looks_utf16(raw: bytes) -> bool:
     return len(head) >= 4 and (not any(head[1::2]) or not any(head[0::2])) and any(head)
 
 
-def _spreadsheet_error_row(line: str, header: list[str] | None) -> bool:
-    """After the header, a ``#`` line with as many fields as the header is a data row whose
-    first cell is a spreadsheet error (``#N/A``, ``#VALUE!``), not a comment to skip."""
-    if header is None or len(header) < 2:
-        return False
-    try:
-        return len(next(csv.reader(io.StringIO(line)))) == len(header)
-    except (csv.Error, StopIteration):
-        return False
-
-
-def _read_table(path: str | os.PathLike) -> _Table:
-    """Split a recording CSV into metadata, header and rows, remembering line numbers."""
-    path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise RecordingError(path, None, f"cannot read the file ({exc.strerror or exc})") from exc
+def _decode(path: Path, raw: bytes) -> str:
     if _looks_utf16(raw):
-        raise RecordingError(path, 1, "UTF-16 text (a 'Unicode text' export?): save as UTF-8 CSV")
+        try:
+            text = raw.decode("utf-16")
+        except UnicodeDecodeError as exc:
+            raise RecordingError(path, 1, "UTF-16 text that does not decode") from exc
+        return text.lstrip("\ufeff")
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         line = raw[: exc.start].count(b"\n") + 1
-        raise RecordingError(path, line, "not UTF-8 text") from exc
+        raise RecordingError(path, line, "not UTF-8 text (save the file as UTF-8)") from exc
     if "\x00" in text:
         line = text[: text.index("\x00")].count("\n") + 1
         raise RecordingError(path, line, "NUL byte in the file")
-    metadata: dict[str, str] = {}
-    comments: list[str] = []
+    return text
+
+
+def _split(line: str, delimiter: str) -> list[str] | None:
+    try:
+        return [f.strip() for f in next(csv.reader(io.StringIO(line), delimiter=delimiter,
+                                                   strict=True))]
+    except (csv.Error, StopIteration):
+        return None
+
+
+def _modal(counts: list[int]) -> tuple[int, float]:
+    """The field count of the table and its share of the lines: the most common count of the
+    lower 60 % of the lines (an instrument's preamble sits on top), the wider on a tie."""
+    if not counts:
+        return 0, 0.0
+    tail = counts[len(counts) * 2 // 5:] if len(counts) >= 5 else counts
+    n, value = max((n, v) for v, n in Counter(tail).items())
+    return value, n / len(tail)
+
+
+def _sniff_delimiter(path: Path, lines: list[tuple[int, str]], stated: str | None) -> str:
+    """The separator of a text table: the one whose modal field count (>= 2) covers the
+    header and nearly every line; ``stated`` (``recording.toml``) overrides."""
+    if stated is not None:
+        return stated
+    body = lines[-200:]
+    good = []
+    for d in _DELIMITERS:
+        counts = [len(f) if (f := _split(t, d)) is not None else -1 for _, t in body]
+        mode, share = _modal(counts)
+        if mode >= 2 and share >= 0.8:
+            first = next((f for _, t in lines if (f := _split(t, d)) and len(f) == mode), None)
+            if first is not None and any(c and _NUMBER.fullmatch(c) is None for c in first):
+                good.append((share, mode, d))
+    if not good:
+        return ","
+    good.sort(reverse=True)
+    if len(good) > 1 and good[0][0] == good[1][0] and good[0][1] == good[1][1]:
+        names = " and ".join(_DELIMITERS[d] for *_, d in good[:2])
+        raise RecordingError(
+            path, None, f"the separator is ambiguous ({names} both split every line into "
+            f"{good[0][1]} fields): state it in recording.toml as "
+            f"[file.\"{path.name}\"] delimiter = \"{good[0][2]}\"".replace("\t", "\\t"))
+    return good[0][2]
+
+
+def _sniff_decimal(path: Path, rows: list[list[str]], delimiter: str, stated: str | None
+                   ) -> str:
+    """``","`` where numbers are written with a decimal comma (never with a comma separator)."""
+    if stated is not None:
+        return stated
+    if delimiter == ",":
+        return "."
+    cells = [c for r in rows for c in r if c]
+    comma = [c for c in cells if _COMMA_NUMBER.fullmatch(c)]
+    point = [c for c in cells if _POINT_NUMBER.fullmatch(c)]
+    if not comma:
+        return "."
+    if point:
+        raise RecordingError(
+            path, None, f"numbers with a decimal comma ({comma[0]!r}) and a decimal point "
+            f"({point[0]!r}) in one file: state the decimal mark in recording.toml as "
+            f"[file.\"{path.name}\"] decimal = \",\" (or \".\")")
+    if all(_THOUSANDS.fullmatch(c) for c in comma):
+        raise RecordingError(
+            path, None, f"{comma[0]!r} may be a decimal comma or a thousands separator: "
+            f"state the decimal mark in recording.toml as [file.\"{path.name}\"] "
+            "decimal = \",\" (or \".\")")
+    return ","
+
+
+def _is_units_row(cells: list[str]) -> bool:
+    """``(s)``, ``mm``, ``[N]``, ``%`` and empty cells only: a units row under a header."""
+    tokens = [c for c in cells if c]
+    if not tokens:
+        return False
+    for c in tokens:
+        if _NUMBER.fullmatch(c) is not None:
+            return False
+        inner = c.strip().strip("()[]{}").strip()
+        if not inner or len(inner) > 12 or parse_unit(inner) is None:
+            return False
+    return True
+
+
+def _metadata_line(body: str, metadata: dict, comments: list, path, number: int) -> None:
+    key, sep, value = body.partition(":")
+    key = "_".join(key.strip().lower().split())
+    if sep and key and key.replace("_", "").isalnum():
+        if key in metadata:
+            raise RecordingError(path, number, f"metadata key {key!r} given twice")
+        metadata[key] = value.strip()
+    elif body:
+        comments.append(body)
+
+
+def _assemble(path: Path, entries: list[tuple[int, list[str] | None, str]], *,
+              sheet: str | None, delimiter: str, decimal: str, metadata: dict,
+              comments: list) -> _Table:
+    """Header, units row, preamble and rows from split lines ``(number, fields, raw)``."""
+    counts = [len(f) for _, f, _ in entries if f is not None]
+    mode, _ = _modal(counts)
+    where = f"{path} [sheet {sheet}]" if sheet else path
     header: list[str] | None = None
     header_line = 0
     rows: list[list[str]] = []
     lines: list[int] = []
+    units_row = None
+    notes: list[str] = []
+    preamble = 0
+    for number, fields, raw in entries:
+        if fields is None:
+            raise RecordingError(where, number, "malformed CSV line (an unclosed quote?)")
+        if header is None:
+            first = fields[0] if fields else ""
+            if mode >= 2 and (len(fields) != mode or first.endswith(":")):
+                # an instrument's preamble above its table: "Sample ID:,B3-2", "Results"
+                cells = [f for f in fields if f]
+                if cells:
+                    key = cells[0].rstrip(":")
+                    _metadata_line(f"{key}: {' '.join(cells[1:])}" if len(cells) > 1 else
+                                   key, metadata, comments, where, number)
+                    preamble += 1
+                continue
+            header, header_line = fields, number
+            continue
+        if units_row is None and not rows and _is_units_row(fields) and \
+                len(fields) == len(header):
+            units_row = fields
+            continue
+        if len(fields) != len(header):
+            if all(not f for f in fields[len(header):]) and len(fields) > len(header):
+                fields = fields[: len(header)]  # trailing empty fields a spreadsheet writes
+            else:
+                raise RecordingError(
+                    where, number, f"{len(fields)} fields where the header has {len(header)}"
+                )
+        if decimal == ",":
+            fields = [f.replace(",", ".") if _COMMA_NUMBER.fullmatch(f) else f for f in fields]
+        rows.append(fields)
+        lines.append(number)
+    if header is None:
+        raise RecordingError(where, None, "no header row")
+    if preamble:
+        notes.append(f"{preamble} preamble line(s) above the header kept as metadata")
+    if units_row is not None:
+        merged = []
+        for name, unit in zip(header, units_row, strict=True):
+            if unit and split_header(name)[1] is None:
+                merged.append(f"{name} ({unit.strip().strip('()[]{}').strip()})")
+            else:
+                merged.append(name)
+        header = merged
+        notes.append("a units row under the header: each unit joined to its column")
+    if comments:
+        metadata["comments"] = "\n".join(comments)
+    return _Table(Path(path), metadata, header, header_line, rows, lines, sheet, delimiter,
+                  decimal, units_row, notes)
+
+
+def _read_text_table(path: Path, options: dict) -> _Table:
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise RecordingError(path, None, f"cannot read the file ({exc.strerror or exc})") from exc
+    text = _decode(path, raw)
+    metadata: dict[str, str] = {}
+    comments: list[str] = []
+    body: list[tuple[int, str]] = []
     for number, line in enumerate(text.replace("\r\n", "\n").replace("\r", "\n").split("\n"), 1):
         stripped = line.strip()
         if not stripped:
             continue
-        if stripped.startswith("#") and not _spreadsheet_error_row(line, header):
-            body = stripped[1:].strip()
-            key, sep, value = body.partition(":")
-            key = "_".join(key.strip().lower().split())
-            if sep and key and key.replace("_", "").isalnum():
-                if key in metadata:
-                    raise RecordingError(path, number, f"metadata key {key!r} given twice")
-                metadata[key] = value.strip()
-            elif body:
-                comments.append(body)
-            continue
-        try:
-            fields = next(csv.reader(io.StringIO(line), strict=True))
-        except (csv.Error, StopIteration) as exc:
-            raise RecordingError(path, number, f"malformed CSV line ({exc})") from exc
-        fields = [f.strip() for f in fields]
-        if header is None:
-            header, header_line = fields, number
-            continue
-        if len(fields) != len(header):
-            raise RecordingError(
-                path, number, f"{len(fields)} fields where the header has {len(header)}"
-            )
-        rows.append(fields)
-        lines.append(number)
-    if header is None:
-        raise RecordingError(path, None, "no header row")
-    if comments:
-        metadata["comments"] = "\n".join(comments)
-    return _Table(path, metadata, header, header_line, rows, lines)
-
-
-def _split_unit(column: str) -> tuple[str, str | None]:
-    """``"depth_mm"`` -> ``("depth", "mm")``; a column without a known suffix -> (name, None)."""
-    for suffix in _SUFFIXES:
-        if column.endswith("_" + suffix) and len(column) > len(suffix) + 1:
-            return column[: -len(suffix) - 1].lower(), suffix
-    return column.lower(), None
-
-
-def _unknown_unit(column: str, dimensions: dict[str, str]) -> tuple[str, str] | None:
-    """(dimension, unit) when ``column`` is a quantity with a unit (``dimensions``: name ->
-    dimension) followed by something that is not a known unit (``force_lb``,
-    ``diameter_mm_h``, ``force_N_m``); None otherwise (``preload_cycles`` is a name)."""
-    low = column.lower()
-    if low in KNOWN_COVARIATES:
-        return None
-    for name in sorted(dimensions, key=len, reverse=True):
-        if low.startswith(name + "_"):
-            token = column[len(name) + 1 :]
-            return None if token in UNITS else (dimensions[name], token)
-    return None
-
-
-@dataclass
-class _Column:
-    index: int
-    name: str
-    factor: float
-    units: str
-    file_column: str
-
-
-def _locate_columns(
-    table: _Table, quantities: tuple[_Quantity, ...], reserved: set[str]
-) -> tuple[dict[str, _Column], list[_Column]]:
-    """Map the header onto the kind's quantities; the rest are covariates."""
-    path, line = table.path, table.header_line
-    wanted = {q.name: q for q in quantities}
-    # quantities that carry a unit: the kind's own, and the covariates of known meaning
-    dimensions = dict(_COVARIATE_DIMENSION)
-    dimensions.update({q.name: q.dimension for q in quantities if q.dimension is not None})
-    found: dict[str, _Column] = {}
-    covariates: list[_Column] = []
-    seen: dict[str, str] = {}
+        body.append((number, line))
+    plain = [(n, t) for n, t in body if not t.strip().startswith("#")]
+    delimiter = _sniff_delimiter(path, plain, options.get("delimiter"))
+    mode, _ = _modal([len(f) for _, t in plain if (f := _split(t, delimiter)) is not None])
+    first_plain = plain[0][0] if plain else None
+    entries = []
+    for number, line in body:
+        stripped = line.strip()
+        fields = _split(line, delimiter)
+        if stripped.startswith("#"):
+            # after the header, a '#' line as wide as the table is a data row ('#N/A')
+            if (first_plain is None or number < first_plain or mode < 2 or fields is None
+                    or len(fields) != mode):
+                _metadata_line(stripped[1:].strip(), metadata, comments, path, number)
+                continue
+        entries.append((number, fields, line))
+    split_rows = [f for _, f, _ in entries if f is not None]
+    decimal = _sniff_decimal(path, split_rows[1:], delimiter, options.get("decimal"))
+    table = _assemble(path, entries, sheet=None, delimiter=delimiter, decimal=decimal,
+                      metadata=metadata, comments=comments)
     if len(table.header) == 1:
         for sep, what in ((";", "';'"), ("\t", "tabs"), ("|", "'|'")):
             if sep in table.header[0]:
-                raise RecordingError(
-                    path,
-                    line,
-                    f"missing column(s): the header is one column: separated by {what}? "
-                    "use commas",
-                )
-    for index, column in enumerate(table.header):
-        if not column:
-            raise RecordingError(path, line, f"empty column name (column {index + 1})")
-        if not column.isprintable():
-            raise RecordingError(
-                path, line, f"column {index + 1} name {column[:40]!r} has a control character"
-            )
-        base, suffix = _split_unit(column)
-        unknown = _unknown_unit(column, dimensions)
-        if unknown is not None:
-            dimension, token = unknown
-            raise RecordingError(
-                path,
-                line,
-                f"unknown unit suffix '_{token}' in column {column!r} "
-                f"(a {dimension}: use one of "
-                f"{', '.join('_' + s for s, u in UNITS.items() if u[0] == dimension)})",
-            )
-        if base in seen:
-            raise RecordingError(
-                path, line, f"columns {seen[base]!r} and {column!r} give the same quantity"
-            )
-        seen[base] = column
-        q = wanted.get(base)
-        if q is not None:
-            if q.dimension is None and suffix is not None:
-                raise RecordingError(path, line, f"column {column!r}: {base} takes no unit")
-            if q.dimension is not None:
-                if suffix is None:
-                    raise RecordingError(
-                        path,
-                        line,
-                        f"column {column!r}: {base} needs a unit suffix "
-                        f"(e.g. {base}_{_FILE_UNIT[q.dimension]})",
-                    )
-                dim, factor, units = UNITS[suffix]
-                if dim != q.dimension:
-                    raise RecordingError(
-                        path,
-                        line,
-                        f"column {column!r}: unit '_{suffix}' is a {dim}, "
-                        f"{base} is a {q.dimension}",
-                    )
-            else:
-                factor, units = 1.0, "1"
-            found[base] = _Column(index, base, factor, units, column)
-            continue
-        if base in reserved:
-            raise RecordingError(path, line, f"column {column!r} clashes with the name {base!r}")
-        dimension = _COVARIATE_DIMENSION.get(base)
-        if dimension is not None and suffix is None:
-            raise RecordingError(
-                path,
-                line,
-                f"column {column!r}: {base} needs a unit suffix "
-                f"(e.g. {base}_{_FILE_UNIT[dimension]})",
-            )
-        if dimension is not None and UNITS[suffix][0] != dimension:
-            raise RecordingError(
-                path,
-                line,
-                f"column {column!r}: unit '_{suffix}' is a {UNITS[suffix][0]}, "
-                f"{base} is a {dimension}",
-            )
-        if suffix is None:
-            covariates.append(_Column(index, column, 1.0, "1", column))
-        else:
-            _, factor, units = UNITS[suffix]
-            covariates.append(_Column(index, base, factor, units, column))
-    missing = [q for q in quantities if q.required and q.name not in found]
-    if missing:
-        names = ", ".join(
-            q.name + (f"_{_FILE_UNIT[q.dimension]}" if q.dimension else "") for q in missing
-        )
-        near = [
-            c
-            for c in table.header
-            for q in missing
-            if c.lower().startswith(q.name + "_") and _split_unit(c)[0] != q.name
-        ]
-        hint = f" ({', '.join(map(repr, near))}: an unknown unit?)" if near else ""
-        raise RecordingError(path, line, f"missing column(s): {names}{hint}")
-    return found, covariates
+                raise table.error(table.header_line, f"the header is one column although it "
+                                  f"holds {what}: state the separator in recording.toml as "
+                                  f"[file.\"{path.name}\"] delimiter = ...")
+    return table
+
+
+def _cell_text(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    if isinstance(value, int | float):
+        return repr(float(value)) if isinstance(value, float) else str(value)
+    return str(value).strip()
+
+
+def _read_workbook(path: Path, options: dict) -> list[_Table]:
+    """Every non-empty sheet of an ``.xlsx`` workbook (openpyxl), one :class:`_Table` each."""
+    try:
+        import openpyxl
+    except ImportError as exc:  # pragma: no cover - a core dependency
+        raise RecordingError(path, None, "reading .xlsx needs openpyxl") from exc
+    try:
+        book = openpyxl.load_workbook(path, read_only=True, data_only=True)
+    except Exception as exc:  # zipfile, KeyError, InvalidFileException, ...
+        raise RecordingError(path, None, f"not a readable .xlsx workbook ({exc})") from exc
+    tables = []
+    try:
+        for sheet in book.worksheets:
+            metadata: dict[str, str] = {}
+            comments: list[str] = []
+            entries = []
+            for number, values in enumerate(sheet.iter_rows(values_only=True), 1):
+                cells = [_cell_text(v) for v in values]
+                while cells and not cells[-1]:
+                    cells.pop()
+                if not cells:
+                    continue
+                if cells[0].startswith("#") and not entries:
+                    _metadata_line(" ".join(cells)[1:].strip(), metadata, comments,
+                                   f"{path} [sheet {sheet.title}]", number)
+                    continue
+                entries.append((number, cells, ""))
+            if not entries:
+                continue
+            width = max(len(f) for _, f, _ in entries)
+            entries = [(n, f + [""] * (width - len(f)), r) for n, f, r in entries]
+            tables.append(_assemble(path, entries, sheet=sheet.title, delimiter="xlsx",
+                                    decimal=".", metadata=metadata, comments=comments))
+    finally:
+        book.close()
+    if not tables:
+        raise RecordingError(path, None, "the workbook has no sheet with a table")
+    return tables
+
+
+def read_tables(path: str | os.PathLike, options: dict | None = None) -> list[_Table]:
+    """The tables of a recording file: one for a CSV/TSV text file, one per sheet of a
+    workbook (``.xlsx``). ``options``: ``delimiter``/``decimal`` stated in
+    ``recording.toml``."""
+    path = Path(path)
+    options = options or {}
+    if path.suffix.lower() in (".xlsx", ".xlsm"):
+        return _read_workbook(path, options)
+    if path.suffix.lower() == ".xls":
+        raise RecordingError(path, None, "an old binary .xls workbook: save it as .xlsx or CSV")
+    return [_read_text_table(path, options)]
+
+
+def _read_table(path: str | os.PathLike) -> _Table:
+    """The one table of a CSV file (the first sheet of a workbook)."""
+    return read_tables(path)[0]
+
+
+# --------------------------------------------------------------------------- cells
 
 
 def _parse_float(text: str) -> float | None:
@@ -381,6 +397,20 @@ def _parse_float(text: str) -> float | None:
     if _NUMBER.fullmatch(text) is None:
         return None
     return float(text)
+
+
+@dataclass
+class _Column:
+    """A located column: ``si = factor * value + offset``; ``units`` is the SI unit."""
+
+    index: int
+    name: str
+    factor: float
+    units: str
+    file_column: str
+    offset: float = 0.0
+    conversion: str = ""
+    dimension: str | None = None
 
 
 def _floats(table: _Table, col: _Column, *, allow_empty: bool = False) -> np.ndarray:
@@ -396,27 +426,40 @@ def _floats(table: _Table, col: _Column, *, allow_empty: bool = False) -> np.nda
             continue
         if value is None or not math.isfinite(value):
             what = "empty" if cell == "" else f"{cell[:40]!r} is not a finite number"
-            raise RecordingError(table.path, table.lines[i], f"{col.file_column}: {what}")
-        out[i] = value * col.factor
+            raise table.error(table.lines[i], f"{col.file_column}: {what}")
+        out[i] = value * col.factor + col.offset
         if not math.isfinite(out[i]):
-            raise RecordingError(
-                table.path, table.lines[i], f"{col.file_column}: {cell[:40]!r} overflows in SI"
-            )
+            raise table.error(table.lines[i], f"{col.file_column}: {cell[:40]!r} overflows in SI")
     return out
 
 
-def _ints(table: _Table, col: _Column) -> np.ndarray:
+def _labels(table: _Table, col: _Column) -> np.ndarray:
+    """Text labels (``MbG-SHPB-001``, ``B3-2``, ``pepper 17``); an empty label is a fault."""
+    out = []
+    for i, row in enumerate(table.rows):
+        cell = " ".join(row[col.index].split())
+        if not cell:
+            raise table.error(table.lines[i], f"{col.file_column}: empty label")
+        if not cell.isprintable():
+            raise table.error(table.lines[i], f"{col.file_column}: control character in label")
+        out.append(cell)
+    return np.array(out, dtype=str)
+
+
+_FLAGS = {"1": 1, "0": 0, "y": 1, "n": 0, "yes": 1, "no": 0, "true": 1, "false": 0,
+          "1.0": 1, "0.0": 0, "t": 1, "f": 0}
+
+
+def _flags(table: _Table, col: _Column) -> np.ndarray:
+    """1/0, Y/N, yes/no, true/false (any case) -> int64 1/0."""
     out = np.empty(len(table.rows), dtype=np.int64)
     for i, row in enumerate(table.rows):
-        cell = row[col.index]
-        value = _parse_float(cell)
-        if value is None or not math.isfinite(value) or value != int(value):
-            raise RecordingError(
-                table.path, table.lines[i], f"{col.file_column}: {cell[:40]!r} is not an integer"
-            )
-        if abs(value) >= _INT_LIMIT:
-            raise RecordingError(table.path, table.lines[i], f"{col.file_column}: too large")
-        out[i] = int(value)
+        value = _FLAGS.get(row[col.index].strip().lower())
+        if value is None:
+            raise table.error(
+                table.lines[i], f"{col.file_column} = {row[col.index][:40]!r}: "
+                "use 1/0, Y/N, yes/no or true/false")
+        out[i] = value
     return out
 
 
@@ -424,10 +467,8 @@ def _check(table: _Table, bad: np.ndarray, col: _Column, fault: str) -> None:
     """Raise for the first row where ``bad`` is true."""
     if bad.any():
         i = int(np.argmax(bad))
-        raise RecordingError(
-            table.path,
-            table.lines[i],
-            f"{col.file_column} = {table.rows[i][col.index][:40]!r}: " + fault,
+        raise table.error(
+            table.lines[i], f"{col.file_column} = {table.rows[i][col.index][:40]!r}: " + fault
         )
 
 
@@ -438,15 +479,16 @@ def _covariate_vars(table: _Table, covariates: list[_Column], dim: str) -> dict[
         numeric = all(c == "" or _parse_float(c) is not None for c in cells)
         long_name = KNOWN_COVARIATES.get(col.name, col.name.replace("_", " "))
         attrs = {"long_name": long_name, "units": col.units, "file_column": col.file_column}
+        if col.dimension:
+            attrs["dimension"] = col.dimension
         if numeric:
             values = _floats(table, col, allow_empty=True)
             out[col.name] = xr.Variable(dim, values, attrs)
-        elif col.units != "1" or col.name in _COVARIATE_DIMENSION:
+        elif col.units != "1" or col.name in COVARIATE_DIMENSION:
             # a column with a unit is a number: text in it is a fault, not a text covariate
             i = next(i for i, c in enumerate(cells) if c and _parse_float(c) is None)
-            raise RecordingError(
-                table.path, table.lines[i], f"{col.file_column}: {cells[i][:40]!r} is not a number"
-            )
+            raise table.error(table.lines[i], f"{col.file_column}: {cells[i][:40]!r} is not a "
+                              "number")
         else:
             attrs["units"] = "1"
             out[col.name] = xr.Variable(dim, np.array(cells, dtype=str), attrs)
@@ -455,7 +497,7 @@ def _covariate_vars(table: _Table, covariates: list[_Column], dim: str) -> dict[
 
 def _attrs(table: _Table, kind: str) -> dict[str, str]:
     attrs = dict(table.metadata)
-    attrs["source_file"] = str(table.path)
+    attrs["source_file"] = table.where
     attrs["recording_kind"] = kind
     return attrs
 
@@ -464,48 +506,6 @@ def _var(dim, values, units: str, long_name: str) -> xr.Variable:
     return xr.Variable(dim, values, {"units": units, "long_name": long_name})
 
 
-def _prepare(path, kind: str):
-    _, dim, quantities = KINDS[kind]
-    table = _read_table(path)
-    reserved = {q.name for q in quantities} | {
-        dim,
-        "test",
-        "stage",
-        "stage_value",
-        "aperture",
-        "sample",
-        "fragment",
-        "row",
-        "mass_retained",
-        "particle_id",
-        "test_id",
-    }
-    found, covariates = _locate_columns(table, quantities, reserved)
-    _refuse_units_row(table)
-    return table, dim, {q.name: q for q in quantities}, found, covariates
-
-
-def _is_unit_token(cell: str) -> bool:
-    """``mm``, ``(N)``, ``[g]``, ``mm/s``: a cell of a units row (spreadsheet exports)."""
-    token = cell.strip().strip("()[]{}").strip()
-    return token in UNITS or token.replace("/", "_") in UNITS or token in ("1", "-", "Pa", "%")
-
-
-def _refuse_units_row(table: _Table) -> None:
-    """A spreadsheet export with a units row under the header is refused, not read as data."""
-    if not table.rows:
-        return
-    row = table.rows[0]
-    units = [c for c in row if c and _is_unit_token(c)]
-    if units and not any(c and _parse_float(c) is not None and c != "1" for c in row):
-        raise RecordingError(
-            table.path,
-            table.lines[0],
-            f"a units row under the header ({', '.join(units[:4])}): put each unit in its "
-            f"column name (diameter_mm, force_N) and delete this row",
-        )
-
-
 def _need_rows(table: _Table, n: int, what: str) -> None:
     if len(table.rows) < n:
-        raise RecordingError(table.path, None, f"{len(table.rows)} {what}: need at least {n}")
+        raise table.error(None, f"{len(table.rows)} {what}: need at least {n}")
