@@ -467,9 +467,10 @@ class Simulation:
         est = (until - self.time) / self.dt * self.n / 1e7
         bar = None
         if progress or (progress is None and est > 3.0):
-            from tqdm import tqdm
-            bar = tqdm(total=int(round((until - self.time) / self.dt)), unit="step",
-                       unit_scale=True, leave=False, desc="dem")
+            from dem.progress import progress_bar
+
+            bar = progress_bar(int(round((until - self.time) / self.dt)), "dem", "step",
+                               unit_scale=True, leave=False)
         self._running = True
         try:
             while self._running:

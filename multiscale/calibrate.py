@@ -74,6 +74,8 @@ class StrengthReport:
     broken: np.ndarray
     fits: list[StrengthFit]
     material: str | None = None
+    #: what the readers understood of the file or folder (:func:`multiscale.folders.read_kind`)
+    understanding: dict | None = None
 
     @property
     def best(self) -> StrengthFit:
@@ -175,9 +177,12 @@ def fit_strength_file(path: str | os.PathLike, form: str = "logistic", method: s
                       seed: int = 0, output: str | os.PathLike | None = None,
                       n_boot: int = 200) -> StrengthReport:
     """Read ``crushing.csv`` and fit its strength distribution (CLI ``fit strength``)."""
-    ds = recordings.read_crushing(path)
+    from multiscale.folders import read_kind
+
+    ds, understood = read_kind(path, "crushing")
     with _naming(path):
         report = fit_strength_dataset(ds, form, method, seed, n_boot, source=os.fspath(path))
+        report.understanding = understood
     if output:
         write_dataset(report.to_dataset(), output)
     return report
@@ -191,6 +196,7 @@ class BreakageReport:
     source: str
     fit: BreakageFit
     fragments: xr.Dataset
+    understanding: dict | None = None
 
     def table(self) -> str:
         f = self.fit
@@ -198,7 +204,7 @@ class BreakageReport:
                  f"  {'particle':>8}{'d_p (mm)':>10}{'fragments':>11}{'c':>8}{'R2':>8}"
                  f"{'d_max/d_p':>11}"]
         for k, pid in enumerate(f.particle_id):
-            lines.append(f"  {int(pid):>8}{f.parent_diameter[k] * 1e3:>10.2f}"
+            lines.append(f"  {str(pid):>8}{f.parent_diameter[k] * 1e3:>10.2f}"
                          f"{int(f.n_fragments[k]):>11}{f.c[k]:>8.2f}{f.r2[k]:>8.3f}"
                          f"{f.dmax_ratio[k]:>11.3f}")
         lo, hi = f.c_range
@@ -216,7 +222,7 @@ class BreakageReport:
                 "dmax_ratio": f.dmax_ratio_mean, "n": int(f.c.size),
                 "n_fragments": [int(n) for n in f.n_fragments],
                 "r2": float(np.mean(f.r2)), "source": self.source,
-                "particles": [{"particle_id": int(p), "c": float(f.c[k]), "r2": float(f.r2[k])}
+                "particles": [{"particle_id": str(p), "c": float(f.c[k]), "r2": float(f.r2[k])}
                               for k, p in enumerate(f.particle_id)]}
 
     def c_interval(self, confidence: float = 0.95) -> list[float]:
@@ -259,9 +265,12 @@ def fit_breakage_dataset(ds: xr.Dataset, source: str = "") -> BreakageReport:
 def fit_breakage_file(path: str | os.PathLike,
                       output: str | os.PathLike | None = None) -> BreakageReport:
     """Read ``fragments.csv`` and fit the breakage function (CLI ``fit breakage``)."""
-    ds = recordings.read_fragments(path)
+    from multiscale.folders import read_kind
+
+    ds, understood = read_kind(path, "fragments")
     with _naming(path):
         report = fit_breakage_dataset(ds, source=os.fspath(path))
+        report.understanding = understood
     if output:
         write_dataset(report.to_dataset(), output)
     return report
@@ -274,6 +283,9 @@ class CurveReport:
 
     source: str
     analysis: xr.Dataset
+    understanding: dict | None = None
+    #: the curves read (for the figure); None: read again from ``source``
+    data: xr.Dataset | None = None
 
     def summary(self) -> dict[str, float]:
         e = self.analysis["E"].values
@@ -289,7 +301,7 @@ class CurveReport:
                  f"{'F_break (N)':>13}{'x_break (mm)':>14}{'sudden drop':>13}"]
         for k, pid in enumerate(a["particle_id"].values):
             lines.append(
-                f"  {int(pid):>8}{a['diameter'].values[k] * 1e3:>9.2f}"
+                f"  {str(pid):>8}{a['diameter'].values[k] * 1e3:>9.2f}"
                 f"{a['E'].values[k] / 1e9:>10.3f}{a['E_residual'].values[k]:>13.3f}"
                 f"{a['crushing_force'].values[k]:>13.2f}"
                 f"{a['deformation_at_break'].values[k] * 1e3:>14.3f}"
@@ -304,7 +316,7 @@ class CurveReport:
         a = self.analysis
         return {"E": s["E"], "E_std": s["E_std"], "crushing_force": s["crushing_force"],
                 "n": s["n"], "source": self.source,
-                "curves": [{"particle_id": int(p), "E": float(a["E"].values[k]),
+                "curves": [{"particle_id": str(p), "E": float(a["E"].values[k]),
                             "crushing_force": float(a["crushing_force"].values[k])}
                            for k, p in enumerate(a["particle_id"].values)]}
 
@@ -315,9 +327,12 @@ class CurveReport:
 def fit_curve_file(path: str | os.PathLike, output: str | os.PathLike | None = None,
                    poisson: float = 0.252) -> CurveReport:
     """Read ``curves.csv`` and analyse every curve (CLI ``fit curve``)."""
-    ds = recordings.read_curves(path)
+    from multiscale.folders import read_kind
+
+    ds, understood = read_kind(path, "curves")
     with _naming(path):
         report = CurveReport(os.fspath(path), analyse_curves(ds, poisson=poisson))
+        report.understanding, report.data = understood, ds
     if output:
         write_dataset(report.to_dataset(), output)
     return report
@@ -410,21 +425,23 @@ def calibrate_folder(folder: str | os.PathLike, seed: int = 0,
     cal = Calibration(os.fspath(folder), material)
     if "crushing" in data:
         crushing = data["crushing"]
-        src = os.fspath(Path(folder) / "crushing.csv")
+        src = crushing.attrs.get("source_file", os.fspath(folder))
         with _naming(src):
             cal.strength_lsq = fit_strength_dataset(crushing, "logistic", "lsq", seed, n_boot, src)
             cal.strength_mle = fit_strength_dataset(crushing, "logistic", "mle", seed, n_boot, src)
         cal.material = cal.material or cal.strength_lsq.material
     if "fragments" in data:
-        src = os.fspath(Path(folder) / "fragments.csv")
+        src = data["fragments"].attrs.get("source_file", os.fspath(folder))
         with _naming(src):
             cal.breakage = fit_breakage_dataset(data["fragments"], src)
     if "curves" in data:
         poisson = setup.get("material_properties", {}).get("poisson_ratio", 0.252)
-        path = Path(folder) / "curves.csv"
+        path = data["curves"].attrs.get("source_file", os.fspath(folder))
         with _naming(path):
             cal.curves = CurveReport(os.fspath(path),
-                                     analyse_curves(data["curves"], poisson=poisson))
+                                     analyse_curves(data["curves"], poisson=poisson),
+                                     data=data["curves"])
     if not (cal.strength_lsq or cal.breakage or cal.curves):
-        raise MultiscaleError(f"{folder}: no crushing.csv, fragments.csv or curves.csv to fit")
+        raise MultiscaleError(f"{folder}: no crushing tests, fragments or curves to fit "
+                              "(see multiscale inspect)")
     return cal

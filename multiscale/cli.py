@@ -8,6 +8,7 @@ Sub-commands
 ``multiscale study NAME|FILE``     the main job: the study named by a built-in name or a TOML file
 ``multiscale show ARCHIVE``        summary of a study archive, figures redrawn
 ``multiscale diagnose DIR``        locate and explain a mismatch between simulation and recordings
+``multiscale inspect DIR``         what the readers understand of a folder (kinds, columns, units)
 
 The CLI only parses arguments, calls the public API and prints; every computation lives in
 the modules it calls.
@@ -42,6 +43,29 @@ def _check_file_options(args: argparse.Namespace, *names: str) -> None:
             raise MultiscaleError(f"{path}: {option}: {parent} is a file, not a folder")
 
 
+def _with_understanding(args: argparse.Namespace, result) -> dict | str:
+    """A fit's output with what the readers understood of its file or folder."""
+    from multiscale.folders import format_report
+
+    if args.json:
+        out = result.to_json()
+        if result.understanding is not None:
+            out["recordings"] = result.understanding
+        return out
+    head = format_report(result.understanding) + "\n\n" if result.understanding else ""
+    return head + result.table()
+
+
+def _inspect(args: argparse.Namespace) -> dict | str:
+    from multiscale.folders import format_report, read_folder
+
+    if not args.folder.is_dir():
+        raise MultiscaleError(f"{args.folder}: not a folder (inspect reads a folder of "
+                              "recordings)")
+    report = read_folder(args.folder)["report"]
+    return report if args.json else format_report(report)
+
+
 def _fit_strength(args: argparse.Namespace) -> dict | str:
     from multiscale import calibrate
 
@@ -52,7 +76,7 @@ def _fit_strength(args: argparse.Namespace) -> dict | str:
         from multiscale import figures
 
         figures.strength_figure(result, args.plot)
-    return result.to_json() if args.json else result.table()
+    return _with_understanding(args, result)
 
 
 def _fit_breakage(args: argparse.Namespace) -> dict | str:
@@ -63,7 +87,7 @@ def _fit_breakage(args: argparse.Namespace) -> dict | str:
         from multiscale import figures
 
         figures.breakage_figure(result, args.plot)
-    return result.to_json() if args.json else result.table()
+    return _with_understanding(args, result)
 
 
 def _fit_curve(args: argparse.Namespace) -> dict | str:
@@ -74,7 +98,7 @@ def _fit_curve(args: argparse.Namespace) -> dict | str:
         from multiscale import figures
 
         figures.curve_figure(result, args.plot)
-    return result.to_json() if args.json else result.table()
+    return _with_understanding(args, result)
 
 
 def _study(args: argparse.Namespace) -> dict | str:
@@ -110,7 +134,14 @@ def _diagnose(args: argparse.Namespace) -> dict | str:
         write_dataset(report.to_dataset(), args.output)
     if args.plot:
         report.plot(args.plot)
-    return report.to_json_dict() if args.json else report.summary()
+    if args.json:
+        out = report.to_json_dict()
+        out["recordings_understood"] = report.understanding
+        return out
+    from multiscale.folders import format_report
+
+    head = format_report(report.understanding) + "\n\n" if report.understanding else ""
+    return head + report.summary()
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -131,8 +162,8 @@ def _parser() -> argparse.ArgumentParser:
 
     fit = sub.add_parser("fit", help="fit a comminution function or a curve from a recording")
     fit_sub = fit.add_subparsers(dest="what", required=True)
-    p = fit_sub.add_parser("strength", help="strength distribution from crushing.csv")
-    p.add_argument("file", type=Path)
+    p = fit_sub.add_parser("strength", help="strength distribution from crushing tests")
+    p.add_argument("file", type=Path, help="a crushing-test file (any name) or a folder")
     p.add_argument(
         "--form", default="logistic", choices=["logistic", "weibull", "lognormal", "all"]
     )
@@ -142,14 +173,19 @@ def _parser() -> argparse.ArgumentParser:
     )
     common(p)
     p.set_defaults(handler=_fit_strength)
-    p = fit_sub.add_parser("breakage", help="breakage function from fragments.csv")
-    p.add_argument("file", type=Path)
+    p = fit_sub.add_parser("breakage", help="breakage function from fragment sizes")
+    p.add_argument("file", type=Path, help="a fragments file (any name) or a folder")
     common(p)
     p.set_defaults(handler=_fit_breakage)
-    p = fit_sub.add_parser("curve", help="modulus and crushing force from curves.csv")
-    p.add_argument("file", type=Path)
+    p = fit_sub.add_parser("curve", help="modulus and crushing force from curves")
+    p.add_argument("file", type=Path, help="a curves file (any name) or a folder")
     common(p)
     p.set_defaults(handler=_fit_curve)
+
+    p = sub.add_parser("inspect", help="what the readers understand of a recordings folder")
+    p.add_argument("folder", type=Path, help="folder of recording files (any names, CSV/TSV/xlsx)")
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    p.set_defaults(handler=_inspect)
 
     p = sub.add_parser("study", help="run a study (built-in name or TOML file)")
     p.add_argument("study", help="built-in study name (e.g. peppercorn) or a TOML file")

@@ -247,11 +247,11 @@ def run_beds(config: dict, material, strength, breakage, seeds: list[int],
     try:
         futures = {client.submit(_run_bed_task, config, material, strength, breakage, s,
                                  where(s), worker_stop, pure=False): s for s in seeds}
-        from tqdm import tqdm
+        from dem.progress import progress_iter
 
         done, interrupted = {}, []
-        for fut in tqdm(as_completed(futures), total=len(futures), desc="bed realisations",
-                        leave=False):
+        for fut in progress_iter(as_completed(futures), len(futures), "bed realisations",
+                                 "realisation", leave=False):
             seed = futures[fut]
             try:
                 result = fut.result()

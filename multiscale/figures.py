@@ -118,7 +118,8 @@ def curve_figure(report, path: str | os.PathLike, poisson: float = 0.252) -> Pat
     """
     from multiscale import recordings
 
-    ds = recordings.read_curves(report.source)
+    ds = getattr(report, "data", None)
+    ds = ds if ds is not None else recordings.read_curves(report.source)
     a = report.analysis
     fig, ax = plt.subplots(figsize=(5.8, 3.8))
     ids = ds["particle_id"].values
@@ -126,7 +127,7 @@ def curve_figure(report, path: str | os.PathLike, poisson: float = 0.252) -> Pat
         sel = ids == pid
         x = ds["displacement"].values[sel] * 1e3
         (line,) = ax.plot(x, ds["force"].values[sel], lw=0.8,
-                          label=f"particle {int(pid)}, E = {a['E'].values[k] / 1e9:.2f} GPa")
+                          label=f"particle {pid}, E = {a['E'].values[k] / 1e9:.2f} GPa")
         x0 = a["contact_displacement"].values[k]
         xb = x0 + a["deformation_at_break"].values[k]
         xx = np.linspace(x0, xb, 100)

@@ -28,7 +28,7 @@ from multiscale.recording_files import file_options, setup_report
 from multiscale.sieve_tables import class_columns
 from multiscale.tables import read_tables
 
-__all__ = ["format_report", "read_folder"]
+__all__ = ["format_report", "read_folder", "read_kind"]
 
 _TABLE_SUFFIXES = {".csv", ".tsv", ".txt", ".dat", ".xlsx", ".xlsm", ".xls"}
 _ROW_DIM = {"crushing": "test", "curves": "sample", "fragments": "fragment",
@@ -147,7 +147,26 @@ def _join_diameters(curves: xr.Dataset, crushing: xr.Dataset) -> tuple[xr.Datase
     return out, text
 
 
-def read_folder(directory: str | os.PathLike) -> dict:
+def read_kind(path: str | os.PathLike, kind: str) -> tuple[xr.Dataset, dict]:
+    """One kind of recording from a file (read as that kind, whatever its name) or a folder
+    (recognised among its files): ``(dataset, report)``; the CLI's ``fit`` uses it."""
+    path = Path(path)
+    if path.is_dir():
+        data = read_folder(path)
+        if kind not in data:
+            found = [k for k in data if k not in ("setup", "report")]
+            raise RecordingError(path, None, f"no {kind} recording in the folder (found: "
+                                 f"{', '.join(found) or 'none'}; see multiscale inspect)")
+        return data[kind], data["report"]
+    if not path.exists():
+        raise RecordingError(path, None, "no such file")
+    data = read_folder(path.parent, only={path.name: kind})
+    if kind not in data:
+        raise RecordingError(path, None, f"not read as {kind}")
+    return data[kind], data["report"]
+
+
+def read_folder(directory: str | os.PathLike, only: dict[str, str] | None = None) -> dict:
     """Read every recording in a folder, whatever the files are called.
 
     Returns
@@ -157,6 +176,8 @@ def read_folder(directory: str | os.PathLike) -> dict:
         ``"size_distribution"`` for the kinds present (any subset), ``"setup"`` (the dict of
         ``recording.toml``, empty when absent) and ``"report"`` (what was understood: a
         JSON-ready dict; :func:`format_report`).
+    only : dict, optional
+        Read only these files (name -> kind), ignoring the folder's other files.
     """
     directory = Path(directory)
     if not directory.is_dir():
@@ -175,11 +196,15 @@ def read_folder(directory: str | os.PathLike) -> dict:
     for path in sorted(directory.iterdir()):
         if path.name.startswith(".") or not path.is_file() or path.name == "recording.toml":
             continue
+        if only is not None and path.name not in only:
+            continue
         if path.suffix.lower() not in _TABLE_SUFFIXES:
             report["files"].append({"file": str(path), "kind": None, "used": False,
                                     "why": f"not a table file ({path.suffix or 'no suffix'})"})
             continue
         options = file_options(setup, path.name)
+        if only is not None:
+            options["kind"] = only[path.name]
         if options.get("kind") == "ignore":
             report["files"].append({"file": str(path), "kind": "ignore", "used": False,
                                     "why": "recording.toml says kind = \"ignore\""})
@@ -197,13 +222,12 @@ def read_folder(directory: str | os.PathLike) -> dict:
                     kind, reason = _curves_or_bed(table, columns, reason)
             pending.append((kind, candidates, reason, table, sheet_options))
     crushing_labels = set()
-    for kind, _, _, table, options in pending:
+    for kind, _, _, table, _ in pending:
         if kind == "crushing":
             crushing_labels |= _labels_of(table, "crushing", columns)
     for kind, candidates, reason, table, options in pending:
         entry = {"file": table.where, "kind": kind, "reason": reason}
-        if kind is None and candidates == ["curves", "bed_curve"] or \
-                kind is None and set(candidates) >= {"curves", "bed_curve"}:
+        if kind is None and set(candidates) >= {"curves", "bed_curve"}:
             labels = _labels_of(table, "curves", columns)
             if labels and labels <= crushing_labels:
                 kind = "curves"
@@ -291,9 +315,10 @@ def format_report(report: dict) -> str:
         labels = f.get("labels", {})
         counts = ", ".join(f"{k[2:]} {v}" for k, v in f.items() if k.startswith("n_") and
                            k != "n_rows")
+        more = ", ..." if labels.get("n", 0) > 4 else ""
         lines.append(f"      {f.get('n_rows', '?')} rows from line {f.get('header_line')}; "
                      f"{labels.get('n', 0)} labels ({', '.join(labels.get('examples', []))}"
-                     f"{', ...' if labels.get('n', 0) > 4 else ''}){'; ' + counts if counts else ''}")
+                     f"{more}){'; ' + counts if counts else ''}")
         for c in f.get("columns", []):
             unit = f" [{c['unit']}]" if c.get("unit") else ""
             conv = f", {c['conversion']}" if c.get("conversion") else ""

@@ -46,7 +46,6 @@ the target directory, then :func:`os.replace`.
 
 from __future__ import annotations
 
-import math
 import os
 import re
 from pathlib import Path
@@ -86,7 +85,6 @@ from multiscale.tables import (
     _floats,
     _labels,
     _need_rows,
-    _parse_float,
     _read_table,
     _Table,
     _var,

@@ -229,7 +229,7 @@ def _assemble(path: Path, entries: list[tuple[int, list[str] | None, str]], *,
     units_row = None
     notes: list[str] = []
     preamble = 0
-    for number, fields, raw in entries:
+    for number, fields, _raw in entries:
         if fields is None:
             raise RecordingError(where, number, "malformed CSV line (an unclosed quote?)")
         if header is None:

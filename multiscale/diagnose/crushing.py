@@ -69,7 +69,9 @@ class CrushingComponent:
         n = np.ones(self.n_units) if cycles is None else np.nan_to_num(cycles)
         self._load = p * np.where(p > 0, n, 0.0)
         self.base_parameters = (
-            Parameter("a", 1e-3, 1e5, 1.0, "N", "strength scale"),
+            # the scale's bounds follow the forces: rock cylinders break at 1e5-1e6 N
+            Parameter("a", 1e-3, max(1e5, 1e3 * float(np.nanmax(self.force, initial=0.0))),
+                      1.0, "N", "strength scale"),
             Parameter("b", 0.3, 200.0, 1.0, "1", "strength shape"),
         )
         self._start: np.ndarray | None = None

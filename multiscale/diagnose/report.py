@@ -71,6 +71,9 @@ class DiagnosisReport:
     seed: int = 0
     figure_data: dict = field(default_factory=dict, repr=False)
     dem_confirmation: object | None = None
+    #: what the readers understood of the recordings folder (:func:`multiscale.folders.
+    #: read_folder`'s report); printed by the CLI, in ``--json`` as ``recordings_understood``
+    understanding: dict | None = field(default=None, repr=False)
 
     # ------------------------------------------------------------------ outputs
     def to_json_dict(self) -> dict:

@@ -186,6 +186,7 @@ def diagnose(
                               "fragments.csv, sieve.csv) to diagnose")
     report = diagnose_components(comps, rng_seed, n_boot, k_folds,
                                  recordings=str(recordings_dir))
+    report.understanding = recordings.get("report")
     if confirm_dem:
         from multiscale.diagnose.confirm import confirm_with_dem
 

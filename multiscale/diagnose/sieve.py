@@ -166,6 +166,7 @@ class SieveComponent:
             self.base_parameters = self.base_parameters[1:]
         self._start = None
         self._models: dict = {}
+        self.assumptions: list[str] = []
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -179,18 +180,25 @@ class SieveComponent:
         """
         ds = recordings["sieve"]
         stages = list(ds["stage"].values)
-        if "before" not in stages or len(stages) < 2:
+        assumptions = []
+        if float(ds["aperture"].values[-1]) != 0.0:
+            ds, text = _unreported_pan(ds)
+            assumptions.append(text)
+        mass = ds["mass_retained"].values
+        if "before" not in stages:
+            mass, assumptions = _intact_feed(ds)
+            stages = ["before", *stages]
+        if len(stages) < 2:
             from multiscale.errors import MultiscaleError
 
-            raise MultiscaleError("sieve.csv needs a 'before' stage and a later stage")
+            raise MultiscaleError("the sieve table needs a stage after the feed")
         i_b = stages.index("before")
         i_a = stages.index("after") if "after" in stages else len(stages) - 1
-        mass = ds["mass_retained"].values
         cov = {}
         for k in ds.data_vars:
             if k != "mass_retained" and ds[k].dims == ("test", "stage") and \
                     ds[k].dtype.kind in "fiu":
-                cov[str(k)] = ds[k].values[:, i_a]
+                cov[str(k)] = ds[k].values[:, list(ds["stage"].values).index(stages[i_a])]
         sigma0 = float(setup.get("max_stress_Pa", 0.0))
         area = np.pi * (float(setup.get("die_diameter_mm", 40.0)) * 1e-3) ** 2 / 4
         if "bed_curve" in recordings:
@@ -219,8 +227,10 @@ class SieveComponent:
             simulated, d_sim = _simulated_fractions(simulation, ds["aperture"].values)
             if d_sim is not None:
                 d_cut0 = d_sim
-        return cls(ds["aperture"].values, mass[:, i_b, :], mass[:, i_a, :], cov, setup,
+        comp = cls(ds["aperture"].values, mass[:, i_b, :], mass[:, i_a, :], cov, setup,
                    strength, sigma0, dmax_ratio, c0, d_cut0, simulated, fixed)
+        comp.assumptions = assumptions
+        return comp
 
     def _unpack(self, base) -> tuple[float, float, float, float, float]:
         """``(c, dmax_ratio, stress_multiplier, concentration, strength_shape)``."""
@@ -351,7 +361,7 @@ class SieveComponent:
                 "bed_stress_Pa": lam * self.sigma0 * self.a0,
                 "strength_shape_b": b, "concentration": a,
                 "dmax_ratio": r, "smallest_fragment_m": self.d_cut0,
-                "n_samples": self.n_units}
+                "n_samples": self.n_units, "assumptions": list(self.assumptions)}
 
     def figure(self, before, after) -> dict:
         """Pooled after-compression mass fraction per sieve class."""
@@ -364,6 +374,47 @@ class SieveComponent:
                 "xlabel": "sieve class (0 = top; " + ", ".join(class_labels(self.apertures))
                 + ", unaccounted)", "ylabel": "mass fraction after compression",
                 "title": "sieve: after-compression size distribution"}
+
+
+def _unreported_pan(ds):
+    """A table without a pan: the pan (aperture 0) holds the mass the classes do not report
+    (``mass_unreported``, material below the finest sieve and losses; 0 when not given)."""
+    import xarray as xr
+
+    unreported = (np.nan_to_num(ds["mass_unreported"].values) if "mass_unreported" in ds
+                  else np.zeros(ds["mass_retained"].shape[:2]))
+    pan = xr.DataArray(unreported[:, :, None], dims=("test", "stage", "aperture"),
+                       coords={"aperture": [0.0]})
+    mass = xr.concat([ds["mass_retained"], pan], dim="aperture")
+    out = ds.drop_vars(["mass_retained", "mass_unreported"], errors="ignore")
+    out = out.drop_dims("aperture").assign(mass_retained=mass)
+    finest = float(ds["aperture"].values[-1])
+    return out, (f"no pan in the table: the pan (below {finest * 1e3:g} mm) holds the "
+                 "unreported mass" + ("" if "mass_unreported" in ds else " (none given: 0)"))
+
+
+def _intact_feed(ds) -> tuple[np.ndarray, list[str]]:
+    """The feed of a sieve table without a 'before' stage: each test's whole mass (its classes
+    plus any unreported mass) as one intact specimen in the top class - the set-up of single-
+    specimen fragmentation tests (a split-Hopkinson bar sieves the fragments of one cylinder).
+    Returns the (test, stage + 1, aperture) masses with the feed first, and the assumption."""
+    mass = ds["mass_retained"].values
+    total = np.nansum(mass[:, 0, :], axis=1)
+    if "mass_unreported" in ds:
+        total = total + np.nan_to_num(ds["mass_unreported"].values[:, 0])
+    feed = np.zeros((mass.shape[0], 1, mass.shape[2]))
+    feed[:, 0, 0] = total
+    top = float(ds["aperture"].values[0])
+    text = (f"no 'before' stage: each test's feed is taken as one intact specimen retained "
+            f"on the top sieve ({top * 1e3:g} mm), its mass the classes' sum plus any "
+            "unreported mass")
+    for name in ("sample_diameter", "diameter", "specimen_diameter"):
+        if name in ds and ds[name].dtype.kind == "f":
+            d = np.nanmin(ds[name].values)
+            text += (f"; the smallest specimen ({d * 1e3:.3g} mm, {name}) "
+                     f"{'is' if d >= top else 'is NOT'} above that sieve")
+            break
+    return np.concatenate([feed, mass], axis=1), [text]
 
 
 def _one_stage(feed: np.ndarray, matrix: np.ndarray, table: np.ndarray) -> np.ndarray:
