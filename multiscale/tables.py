@@ -149,20 +149,24 @@ def _sniff_delimiter(path: Path, lines: list[tuple[int, str]], stated: str | Non
     for d in _DELIMITERS:
         counts = [len(f) if (f := _split(t, d)) is not None else -1 for _, t in body]
         mode, share = _modal(counts)
-        if mode >= 2 and share >= 0.8:
-            first = next((f for _, t in lines if (f := _split(t, d)) and len(f) == mode), None)
+        if mode >= 2 and share >= 0.5:
+            # the table starts at its header: the first line as wide as the table; with
+            # decimal commas a ';' file splits on ',' as often, but not its header
+            start = next((i for i, (_, t) in enumerate(lines)
+                          if (f := _split(t, d)) and len(f) == mode), None)
+            first = _split(lines[start][1], d) if start is not None else None
             if first is not None and any(c and _NUMBER.fullmatch(c) is None for c in first):
-                good.append((share, mode, d))
+                good.append((-start, share, mode, d))
     if not good:
         return ","
     good.sort(reverse=True)
-    if len(good) > 1 and good[0][0] == good[1][0] and good[0][1] == good[1][1]:
+    if len(good) > 1 and good[0][:3] == good[1][:3]:
         names = " and ".join(_DELIMITERS[d] for *_, d in good[:2])
         raise RecordingError(
             path, None, f"the separator is ambiguous ({names} both split every line into "
-            f"{good[0][1]} fields): state it in recording.toml as "
-            f"[file.\"{path.name}\"] delimiter = \"{good[0][2]}\"".replace("\t", "\\t"))
-    return good[0][2]
+            f"{good[0][2]} fields): state it in recording.toml as "
+            f"[file.\"{path.name}\"] delimiter = \"{good[0][3]}\"".replace("\t", "\\t"))
+    return good[0][3]
 
 
 def _sniff_decimal(path: Path, rows: list[list[str]], delimiter: str, stated: str | None
