@@ -301,7 +301,7 @@ def analyse_curves(ds: xr.Dataset, **kwargs) -> xr.Dataset:
     ids = ds["particle_id"].values
     x_all, f_all = ds["displacement"].values, ds["force"].values
     d_all = ds["diameter"].values if "diameter" in ds else np.full(ids.size, np.nan)
-    unique = np.unique(ids)
+    unique = ids[np.sort(np.unique(ids, return_index=True)[1])]  # in order of appearance
     fields = [
         "crushing_force",
         "break_displacement",

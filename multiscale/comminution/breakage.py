@@ -337,7 +337,7 @@ def fit_breakage(particle_id, parent_diameter, fragment_size) -> BreakageFit:
     rows = {name: [] for name in ("particle_id", "parent_diameter", "c", "r2", "n_fragments",
                                   "dmax_ratio")}
     skipped = []
-    for p in np.unique(pid):
+    for p in pid[np.sort(np.unique(pid, return_index=True)[1])]:  # in order of appearance
         sel = pid == p
         if np.unique(size[sel]).size < 2:
             skipped.append(p.item())

@@ -156,7 +156,7 @@ class CurvesComponent:
         ids = ds["particle_id"].values
         d = ds["diameter"].values if "diameter" in ds else np.full(ids.size, np.nan)
         curves = []
-        for pid in np.unique(ids):
+        for pid in ids[np.sort(np.unique(ids, return_index=True)[1])]:
             sel = ids == pid
             curves.append({"displacement": ds["displacement"].values[sel],
                            "force": ds["force"].values[sel], "diameter": d[sel][0], "id": pid})

@@ -75,7 +75,7 @@ class FragmentsComponent:
         size = np.asarray(fragment_size, dtype=float)
         self._fit = fit_breakage(pid, d_p, size)
         self.c0 = float(self._fit.c_mean)
-        self.ids = np.unique(pid)
+        self.ids = pid[np.sort(np.unique(pid, return_index=True)[1])]  # order of appearance
         self.n_units = self.ids.size
         self.d_detect = _DETECTION_MARGIN * float(size.min())
         self.parent = np.array([d_p[pid == i][0] for i in self.ids])
