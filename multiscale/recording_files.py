@@ -89,8 +89,8 @@ def setup_report(path: str | os.PathLike) -> tuple[dict, list[str], dict]:
                     continue  # an old-style list of file names: metadata
                 fail(key, key, setup[key], "must be a table ([columns] header = name; "
                      "[file.\"NAME\"] kind = ...)")
-            warnings.append(f"{path.name}: {key} = {setup[key]!r} is text, not a table: kept "
-                            f"as {key}.description")
+            warnings.append(f"{path.name}: {key} = {setup[key]!r} is not a table: kept as "
+                            f"{key}.description")
             setup[key] = {"description": setup[key]}
 
     def check(table: dict, prefix: str) -> None:

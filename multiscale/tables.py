@@ -105,8 +105,11 @@ def _looks_utf16(raw: bytes) -> bool:
 
 def _decode(path: Path, raw: bytes) -> str:
     if _looks_utf16(raw):
+        codec = "utf-16"  # a byte-order mark says the order
+        if raw[:2] not in (b"\xff\xfe", b"\xfe\xff"):
+            codec = "utf-16-be" if not any(raw[:16][0::2]) else "utf-16-le"
         try:
-            text = raw.decode("utf-16")
+            text = raw.decode(codec)
         except UnicodeDecodeError as exc:
             raise RecordingError(path, 1, "UTF-16 text that does not decode") from exc
         return text.lstrip("\ufeff")

@@ -18,6 +18,8 @@ is the unit vector of the pan.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from pbm.errors import PBMError
@@ -79,7 +81,9 @@ def breakage_matrix(
     frac = np.maximum(frac, 0.0)
     b = np.zeros((n + 1, n + 1))
     b[:n, :n] = frac.T
-    b[n, :n] = 1.0 - b[:n, :n].sum(axis=0)  # residual to the pan: columns sum to one
+    # residual to the pan, from the exactly rounded sum of the column: the column's exact sum
+    # is one to half an ulp of each of the two roundings (a pairwise sum would leave a few ulps)
+    b[n, :n] = [1.0 - math.fsum(col) for col in b[:n, :n].T]
     if np.any(b[n, :n] < -MONOTONE_TOL):
         raise PBMError("breakage.cumulative must not exceed 1")
     b[n, :n] = np.maximum(b[n, :n], 0.0)

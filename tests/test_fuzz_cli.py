@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from test_fuzz_readers import (
     BAD_NUMBERS,
     HUGE,
+    LABELS,
     REQUIRED,
     REQUIRED_NUMBERS,
     SETUP,
@@ -82,31 +83,35 @@ def result_or_refused(code: int, out: str, err: str, path) -> None:
 # ----------------------------------------------------------------------------- garbage
 
 
-def must_fail(kind: str, text: str, data) -> bytes:
-    """A mutation of a valid file that every reader must refuse."""
+def must_fail(kind: str, text: str, data, in_folder: bool = False) -> bytes:
+    """A mutation of a valid file that every reader must refuse. ``in_folder``: only those a
+    folder reader must refuse too (a file without a kind's required columns is not
+    recognised as that kind there: reported "not used", not refused)."""
     meta, header, rows = split(text)
-    how = data.draw(st.sampled_from(["separator", "utf16", "units row", "cell", "unit",
-                                     "duplicate", "missing", "nul", "empty", "header only"]))
-    if how == "separator":
-        return text.replace(",", data.draw(st.sampled_from([";", "\t"]))).encode()
-    if how == "utf16":
-        return text.encode(data.draw(st.sampled_from(["utf-16", "utf-16-le"])))
+    hows = ["separator", "cell", "label", "unit", "duplicate", "missing", "nul", "empty",
+            "header only"]
+    if in_folder:
+        hows = [h for h in hows if h not in ("unit", "missing")]
+    how = data.draw(st.sampled_from(hows))
+    if how == "separator":  # ; and tab are read (test_fuzz_readers); | is refused
+        return text.replace(",", "|").encode()
     if how == "nul":
         return text.replace("\n", "\n\x00", 1).encode()
     if how == "empty":
         return b""
     if how == "header only":
         return join(meta, header, []).encode()
-    if how == "units row":
-        units = [m.group(1) if (m := UNITS.search(h)) else "" for h in header]
-        return join(meta, header, [units] + rows).encode()
-    if how == "cell":
+    if how == "label":  # any text is a label, a blank one is a fault
+        rows[data.draw(st.integers(0, len(rows) - 1))][header.index(LABELS[kind])] = ""
+    elif how == "cell":
         r = data.draw(st.integers(0, len(rows) - 1))
         c = header.index(data.draw(st.sampled_from(REQUIRED_NUMBERS[kind])))
         rows[r][c] = data.draw(st.sampled_from([b for b in BAD_NUMBERS if "," not in b]))
-    elif how == "unit":
-        c = header.index(data.draw(st.sampled_from([h for h in header if UNITS.search(h)])))
-        header[c] = UNITS.sub("_" + data.draw(st.sampled_from(["furlong", "in", "MM"])), header[c])
+    elif how == "unit":  # a required quantity: no unit symbol (then missing) or a wrong one
+        c = header.index(data.draw(st.sampled_from([h for h in REQUIRED[kind]
+                                                    if UNITS.search(h)])))
+        header[c] = UNITS.sub("_" + data.draw(st.sampled_from(["furlong", "MM", "lb", "N_m"])),
+                              header[c])
     elif how == "duplicate":
         c = data.draw(st.integers(0, len(header) - 1))
         header.append(header[c])
@@ -126,7 +131,15 @@ def any_garbage(kind: str, text: str, data) -> bytes:
         return must_fail(kind, text, data)
     meta, header, rows = split(text)
     raw = text.encode()
-    how = data.draw(st.sampled_from(["huge", "bom", "crlf", "truncate", "junk", "cell"]))
+    how = data.draw(st.sampled_from(["huge", "bom", "crlf", "truncate", "junk", "cell",
+                                     "separator", "utf16", "units row"]))
+    if how == "separator":
+        return text.replace(",", data.draw(st.sampled_from([";", "\t"]))).encode()
+    if how == "utf16":
+        return text.encode(data.draw(st.sampled_from(["utf-16", "utf-16-le"])))
+    if how == "units row":
+        units = [m.group(1) if (m := UNITS.search(h)) else "" for h in header]
+        return join(meta, header, [units] + rows).encode()
     if how == "bom":
         return b"\xef\xbb\xbf" + raw
     if how == "crlf":
@@ -220,7 +233,7 @@ def test_fit_degenerate_data_is_refused_naming_the_file(tmp_path, capsys):
     refused(*run(capsys, ["fit", "strength", path])[::2], path)
     path = write(tmp_path, "curves.csv", "time_s,displacement_mm,force_N\n0,0,0\n1,0.1,1\n")
     line = refused(*run(capsys, ["fit", "curve", path])[::2], path)
-    assert "particle 0" in line
+    assert "particle curves" in line  # a file without a label column: its stem is the label
 
 
 # ----------------------------------------------------------------------------- show
@@ -295,14 +308,59 @@ def no_diagnosis(monkeypatch):
 def test_diagnose_refuses_a_garbage_recording(tmp_path_factory, capsys, no_diagnosis, kind,
                                               data):
     folder = valid_folder(tmp_path_factory.mktemp("rec"))
-    path = write(folder, f"{kind}.csv", must_fail(kind, VALID[kind], data))
+    path = write(folder, f"{kind}.csv", must_fail(kind, VALID[kind], data, in_folder=True))
     refused(*run(capsys, ["diagnose", folder])[::2], path)
+
+
+@pytest.mark.parametrize("kind", sorted(VALID))
+def test_folder_does_not_use_a_file_without_its_kinds_columns(tmp_path, kind):
+    """File names are free: a file lacking its required columns is no recording of that kind;
+    the folder reports it as not used instead of refusing the folder."""
+    from multiscale.recordings import read_recording_folder
+
+    folder = valid_folder(tmp_path)
+    meta, header, rows = split(VALID[kind])
+    c = header.index(next(h for h in REQUIRED[kind] if UNITS.search(h)))
+    header[c] = UNITS.sub("_furlong", header[c])
+    path = write(folder, f"{kind}.csv", join(meta, header, rows))
+    out = read_recording_folder(folder)
+    entry = next(f for f in out["report"]["files"] if f["file"] == str(path))
+    assert entry["used"] is False and entry["kind"] != kind
+    assert kind not in out["report"]["kinds"]
+    assert any(str(path) in w and "not used" in w for w in out["report"]["warnings"])
+
+
+@pytest.mark.parametrize("setup", ["material_properties = 3", 'apparatus = "TA XTPlus"'])
+def test_diagnose_keeps_text_where_a_table_is_expected(tmp_path, capsys, no_diagnosis, setup):
+    """Free text where recording.toml expects a table is its description (a warning): the
+    folder is read and the diagnosis starts (the guard stops it)."""
+    from multiscale.recordings import read_recording_folder
+
+    folder = tmp_path / "rec"
+    folder.mkdir()
+    (folder / "crushing.csv").write_text(VALID["crushing"])
+    write(folder, "recording.toml", setup + "\n")
+    key = setup.split(" =")[0]
+    out = read_recording_folder(folder)
+    assert set(out["setup"][key]) == {"description"}
+    assert any(key in w and "description" in w for w in out["report"]["warnings"])
+    with pytest.raises(AssertionError, match="the diagnosis started"):
+        main(["diagnose", str(folder)])
+    capsys.readouterr()
+
+
+def test_diagnose_names_the_file_of_a_curve_too_short_to_analyse(tmp_path, capsys,
+                                                                  no_diagnosis):
+    """The valid folder's curves have 3 samples each: the refusal must name curves.csv (as
+    ``fit curve`` does), not only say ``analyse_curve: need ... >= 5``."""
+    folder = valid_folder(tmp_path)
+    refused(*run(capsys, ["diagnose", folder])[::2], folder / "curves.csv")
 
 
 @pytest.mark.parametrize(
     "setup",
     ["die_diameter_mm = nan", 'die_diameter_mm = "40 mm"', "poisson_ratio = 2",
-     "material_properties = 3", "[bed\nn_particles = 3", "bed_height_mm = [1, 2]"],
+     "[bed\nn_particles = 3", "bed_height_mm = [1, 2]"],
 )
 def test_diagnose_refuses_a_garbage_recording_toml(tmp_path, capsys, no_diagnosis, setup):
     folder = valid_folder(tmp_path)

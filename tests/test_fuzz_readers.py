@@ -78,20 +78,27 @@ READERS = {
     "sieve": read_sieve,
     "bed_curve": read_bed_curve,
 }
-#: columns whose cells are required numbers (a NaN/Inf/blank there is an error on its line)
+#: columns whose cells are required numbers (a NaN/Inf/blank there is an error on its line);
+#: ``broken`` is a flag (1/0, Y/N, yes/no, true/false), which none of BAD_NUMBERS is
 REQUIRED_NUMBERS = {
-    "crushing": ["particle_id", "diameter_mm", "crushing_force_N", "broken"],
-    "fragments": ["particle_id", "parent_diameter_mm", "fragment_size_mm"],
-    "curves": ["particle_id", "time_s", "displacement_mm", "force_N", "diameter_mm"],
-    "sieve": ["test_id", "aperture_mm", "mass_g"],
-    "bed_curve": ["test_id", "displacement_mm", "force_N", "base_force_N"],
+    "crushing": ["diameter_mm", "crushing_force_N", "broken"],
+    "fragments": ["parent_diameter_mm", "fragment_size_mm"],
+    "curves": ["time_s", "displacement_mm", "force_N", "diameter_mm"],
+    "sieve": ["aperture_mm", "mass_g"],
+    "bed_curve": ["displacement_mm", "force_N", "base_force_N"],
 }
-#: columns a reader cannot do without
+#: the label column of each kind: text, any non-blank string is a label
+LABELS = {"crushing": "particle_id", "fragments": "particle_id", "curves": "particle_id",
+          "sieve": "test_id", "bed_curve": "test_id"}
+#: the coordinate the labels end up in
+LABEL_COORD = {"crushing": "particle_id", "fragments": "particle_id",
+               "curves": "particle_id", "sieve": "test", "bed_curve": "test_id"}
+#: columns a reader cannot do without (a sieve table without a stage column is one stage)
 REQUIRED = {
     "crushing": ["particle_id", "diameter_mm", "crushing_force_N"],
     "fragments": ["particle_id", "parent_diameter_mm", "fragment_size_mm"],
     "curves": ["time_s", "displacement_mm", "force_N"],
-    "sieve": ["test_id", "stage", "aperture_mm", "mass_g"],
+    "sieve": ["test_id", "aperture_mm", "mass_g"],
     "bed_curve": ["test_id", "displacement_mm", "force_N"],
 }
 #: numeric covariates of the valid files where an empty or "nan" cell is a missing value
@@ -217,16 +224,58 @@ def test_harmless_encodings_give_the_same_result(tmp_path, kind, encode):
 
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("codec", ["utf-16", "utf-16-le", "utf-16-be"])
-def test_utf16_is_refused_on_line_1(tmp_path, kind, codec):
-    path = write(tmp_path, f"{kind}.csv", VALID[kind].encode(codec))
-    fails(READERS[kind], path, 1, ["UTF-16"])
+def test_utf16_gives_the_same_result(tmp_path, kind, codec):
+    """A spreadsheet's "Unicode text" (UTF-16, with or without a byte-order mark) is decoded."""
+    reference = READERS[kind](write(tmp_path, "a.csv", VALID[kind]))
+    result = READERS[kind](write(tmp_path, f"{kind}.csv", VALID[kind].encode(codec)))
+    same(reference, result)
+
+
+def test_utf16_that_does_not_decode_is_refused(tmp_path):
+    raw = VALID["crushing"].encode("utf-16") + b"\x00\xd8"  # a lone surrogate at the end
+    fails(read_crushing, write(tmp_path, "crushing.csv", raw), 1, ["UTF-16"])
+
+
+def decimal_comma(text: str, sep: str) -> str:
+    """The file with ``sep`` between fields and a decimal comma in every number."""
+    return "\n".join(line if line.startswith("#") else
+                     sep.join(c.replace(".", ",") for c in line.split(","))
+                     for line in text.splitlines()) + "\n"
 
 
 @pytest.mark.parametrize("kind", KINDS)
-@pytest.mark.parametrize("sep", [";", "\t", "|"])
-def test_other_separators_are_refused_with_a_hint(tmp_path, kind, sep):
-    path = write(tmp_path, f"{kind}.csv", VALID[kind].replace(",", sep))
-    fails(READERS[kind], path, header_line(kind), ["missing column", "use commas"])
+@pytest.mark.parametrize("sep", [";", "\t"])
+@pytest.mark.parametrize("comma", [False, True], ids=["point", "comma"])
+def test_semicolon_and_tab_files_give_the_same_result(tmp_path, kind, sep, comma):
+    """Separator detected per file; a decimal comma where the separator is not a comma."""
+    reference = READERS[kind](write(tmp_path, "a.csv", VALID[kind]))
+    text = decimal_comma(VALID[kind], sep) if comma else VALID[kind].replace(",", sep)
+    assert ("," in text) == comma
+    report: dict = {}
+    result = READERS[kind](write(tmp_path, f"{kind}.csv", text), report=report)
+    same(reference, result)
+    assert report["delimiter"] == {";": "semicolon", "\t": "tab"}[sep]
+    assert report["decimal"] == ("comma" if comma else "point")
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_other_separators_are_refused_with_a_hint(tmp_path, kind):
+    path = write(tmp_path, f"{kind}.csv", VALID[kind].replace(",", "|"))
+    fails(READERS[kind], path, header_line(kind), ["'|'", "delimiter", "recording.toml"])
+
+
+def test_mixed_decimal_marks_are_refused_with_a_hint(tmp_path):
+    text = decimal_comma(VALID["crushing"], ";").replace("4,20", "4.20")
+    path = write(tmp_path, "crushing.csv", text)
+    fails(read_crushing, path, None, ["decimal comma", "decimal point", "[file.\"crushing.csv\"]",
+                                      "decimal ="])
+    # stating it in recording.toml settles it: decimal commas read, "4.20" still a number
+    (tmp_path / "recording.toml").write_text('[file."crushing.csv"]\ndecimal = ","\n')
+    out = read_recording_folder(tmp_path)
+    np.testing.assert_allclose(out["crushing"].diameter, [4.1e-3, 4.2e-3, 4.3e-3, 3.9e-3,
+                                                          4.05e-3], rtol=1e-12)
+    np.testing.assert_allclose(out["crushing"].crushing_force, [55.2, 60.1, 12, 70, 41.5])
+    assert out["report"]["files"][0]["decimal"] == "comma"
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -245,6 +294,33 @@ def test_empty_header_only_folder_and_missing_path(tmp_path, kind):
 
 BAD_NUMBERS = ["nan", "NaN", "-nan", "inf", "-Infinity", "1e400", "-1e400", "", " ", "1_0",
                "\u0661", "0x10", "1,5", "4.1.2", "--1", "n/a", "#N/A", "#VALUE!"]
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@fuzz(30)
+@given(data=st.data())
+def test_any_non_blank_label_is_text_blank_is_refused(tmp_path_factory, kind, data):
+    """Labels are text: ``nan``, ``1,5``, ``#N/A`` are labels; a blank one is a fault."""
+    meta, header, rows = split(VALID[kind])
+    column = LABELS[kind]
+    r = data.draw(st.integers(0, len(rows) - 1))
+    cell = data.draw(st.sampled_from(BAD_NUMBERS + ["MbG-QS-002", "pepper 17", "007"]))
+    rows[r][header.index(column)] = f'"{cell}"' if "," in cell else cell
+    path = write(tmp_path_factory.mktemp(kind), f"{kind}.csv", join(meta, header, rows))
+    if not cell.strip():
+        fails(READERS[kind], path, header_line(kind) + 1 + r, [column, "empty label"])
+        return
+    if kind == "fragments":  # the row now makes its own particle of one fragment
+        fails(READERS[kind], path, None, ["too few fragments"])
+        return
+    ds = READERS[kind](path)
+    labels = ds[LABEL_COORD[kind]].values
+    assert labels.dtype.kind == "U"
+    assert cell in labels.tolist()
+    if kind != "sieve":  # one label per row, in the file's order
+        expect = [row[header.index(column)] for row in rows]
+        expect[r] = cell
+        assert labels.tolist() == expect
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -302,19 +378,77 @@ def test_huge_and_tiny_numbers_give_a_result_or_a_fault(tmp_path_factory, kind, 
 # ----------------------------------------------------------------------------- header
 
 
+#: dimension of the file units of the valid files
+SUFFIX_DIMENSION = {"mm": "length", "N": "force", "g": "mass", "s": "time", "mm_s": "speed"}
+#: unit symbols a suffix may use (units.SUFFIX_SYMBOLS), with dimension and SI factor
+SYMBOL_UNITS = {"in": ("length", 0.0254), "cm": ("length", 0.01),
+                "mm_h": ("speed", 1e-3 / 3600), "N_m": ("stiffness", 1.0)}
+#: words after an underscore that are no unit symbol: part of the column's name
+NOT_SYMBOLS = ["furlong", "inch", "MM", "Mm", "lb", "ft"]
+#: required quantities (with a unit) of each kind, by their file column
+REQUIRED_QUANTITY = {
+    "crushing": {"diameter_mm": "diameter", "crushing_force_N": "crushing_force"},
+    "fragments": {"parent_diameter_mm": "parent_diameter", "fragment_size_mm": "fragment_size"},
+    "curves": {"time_s": "time", "displacement_mm": "displacement", "force_N": "force"},
+    "sieve": {"aperture_mm": "aperture", "mass_g": "mass"},
+    "bed_curve": {"displacement_mm": "displacement", "force_N": "force"},
+}
+
+
 @pytest.mark.parametrize("kind", KINDS)
-@fuzz(50)
+@fuzz(60)
 @given(data=st.data())
-def test_unknown_unit_is_refused_naming_the_column(tmp_path_factory, kind, data):
+def test_unit_suffixes_known_wrong_or_no_unit(tmp_path_factory, kind, data):
+    """A suffix that is a unit symbol is read in that unit (refused naming the column when
+    its dimension is wrong); a word that is no unit symbol is part of the column's name
+    (``depth_furlong`` is a covariate named so, ``force_lb`` leaves force missing); no
+    suffix on a quantity with a unit is refused naming the column."""
     meta, header, rows = split(VALID[kind])
+    folder = tmp_path_factory.mktemp(kind)
+    reference = READERS[kind](write(folder, "a.csv", VALID[kind]))
     with_unit = [h for h in header if UNITS.search(h)]
     column = data.draw(st.sampled_from(with_unit))
-    unit = data.draw(st.sampled_from(["furlong", "in", "inch", "MM", "Mm", "lb", "ft", "cm",
-                                      "", "mm_h", "N_m"]))
+    unit = data.draw(st.sampled_from([*NOT_SYMBOLS, *SYMBOL_UNITS, ""]))
+    suffix = UNITS.search(column).group(1)
     bad = UNITS.sub("_" + unit if unit else "", column)
     header[header.index(column)] = bad
-    path = write(tmp_path_factory.mktemp(kind), f"{kind}.csv", join(meta, header, rows))
-    fails(READERS[kind], path, header_line(kind), [repr(bad)])
+    path = write(folder, f"{kind}.csv", join(meta, header, rows))
+    quantity = UNITS.sub("", column)
+    required = REQUIRED_QUANTITY[kind].get(column)
+    if unit == "":
+        fails(READERS[kind], path, header_line(kind), [repr(bad), "needs a unit"])
+    elif unit in SYMBOL_UNITS and SYMBOL_UNITS[unit][0] != SUFFIX_DIMENSION[suffix]:
+        fails(READERS[kind], path, header_line(kind), [repr(bad), SYMBOL_UNITS[unit][0]])
+    elif unit in SYMBOL_UNITS and column == "fragment_size_mm":  # 3.1 cm from a 4.2 mm parent
+        fails(READERS[kind], path, header_line(kind) + 1, [f"{bad} =", "parent diameter"])
+    elif unit in SYMBOL_UNITS:  # the same quantity in another unit of its dimension
+        ds = READERS[kind](path)
+        name = "aperture" if quantity == "aperture" else (required or quantity)
+        name = "mass_retained" if name == "mass" else name
+        file_factor = {"mm": 1e-3, "mm_s": 1e-3}[suffix]
+        np.testing.assert_allclose(ds[name].values,
+                                   reference[name].values * SYMBOL_UNITS[unit][1] / file_factor,
+                                   rtol=1e-12)
+    elif required is not None:
+        fails(READERS[kind], path, header_line(kind), ["missing column", required])
+    else:  # an optional quantity or a covariate: kept as a covariate of the column's name
+        ds = READERS[kind](path)
+        name = bad.lower()
+        assert ds[name].attrs["file_column"] == bad and ds[name].attrs["units"] == "1"
+        original = reference[quantity]
+        np.testing.assert_allclose(ds[name].values * {"mm": 1e-3, "N": 1.0, "mm_s": 1e-3}[suffix],
+                                   original.values, rtol=1e-12)
+        assert quantity not in ds or not np.isfinite(ds[quantity].values).any()
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_bracket_unit_pint_cannot_read_is_refused_naming_the_column(tmp_path, kind):
+    meta, header, rows = split(VALID[kind])
+    column = next(h for h in header if UNITS.search(h))
+    bad = UNITS.sub("", column) + " (zorks)"
+    header[header.index(column)] = bad
+    path = write(tmp_path, f"{kind}.csv", join(meta, header, rows))
+    fails(READERS[kind], path, header_line(kind), [repr(bad), "'zorks'", "not understood"])
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -351,15 +485,51 @@ def test_missing_required_column_is_refused_naming_it(tmp_path_factory, kind, da
     fails(READERS[kind], path, header_line(kind), ["missing column", UNITS.sub("", column)])
 
 
+def test_sieve_without_a_stage_column_is_one_stage(tmp_path):
+    """No stage column: every row is one stage ("after"); the valid file's before and after
+    stacks then repeat the sieves of one test, refused on the first repeat."""
+    meta, header, rows = split(VALID["sieve"])
+    c = header.index("stage")
+    after = [r[:c] + r[c + 1:] for r in rows if r[c] == "after"]
+    ds = read_sieve(write(tmp_path, "a.csv", join(meta, header[:c] + header[c + 1:], after)))
+    assert ds.stage.values.tolist() == ["after"]
+    np.testing.assert_allclose(ds.mass_retained.sel(test="1", stage="after"),
+                               [8e-3, 6e-3, 1.1e-3])
+    every = [r[:c] + r[c + 1:] for r in rows]
+    path = write(tmp_path, "b.csv", join(meta, header[:c] + header[c + 1:], every))
+    fails(read_sieve, path, header_line("sieve") + 4, ["apertures not monotonic"])
+
+
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("style", ["plain", "parentheses", "brackets"])
-def test_excel_units_row_under_the_header_is_refused(tmp_path, kind, style):
+def test_excel_units_row_under_the_header_is_joined(tmp_path, kind, style):
+    """A units row under a header without units: each unit joined to its column."""
     meta, header, rows = split(VALID[kind])
+    reference = READERS[kind](write(tmp_path, "a.csv", VALID[kind]))
     wrap = {"plain": "{}", "parentheses": "({})", "brackets": "[{}]"}[style]
     units = [wrap.format(m.group(1).replace("_", "/")) if (m := UNITS.search(h)) else ""
              for h in header]
-    path = write(tmp_path, f"{kind}.csv", join(meta, header, [units] + rows))
-    fails(READERS[kind], path, header_line(kind) + 1, ["units row"])
+    bare = [UNITS.sub("", h) for h in header]
+    report: dict = {}
+    result = READERS[kind](write(tmp_path, f"{kind}.csv", join(meta, bare, [units] + rows)),
+                           report=report)
+    assert any("units row" in n for n in report["notes"])
+    assert report["n_rows"] == len(rows)  # the units row is no data row
+    for name, var in reference.variables.items():
+        assert result[name].dims == var.dims
+        assert result[name].attrs["units"] == var.attrs["units"], name
+        if var.dtype.kind == "f":
+            np.testing.assert_allclose(result[name].values, var.values, rtol=1e-12, atol=0)
+        else:
+            np.testing.assert_array_equal(result[name].values, var.values)
+    for _name, var in result.variables.items():  # the file column names the joined unit
+        column = var.attrs.get("file_column")
+        if column and column in [f"{b} ({u.strip('()[]')})" for b, u in zip(bare, units,
+                                                                         strict=True) if u]:
+            assert column.endswith(")")
+    # a header that already carries its units keeps them; the units row is not read as data
+    result = READERS[kind](write(tmp_path, "c.csv", join(meta, header, [units] + rows)))
+    same(reference, result)
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -482,13 +652,11 @@ SETUP_BAD = [
     ("die_diameter_mm = 40.0", 'die_diameter_mm = "forty"', "die_diameter_mm"),
     ("die_diameter_mm = 40.0", "die_diameter_mm = true", "die_diameter_mm"),
     ("bed_height_mm = 18", "bed_height_mm = [18]", "bed_height_mm"),
-    ("load_cell_N = 294.3", 'load_cell_N = "294.3 N"', "load_cell_N"),
     ("poisson_ratio = 0.252", "poisson_ratio = 0.7", "poisson_ratio"),
     ("poisson_ratio = 0.252", 'poisson_ratio = "0.25"', "poisson_ratio"),
     ("n_particles = 300", "n_particles = 2.5", "n_particles"),
     ("n_particles = 300", "n_particles = 0", "n_particles"),
     ('material = "peppercorn"', "material = 3", "material"),
-    ("[material_properties]", "material_properties = 1\n[other]", "material_properties"),
     ("youngs_modulus_GPa = 0.54", "youngs_modulus_GPa = 1e400", "youngs_modulus_GPa"),
 ]
 
@@ -506,6 +674,37 @@ def test_recording_toml_bad_values_are_refused_on_their_line(tmp_path, old, new,
     with pytest.raises(RecordingError) as folder_err:
         read_recording_folder(tmp_path)
     assert str(folder_err.value) == str(err)
+
+
+def test_recording_toml_keeps_what_no_computation_uses(tmp_path):
+    """Unknown keys and values no computation reads are kept (listed as unused), never
+    fatal; a value where a table is expected becomes that table's description."""
+    from multiscale.recording_files import setup_report
+
+    text = SETUP.replace("load_cell_N = 294.3", 'load_cell_N = "294.3 N"\noperator = "ann"')
+    text = text.replace("[material_properties]", "[other]").replace("[apparatus]", "[extra]")
+    text = text.replace('material = "peppercorn"', 'material = "peppercorn"\napparatus = '
+                        '"TA XTPlus"\nmaterial_properties = 1\napparatus_note = "new load cell"')
+    path = write(tmp_path, "recording.toml", text)
+    setup, warnings, unused = setup_report(path)
+    assert setup["extra"]["load_cell_N"] == "294.3 N"
+    assert setup["material_properties"] == {"description": 1}
+    assert setup["apparatus"] == {"description": "TA XTPlus"}
+    assert setup["other"]["youngs_modulus_GPa"] == 0.54
+    assert unused["extra.load_cell_N"] == "294.3 N" and unused["extra.operator"] == "ann"
+    assert unused["apparatus_note"] == "new load cell"
+    assert "die_diameter_mm" not in unused and "other.poisson_ratio" not in unused
+    assert any("material_properties" in w for w in warnings)
+    assert any("apparatus" in w and "description" in w for w in warnings)
+    assert read_setup(path) == setup
+    (tmp_path / "crushing.csv").write_text(VALID["crushing"])
+    out = read_recording_folder(tmp_path)
+    assert out["setup"] == setup and out["report"]["setup"]["unused_keys"] == unused
+    assert set(warnings) <= set(out["report"]["warnings"])
+    # a value a computation uses is still checked hard, wherever the table went
+    bad = text.replace("youngs_modulus_GPa = 0.54", "youngs_modulus_GPa = -1")
+    fails(read_setup, write(tmp_path, "recording.toml", bad),
+          setup_line(bad, "youngs_modulus_GPa"), ["youngs_modulus_GPa"])
 
 
 def test_recording_toml_syntax_bom_and_folder(tmp_path):
@@ -553,7 +752,7 @@ def test_folder_reader_names_the_garbage_file(tmp_path, kind):
     for other, text in VALID.items():
         (tmp_path / f"{other}.csv").write_text(text)
     (tmp_path / "recording.toml").write_text(SETUP)
-    assert set(read_recording_folder(tmp_path)) == set(VALID) | {"setup"}
+    assert set(read_recording_folder(tmp_path)) == set(VALID) | {"setup", "report"}
     path = write(tmp_path, f"{kind}.csv", VALID[kind].replace("\n", "\n\x00", 1))
     fails(read_recording_folder, tmp_path, None, [str(path), "NUL"])
 

@@ -1,17 +1,20 @@
-"""Property-based fuzz tests of the recording readers, written from the readers' public contract only.
+"""Property-based fuzz tests of the recording readers, written from the readers' public contract
+only.
 
 What is checked:
 
-1. valid files built from random delimiters, decimal marks, unit spellings, synonym headers, column orders,
-   labels and numbers are read to the written values in SI (rel 1e-9), with the written labels and the
-   delimiter/decimal mark that was used (crushing, curves, wide sieve tables, size distributions; crushing
-   also as an .xlsx workbook);
+1. valid files built from random delimiters, decimal marks, unit spellings, synonym headers,
+   column orders, labels and numbers are read to the written values in SI (rel 1e-9), with the
+   written labels and the delimiter/decimal mark that was used (crushing, curves, wide sieve
+   tables, size distributions; crushing also as an .xlsx workbook);
 2. the same data written comma/point, semicolon/decimal comma and tab give equal Datasets;
-3. random corruptions of valid files give a Dataset or a RecordingError naming the file with a line that
-   exists in it (or None) -- never another exception and never a hang;
-4. folders of random bytes, random text, random workbooks and a random recording.toml give a dict or a
-   RecordingError naming a file of the folder (or the folder); format_report works on any report;
-5. a wide percent-retained sieve table whose rows sum to less than 100 % keeps its fractions (no rescaling).
+3. random corruptions of valid files give a Dataset or a RecordingError naming the file with a
+   line that exists in it (or None) -- never another exception and never a hang;
+4. folders of random bytes, random text, random workbooks and a random recording.toml give a
+   dict or a RecordingError naming a file of the folder (or the folder); format_report works on
+   any report;
+5. a wide percent-retained sieve table whose rows sum to less than 100 % keeps its fractions (no
+   rescaling).
 """
 
 from __future__ import annotations
@@ -23,7 +26,6 @@ import io
 import math
 import re
 import signal
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -70,13 +72,13 @@ def fuzz_settings(n):
     )
 
 
-# ----------------------------------------------------------------------------------------------------------
+# -------------------------------------------------------------------------------------------------
 # guards: hangs and the error contract
-# ----------------------------------------------------------------------------------------------------------
+# -------------------------------------------------------------------------------------------------
 
 
 class Hang(BaseException):
-    """Raised by the alarm; a BaseException so that a reader's `except Exception` cannot swallow it."""
+    """Raised by the alarm; a BaseException, so a reader's `except Exception` cannot swallow it."""
 
 
 @contextlib.contextmanager
@@ -121,11 +123,13 @@ def count_lines(path: Path) -> int:
 
 
 def check_error(e: RecordingError, allowed_paths, folder=None):
-    """The RecordingError contract: .path names one of the allowed files (or the folder), .line exists."""
+    """The RecordingError contract: .path names an allowed file (or the folder), .line exists."""
     assert isinstance(e, ValueError)
     assert isinstance(e.fault, str) and e.fault, repr(e.fault)
     assert isinstance(e.path, str), repr(e.path)
-    assert e.line is None or (isinstance(e.line, int) and not isinstance(e.line, bool)), repr(e.line)
+    assert e.line is None or (isinstance(e.line, int) and not isinstance(e.line, bool)), repr(
+        e.line
+    )
     if e.line is None:
         assert str(e) == f"{e.path}: {e.fault}"
     else:
@@ -138,7 +142,9 @@ def check_error(e: RecordingError, allowed_paths, folder=None):
     if named is None and folder is not None and e.path.rstrip("/\\") == str(folder).rstrip("/\\"):
         assert e.line is None, f"a line number {e.line} given for the folder {e.path}"
         return
-    assert named is not None, f"error names {e.path!r}, not one of {[str(p) for p in allowed_paths]}: {e}"
+    assert named is not None, (
+        f"error names {e.path!r}, not one of {[str(p) for p in allowed_paths]}: {e}"
+    )
     if e.line is not None:
         n = count_lines(Path(named))
         assert 1 <= e.line <= n, f"line {e.line} does not exist in {named} ({n} lines): {e}"
@@ -157,9 +163,9 @@ def call_reader(fn, path, **kw):
     return ds
 
 
-# ----------------------------------------------------------------------------------------------------------
+# -------------------------------------------------------------------------------------------------
 # building tables
-# ----------------------------------------------------------------------------------------------------------
+# -------------------------------------------------------------------------------------------------
 
 
 class Num(str):
@@ -187,11 +193,42 @@ def number_in(draw, lo, hi, dmin=1, dmax=4):
 
 
 BAD_LABELS = {
-    "nan", "na", "n/a", "null", "none", "inf", "infinity", "yes", "no", "y", "n", "true", "false",
-    "before", "after", "pan", "total", "sum", "mean", "average", "avg", "std", "sd", "min", "max",
-    "median", "missing", "void", "unit", "units", "feed", "product",
+    "nan",
+    "na",
+    "n/a",
+    "null",
+    "none",
+    "inf",
+    "infinity",
+    "yes",
+    "no",
+    "y",
+    "n",
+    "true",
+    "false",
+    "before",
+    "after",
+    "pan",
+    "total",
+    "sum",
+    "mean",
+    "average",
+    "avg",
+    "std",
+    "sd",
+    "min",
+    "max",
+    "median",
+    "missing",
+    "void",
+    "unit",
+    "units",
+    "feed",
+    "product",
 }
-_LETTERS = st.characters(categories=("Lu", "Ll")) | st.sampled_from("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz")
+_LETTERS = st.characters(categories=("Lu", "Ll")) | st.sampled_from(
+    "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz"
+)
 _LABEL_BODY = _LETTERS | st.sampled_from("0123456789") | st.sampled_from(list("  --_."))
 
 
@@ -236,13 +273,32 @@ FORCE_UNITS = [("N", 1.0), ("kN", 1e3), ("mN", 1e-3)]
 TIME_UNITS = [("s", 1.0), ("sec", 1.0), ("ms", 1e-3), ("min", 60.0)]
 SUFFIX_OK = {"mm", "um", "m", "N", "kN", "mN", "s", "ms", "min"}
 
-ID_NAMES = [("particle", "Particle"), ("specimen", "Specimen"), ("sample", "Sample"), ("test", "Test"),
-            ("name", "Name"), ("particle_id", "Test ID")]
-FORCE_NAMES = [("crushing_force", "Crushing force"), ("peak_force", "Peak Force"), ("max_force", "Max force"),
-               ("peak_force", "Force at break"), ("crushing_force", "Peak force")]
+ID_NAMES = [
+    ("particle", "Particle"),
+    ("specimen", "Specimen"),
+    ("sample", "Sample"),
+    ("test", "Test"),
+    ("name", "Name"),
+    ("particle_id", "Test ID"),
+]
+FORCE_NAMES = [
+    ("crushing_force", "Crushing force"),
+    ("peak_force", "Peak Force"),
+    ("max_force", "Max force"),
+    ("peak_force", "Force at break"),
+    ("crushing_force", "Peak force"),
+]
 BROKEN_NAMES = [("broken", "Broken"), ("failed", "Failed")]
-BROKEN_WORDS = [("1", "0"), ("Y", "N"), ("y", "n"), ("yes", "no"), ("Yes", "No"), ("true", "false"),
-                ("True", "False"), ("TRUE", "FALSE")]
+BROKEN_WORDS = [
+    ("1", "0"),
+    ("Y", "N"),
+    ("y", "n"),
+    ("yes", "no"),
+    ("Yes", "No"),
+    ("true", "false"),
+    ("True", "False"),
+    ("TRUE", "FALSE"),
+]
 
 
 @dataclass
@@ -250,7 +306,7 @@ class Table:
     kind: str
     cols: list
     expect: dict = field(default_factory=dict)
-    meta_lines: list = field(default_factory=list)   # extra '# key: value' lines
+    meta_lines: list = field(default_factory=list)  # extra '# key: value' lines
 
 
 def unit_choice(units, unit_style):
@@ -270,7 +326,9 @@ def crushing_table(draw, unit_style):
     with_broken = draw(st.booleans())
     flags = [1] * n
     if with_broken:
-        flags = draw(st.lists(st.sampled_from([0, 1]), min_size=n, max_size=n).filter(lambda f: sum(f) >= 3))
+        flags = draw(
+            st.lists(st.sampled_from([0, 1]), min_size=n, max_size=n).filter(lambda f: sum(f) >= 3)
+        )
     cols = [
         Col("id", *draw(st.sampled_from(ID_NAMES)), labs),
         Col("diameter", "diameter", draw(st.sampled_from(["Diameter", "diameter"])), diam, du),
@@ -278,7 +336,9 @@ def crushing_table(draw, unit_style):
     ]
     if with_broken:
         yes, no = draw(st.sampled_from(BROKEN_WORDS))
-        cols.append(Col("broken", *draw(st.sampled_from(BROKEN_NAMES)), [yes if f else no for f in flags]))
+        cols.append(
+            Col("broken", *draw(st.sampled_from(BROKEN_NAMES)), [yes if f else no for f in flags])
+        )
     expect = {
         "labels": labs,
         "diameter": [float(v) * df for v in diam],
@@ -312,8 +372,20 @@ def curves_table(draw, unit_style):
     cols = [
         Col("id", *draw(st.sampled_from(ID_NAMES)), ids),
         Col("time", "time", draw(st.sampled_from(["Time", "time"])), times, tu),
-        Col("displacement", *draw(st.sampled_from([("displacement", "Displacement"), ("distance", "Distance"),
-                                                   ("extension", "Extension")])), disp, xu),
+        Col(
+            "displacement",
+            *draw(
+                st.sampled_from(
+                    [
+                        ("displacement", "Displacement"),
+                        ("distance", "Distance"),
+                        ("extension", "Extension"),
+                    ]
+                )
+            ),
+            disp,
+            xu,
+        ),
         Col("force", *draw(st.sampled_from([("force", "Force"), ("load", "Load")])), force, fu),
     ]
     expect = {
@@ -340,29 +412,65 @@ def fragments_table(draw, unit_style):
             parent.append(p)
             frag.append(draw(number_in(psi * 0.01 / sf, psi * 0.99 / sf)))
     cols = [
-        Col("id", *draw(st.sampled_from([("particle", "Particle"), ("parent", "Parent"), ("particle_id", "Specimen")])), ids),
+        Col(
+            "id",
+            *draw(
+                st.sampled_from(
+                    [("particle", "Particle"), ("parent", "Parent"), ("particle_id", "Specimen")]
+                )
+            ),
+            ids,
+        ),
         Col("parent_diameter", "parent_diameter", "Parent diameter", parent, pu),
         Col("fragment_size", "fragment_size", "Fragment size", frag, su),
     ]
     return Table("fragments", cols, {"labels": ids})
 
 
-APERTURES_MM = [31.5, 22.4, 16, 11.2, 8, 6.3, 5.6, 4.75, 4, 2.36, 2, 1.18, 1, 0.63, 0.6, 0.5, 0.4, 0.3, 0.25,
-                0.2, 0.15, 0.125, 0.075, 0.063]
+APERTURES_MM = [
+    31.5,
+    22.4,
+    16,
+    11.2,
+    8,
+    6.3,
+    5.6,
+    4.75,
+    4,
+    2.36,
+    2,
+    1.18,
+    1,
+    0.63,
+    0.6,
+    0.5,
+    0.4,
+    0.3,
+    0.25,
+    0.2,
+    0.15,
+    0.125,
+    0.075,
+    0.063,
+]
 
 
 def _partition(draw, parts, total):
     cuts = sorted(draw(st.lists(st.integers(0, total), min_size=parts - 1, max_size=parts - 1)))
     edges = [0] + cuts + [total]
-    return [b - a for a, b in zip(edges, edges[1:])]
+    return [b - a for a, b in zip(edges, edges[1:], strict=False)]
 
 
 @st.composite
 def sieve_table(draw, shortfall=False):
     naps = draw(st.integers(2, 6))
-    aps = sorted(draw(st.lists(st.sampled_from(APERTURES_MM), min_size=naps, max_size=naps, unique=True)),
-                 reverse=True)
-    header_style = "interval" if shortfall else draw(st.sampled_from(["interval", "bare", "bare_mm"]))
+    aps = sorted(
+        draw(st.lists(st.sampled_from(APERTURES_MM), min_size=naps, max_size=naps, unique=True)),
+        reverse=True,
+    )
+    header_style = (
+        "interval" if shortfall else draw(st.sampled_from(["interval", "bare", "bare_mm"]))
+    )
     with_pan = (not shortfall) and draw(st.booleans())
     heads, ap_m = [], []
     for i, a in enumerate(aps):
@@ -382,26 +490,47 @@ def sieve_table(draw, shortfall=False):
     stage_mode = draw(st.sampled_from(["none", "one", "both"]))
     rows = []  # (label, stage, hundredths per class)
     for lab in labs:
-        stages = {"none": [None], "one": [draw(st.sampled_from(["before", "after"]))], "both": ["before", "after"]}[stage_mode]
+        stages = {
+            "none": [None],
+            "one": [draw(st.sampled_from(["before", "after"]))],
+            "both": ["before", "after"],
+        }[stage_mode]
         for stg in stages:
             total = draw(st.integers(5000, 9990)) if shortfall else 10000
             rows.append([lab, stg, _partition(draw, ncls, total)])
     # a row that rises somewhere cannot be cumulative percent passing: make the reading unambiguous
-    if all(all(a >= b for a, b in zip(r[2], r[2][1:])) for r in rows):
+    if all(all(a >= b for a, b in zip(r[2], r[2][1:], strict=False)) for r in rows):
         h = sorted(rows[0][2])
         if h[0] == h[-1]:
             h[0] -= 1
             h[-1] += 1
         rows[0][2] = h
-    cols = [Col("id", *draw(st.sampled_from([("test", "Test"), ("specimen", "Specimen"), ("sample", "Sample")])),
-                [r[0] for r in rows])]
+    cols = [
+        Col(
+            "id",
+            *draw(
+                st.sampled_from([("test", "Test"), ("specimen", "Specimen"), ("sample", "Sample")])
+            ),
+            [r[0] for r in rows],
+        )
+    ]
     if stage_mode != "none":
-        cols.append(Col("stage", "stage", draw(st.sampled_from(["stage", "Stage"])), [r[1] for r in rows]))
+        cols.append(
+            Col("stage", "stage", draw(st.sampled_from(["stage", "Stage"])), [r[1] for r in rows])
+        )
     recovered = (not shortfall) and draw(st.booleans())
     if recovered:
-        cols.append(Col("mass_recovered", "mass_recovered_g", "mass_recovered_g",
-                        [draw(number_in(10, 5000, 1, 2)) for _ in rows]))
-    class_cols = [Col("class", h, h, [fixed(r[2][j], 2) for r in rows]) for j, h in enumerate(heads)]
+        cols.append(
+            Col(
+                "mass_recovered",
+                "mass_recovered_g",
+                "mass_recovered_g",
+                [draw(number_in(10, 5000, 1, 2)) for _ in rows],
+            )
+        )
+    class_cols = [
+        Col("class", h, h, [fixed(r[2][j], 2) for r in rows]) for j, h in enumerate(heads)
+    ]
     if header_style != "interval" and draw(st.booleans()):
         class_cols.reverse()
     cols.extend(class_cols)
@@ -424,9 +553,17 @@ def size_distribution_table(draw, unit_style):
     size_form = draw(st.sampled_from(["suffix", "paren", "bracket", "circ"]))
     if su == "µm" and size_form in ("suffix", "circ"):
         su = "um"
-    size_head = {"suffix": f"size_{su}", "paren": f"Size ({su})", "bracket": f"Size [{su}]",
-                 "circ": f"circular_diameter_{su}"}[size_form]
-    cum_head = draw(st.sampled_from(["cumulative_fraction", "cumulative_fraction (%)", "Undersize (%)", "Q3 [%]"]))
+    size_head = {
+        "suffix": f"size_{su}",
+        "paren": f"Size ({su})",
+        "bracket": f"Size [{su}]",
+        "circ": f"circular_diameter_{su}",
+    }[size_form]
+    cum_head = draw(
+        st.sampled_from(
+            ["cumulative_fraction", "cumulative_fraction (%)", "Undersize (%)", "Q3 [%]"]
+        )
+    )
     percent = "%" in cum_head
     stage_mode = draw(st.sampled_from(["none", "column"]))
     ids, stages, sizes, cums, exp_size, exp_cum = [], [], [], [], [], []
@@ -440,20 +577,32 @@ def size_distribution_table(draw, unit_style):
         if percent or draw(st.booleans()):
             cs[-1] = 10000
         stg = draw(st.sampled_from(["before", "after"]))
-        for k, c in zip(ks, cs):
+        for k, c in zip(ks, cs, strict=False):
             ids.append(lab)
             stages.append(stg)
             sizes.append(fixed(k, sd))
             cums.append(fixed(c, 2) if percent else fixed(c, 4))
             exp_size.append(float(fixed(k, sd)) * sf)
             exp_cum.append(c / 10000)
-    cols = [Col("id", *draw(st.sampled_from([("test", "test"), ("sample", "Sample"), ("test", "Sample Name")])), ids)]
+    cols = [
+        Col(
+            "id",
+            *draw(
+                st.sampled_from([("test", "test"), ("sample", "Sample"), ("test", "Sample Name")])
+            ),
+            ids,
+        )
+    ]
     if stage_mode == "column":
         cols.append(Col("stage", "stage", "stage", stages))
     cols.append(Col("size", size_head, size_head, sizes))
     cols.append(Col("cumulative_fraction", cum_head, cum_head, cums))
-    expect = {"labels": ids, "stages": stages if stage_mode == "column" else None, "size": exp_size,
-              "cumulative_fraction": exp_cum}
+    expect = {
+        "labels": ids,
+        "stages": stages if stage_mode == "column" else None,
+        "size": exp_size,
+        "cumulative_fraction": exp_cum,
+    }
     return Table("size_distribution", cols, expect)
 
 
@@ -466,9 +615,9 @@ TABLES = {
 }
 
 
-# ----------------------------------------------------------------------------------------------------------
+# -------------------------------------------------------------------------------------------------
 # writing tables
-# ----------------------------------------------------------------------------------------------------------
+# -------------------------------------------------------------------------------------------------
 
 
 @dataclass
@@ -484,8 +633,17 @@ class Style:
 
 PREAMBLES = {
     "none": [],
-    "hash": [["# operator: A. Lindqvist"], ["# instrument: servo-hydraulic press"], ["# material: marble"]],
-    "instrument": [["Sample ID:", "B3-2"], ["Operator:", "M. Krüger"], ["Method:", "Rock_UCS.im"], [""]],
+    "hash": [
+        ["# operator: A. Lindqvist"],
+        ["# instrument: servo-hydraulic press"],
+        ["# material: marble"],
+    ],
+    "instrument": [
+        ["Sample ID:", "B3-2"],
+        ["Operator:", "M. Krüger"],
+        ["Method:", "Rock_UCS.im"],
+        [""],
+    ],
     "text": [["Stable Micro Systems - Exponent Connect"], ["Project: peppercorn compression"], []],
 }
 
@@ -535,8 +693,13 @@ def render(table: Table, sty: Style, order=None):
         n_pre += 1
     units_row = sty.unit_style == "row" and any(c.unit for c in cols)
     heads = [header_of(c, sty.unit_style) for c in cols]
-    if sty.decimal == ",":  # class headers carry numbers: a decimal-comma file writes them with a comma
-        heads = [h.replace(".", ",") if c.quantity == "class" else h for c, h in zip(cols, heads)]
+    if (
+        sty.decimal == ","
+    ):  # class headers carry numbers: a decimal-comma file writes them with a comma
+        heads = [
+            h.replace(".", ",") if c.quantity == "class" else h
+            for c, h in zip(cols, heads, strict=False)
+        ]
     w.writerow(heads)
     if units_row:
         w.writerow([f"({c.unit})" if c.unit else "" for c in cols])
@@ -563,27 +726,35 @@ def close(a, b):
 
 def assert_values(actual, expected, what):
     actual = np.asarray(actual, dtype=float)
-    assert actual.shape == (len(expected),), f"{what}: shape {actual.shape}, expected {len(expected)} values"
-    for i, (a, b) in enumerate(zip(actual, expected)):
+    assert actual.shape == (len(expected),), (
+        f"{what}: shape {actual.shape}, expected {len(expected)} values"
+    )
+    for i, (a, b) in enumerate(zip(actual, expected, strict=False)):
         assert close(a, b), f"{what}[{i}]: read {a!r}, written {b!r} (SI)"
 
 
 def assert_labels(actual, expected, what):
     got = [norm(x) for x in np.asarray(actual).tolist()]
-    assert got == [norm(x) for x in expected], f"{what}: read {got}, written {[norm(x) for x in expected]}"
+    assert got == [norm(x) for x in expected], (
+        f"{what}: read {got}, written {[norm(x) for x in expected]}"
+    )
 
 
 def check_report(report, kind, sty: Style | None, n_rows):
     assert report.get("kind") == kind, report.get("kind")
     if sty is not None:
-        assert report.get("delimiter") == {",": "comma", ";": "semicolon", "\t": "tab"}[sty.delimiter]
+        assert (
+            report.get("delimiter") == {",": "comma", ";": "semicolon", "\t": "tab"}[sty.delimiter]
+        )
         assert report.get("decimal") == {".": "point", ",": "comma"}[sty.decimal]
     if n_rows is not None:
         assert report.get("n_rows") == n_rows, (report.get("n_rows"), n_rows)
     assert isinstance(report.get("columns"), list)
     for c in report["columns"]:
         assert {"column", "role", "quantity"} <= set(c), c
-    assert isinstance(report.get("notes"), list) and all(isinstance(s, str) for s in report["notes"])
+    assert isinstance(report.get("notes"), list) and all(
+        isinstance(s, str) for s in report["notes"]
+    )
 
 
 def check_crushing(ds, exp):
@@ -609,7 +780,9 @@ def check_curves(ds, exp):
 def check_sieve(ds, exp):
     ap = np.asarray(ds["aperture"].values, dtype=float)
     want_ap = sorted(exp["apertures"], reverse=True)
-    assert len(ap) == len(want_ap) and all(close(a, b) for a, b in zip(ap, want_ap)), (ap, want_ap)
+    assert len(ap) == len(want_ap) and all(
+        close(a, b) for a, b in zip(ap, want_ap, strict=False)
+    ), (ap, want_ap)
     assert ap[-1] >= 0 and np.all(np.diff(ap) < 0)
     m = ds["mass_retained"]
     assert set(m.dims) == {"test", "stage", "aperture"}, m.dims
@@ -627,11 +800,13 @@ def check_sieve(ds, exp):
         else:
             total = np.nansum(row) + (float(unrep.isel(**sel)) if unrep is not None else 0.0)
             got = row / total
-        by_ap = dict(zip(exp["apertures"], fracs))
-        for a, g in zip(ap, got):
+        by_ap = dict(zip(exp["apertures"], fracs, strict=False))
+        for a, g in zip(ap, got, strict=False):
             w = by_ap[min(by_ap, key=lambda x: abs(x - a))]
-            assert math.isclose(g, w, rel_tol=1e-9, abs_tol=1e-12), \
-                f"{lab!r}/{stg} aperture {a}: fraction {g!r}, written {w!r} (units {m.attrs.get('units')!r})"
+            assert math.isclose(g, w, rel_tol=1e-9, abs_tol=1e-12), (
+                f"{lab!r}/{stg} aperture {a}: fraction {g!r}, written {w!r} "
+                f"(units {m.attrs.get('units')!r})"
+            )
 
 
 def check_size_distribution(ds, exp):
@@ -640,7 +815,9 @@ def check_size_distribution(ds, exp):
     if exp["stages"] is not None:
         assert np.asarray(ds["stage"].values).tolist() == exp["stages"]
     assert_values(ds["size"].values, exp["size"], "size")
-    assert_values(ds["cumulative_fraction"].values, exp["cumulative_fraction"], "cumulative_fraction")
+    assert_values(
+        ds["cumulative_fraction"].values, exp["cumulative_fraction"], "cumulative_fraction"
+    )
 
 
 CHECKS = {
@@ -651,9 +828,9 @@ CHECKS = {
 }
 
 
-# ----------------------------------------------------------------------------------------------------------
+# -------------------------------------------------------------------------------------------------
 # 1. valid files are read to the written values
-# ----------------------------------------------------------------------------------------------------------
+# -------------------------------------------------------------------------------------------------
 
 
 @st.composite
@@ -701,7 +878,9 @@ def test_valid_crushing_workbook(data, tmp_path_factory):
     if unit_style == "row":
         ws.append([f"({c.unit})" if c.unit else None for c in cols])
     for i in range(len(cols[0].values)):
-        ws.append([float(c.values[i]) if isinstance(c.values[i], Num) else c.values[i] for c in cols])
+        ws.append(
+            [float(c.values[i]) if isinstance(c.values[i], Num) else c.values[i] for c in cols]
+        )
     path = tmp_path_factory.mktemp("xlsx") / "crushing.xlsx"
     wb.save(path)
     report = {}
@@ -712,9 +891,9 @@ def test_valid_crushing_workbook(data, tmp_path_factory):
     check_crushing(ds, table.expect)
 
 
-# ----------------------------------------------------------------------------------------------------------
+# -------------------------------------------------------------------------------------------------
 # 2. the delimiter and decimal mark do not change what is read
-# ----------------------------------------------------------------------------------------------------------
+# -------------------------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("kind", ["crushing", "curves", "sieve", "size_distribution"])
@@ -730,7 +909,9 @@ def test_delimiter_and_decimal_mark_are_invariant(kind, data, tmp_path_factory):
     tab_decimal = data.draw(st.sampled_from([".", ","]))
     results = []
     for i, (d, dec) in enumerate([(",", "."), (";", ","), ("\t", tab_decimal)]):
-        sty = Style(d, dec, base.unit_style, base.quoting, base.newline, base.encoding, base.preamble)
+        sty = Style(
+            d, dec, base.unit_style, base.quoting, base.newline, base.encoding, base.preamble
+        )
         raw, _ = render(table, sty, order)
         path = write(folder, f"{kind}_{i}.csv", raw)
         report = {}
@@ -743,14 +924,50 @@ def test_delimiter_and_decimal_mark_are_invariant(kind, data, tmp_path_factory):
     CHECKS[kind](results[0], table.expect)
 
 
-# ----------------------------------------------------------------------------------------------------------
+# -------------------------------------------------------------------------------------------------
 # 3. corrupted files: a Dataset or a RecordingError naming the file, never another exception
-# ----------------------------------------------------------------------------------------------------------
+# -------------------------------------------------------------------------------------------------
 
 UNIT_RE = re.compile(r"(?<=[_(\[ ])(mm|um|µm|m|kN|mN|N|sec|s|ms|min|g|%)(?=[)\]]|$|\"|;|,|\t)")
-GARBAGE = ["abc", "n/a", "--", "1.2.3", "1,2,3", "12e", "e5", "1e999", "-1e999", "nan", "inf", "-0", "0x1F",
-           "١٢٣", "½", "∞", "#", "\"", "'", " ", "12 mm", "1 234,5", "−3", "+-1", "1e-400", "999999999999999999999999",
-           "-5", "0", "0,0,0", "TRUE", "(mm)", "Pan", "\\N", "NULL", "\x00", "\ufeff", "é"]
+GARBAGE = [
+    "abc",
+    "n/a",
+    "--",
+    "1.2.3",
+    "1,2,3",
+    "12e",
+    "e5",
+    "1e999",
+    "-1e999",
+    "nan",
+    "inf",
+    "-0",
+    "0x1F",
+    "١٢٣",
+    "½",
+    "∞",
+    "#",
+    '"',
+    "'",
+    " ",
+    "12 mm",
+    "1 234,5",
+    "−3",
+    "+-1",
+    "1e-400",
+    "999999999999999999999999",
+    "-5",
+    "0",
+    "0,0,0",
+    "TRUE",
+    "(mm)",
+    "Pan",
+    "\\N",
+    "NULL",
+    "\x00",
+    "\ufeff",
+    "é",
+]
 UNIT_GARBAGE = ["furlong", "parsec", "kgf", "", "??", "mm/mm", "%%", "N m", "1/0", "lbf", "K", "°C"]
 
 
@@ -770,7 +987,7 @@ def mutate(data, raw: bytes, delim: str, header_idx: int, mutation: str) -> byte
 
     if mutation == "delete_bytes":
         a = pick_pos(len(raw))
-        return raw[:a] + raw[a + data.draw(st.integers(1, 40)):]
+        return raw[:a] + raw[a + data.draw(st.integers(1, 40)) :]
     if mutation == "duplicate_bytes":
         a = pick_pos(len(raw))
         b = a + data.draw(st.integers(1, 80))
@@ -799,16 +1016,24 @@ def mutate(data, raw: bytes, delim: str, header_idx: int, mutation: str) -> byte
     elif mutation == "insert_quote":
         i = pick_line()
         p = pick_pos(len(lines[i]))
-        lines[i] = lines[i][:p] + data.draw(st.sampled_from(['"', "'", '""', '"' + delim])) + lines[i][p:]
+        lines[i] = (
+            lines[i][:p] + data.draw(st.sampled_from(['"', "'", '""', '"' + delim])) + lines[i][p:]
+        )
     elif mutation == "add_field":
         i = pick_line()
-        lines[i] = lines[i].rstrip("\r") + delim + data.draw(st.sampled_from(["1", "x", "", "2,5", "9.9"])) + (
-            "\r" if lines[i].endswith("\r") else "")
+        lines[i] = (
+            lines[i].rstrip("\r")
+            + delim
+            + data.draw(st.sampled_from(["1", "x", "", "2,5", "9.9"]))
+            + ("\r" if lines[i].endswith("\r") else "")
+        )
     elif mutation == "blank_cell":
         i = pick_line(header_idx)
         cells = lines[i].split(delim)
         j = data.draw(st.integers(0, len(cells) - 1))
-        cells[j] = data.draw(st.sampled_from(["", '""', " ", "\r" if cells[j].endswith("\r") else ""]))
+        cells[j] = data.draw(
+            st.sampled_from(["", '""', " ", "\r" if cells[j].endswith("\r") else ""])
+        )
         lines[i] = delim.join(cells)
     elif mutation == "blank_column":
         cells = lines[min(header_idx, len(lines) - 1)].split(delim)
@@ -824,7 +1049,11 @@ def mutate(data, raw: bytes, delim: str, header_idx: int, mutation: str) -> byte
             hits.extend((i, m) for m in UNIT_RE.finditer(lines[i]))
         if hits:
             i, m = data.draw(st.sampled_from(hits))
-            lines[i] = lines[i][: m.start()] + data.draw(st.sampled_from(UNIT_GARBAGE)) + lines[i][m.end():]
+            lines[i] = (
+                lines[i][: m.start()]
+                + data.draw(st.sampled_from(UNIT_GARBAGE))
+                + lines[i][m.end() :]
+            )
     elif mutation == "duplicate_column":
         hdr = lines[min(header_idx, len(lines) - 1)].rstrip("\r").split(delim)
         j = data.draw(st.integers(0, len(hdr) - 1))
@@ -843,8 +1072,12 @@ def mutate(data, raw: bytes, delim: str, header_idx: int, mutation: str) -> byte
         lines[i] = re.sub(r"(?<![\w.,])(\d)", r"-\1", lines[i], count=data.draw(st.integers(1, 3)))
     elif mutation == "huge_number":
         i = pick_line(header_idx + 1)
-        lines[i] = re.sub(r"\d+([.,]\d+)?", data.draw(st.sampled_from(["1e308", "9" * 400, "0", "1e-320"])),
-                          lines[i], count=1)
+        lines[i] = re.sub(
+            r"\d+([.,]\d+)?",
+            data.draw(st.sampled_from(["1e308", "9" * 400, "0", "1e-320"])),
+            lines[i],
+            count=1,
+        )
     elif mutation == "reencode":
         enc = data.draw(st.sampled_from(["latin-1", "utf-16", "cp1252", "utf-16-le"]))
         return text.encode(enc, errors="replace")
@@ -856,9 +1089,27 @@ def mutate(data, raw: bytes, delim: str, header_idx: int, mutation: str) -> byte
     return "\n".join(lines).encode("utf-8", errors="surrogateescape")
 
 
-MUTATIONS = ["delete_bytes", "duplicate_bytes", "insert_bytes", "truncate", "swap_lines", "duplicate_line",
-             "delete_line", "garbage_cell", "insert_quote", "add_field", "blank_cell", "blank_column",
-             "garbage_unit", "duplicate_column", "negate_number", "huge_number", "reencode", "cr_only", "nul"]
+MUTATIONS = [
+    "delete_bytes",
+    "duplicate_bytes",
+    "insert_bytes",
+    "truncate",
+    "swap_lines",
+    "duplicate_line",
+    "delete_line",
+    "garbage_cell",
+    "insert_quote",
+    "add_field",
+    "blank_cell",
+    "blank_column",
+    "garbage_unit",
+    "duplicate_column",
+    "negate_number",
+    "huge_number",
+    "reencode",
+    "cr_only",
+    "nul",
+]
 
 
 @pytest.mark.parametrize("kind", ["crushing", "curves", "fragments", "sieve", "size_distribution"])
@@ -871,7 +1122,9 @@ def test_corrupted_files_fail_cleanly(kind, data, tmp_path_factory):
     table = data.draw(TABLES[kind](sty.unit_style))
     order = data.draw(st.permutations(range(len(table.cols))))
     raw, header_idx = render(table, sty, order)
-    for m in data.draw(st.lists(st.sampled_from(MUTATIONS), min_size=1, max_size=3), label="mutations"):
+    for m in data.draw(
+        st.lists(st.sampled_from(MUTATIONS), min_size=1, max_size=3), label="mutations"
+    ):
         raw = mutate(data, raw, sty.delimiter, header_idx, m)
     note(repr(raw))
     path = write(tmp_path_factory.mktemp("corrupt"), f"{kind}.csv", raw)
@@ -881,26 +1134,51 @@ def test_corrupted_files_fail_cleanly(kind, data, tmp_path_factory):
     call_reader(READERS[other], str(path))
 
 
-# ----------------------------------------------------------------------------------------------------------
+# -------------------------------------------------------------------------------------------------
 # 4. folders of random files and a random recording.toml
-# ----------------------------------------------------------------------------------------------------------
+# -------------------------------------------------------------------------------------------------
 
 _ILLEGAL_XML = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\ud800-\udfff\ufffe\uffff]")
-KNOWN_HEADERS = ["particle", "diameter_mm", "crushing_force_N", "broken", "time_s", "displacement_mm",
-                 "force_N", "parent_diameter_mm", "fragment_size_mm", "test", "stage", "aperture_mm",
-                 "mass_g", "size_um", "cumulative_fraction", "s >16 (mm)", "6.3 < s < 16 (mm)", "Pan", "4.75",
-                 "Force (N)", "Time (sec)", "Distance [mm]", "Specimen", "Peak Force (kN)", "Failed"]
+KNOWN_HEADERS = [
+    "particle",
+    "diameter_mm",
+    "crushing_force_N",
+    "broken",
+    "time_s",
+    "displacement_mm",
+    "force_N",
+    "parent_diameter_mm",
+    "fragment_size_mm",
+    "test",
+    "stage",
+    "aperture_mm",
+    "mass_g",
+    "size_um",
+    "cumulative_fraction",
+    "s >16 (mm)",
+    "6.3 < s < 16 (mm)",
+    "Pan",
+    "4.75",
+    "Force (N)",
+    "Time (sec)",
+    "Distance [mm]",
+    "Specimen",
+    "Peak Force (kN)",
+    "Failed",
+]
 
 cell_value = st.one_of(
     st.none(),
-    st.integers(-10**12, 10**12),
+    st.integers(-(10**12), 10**12),
     st.floats(allow_nan=False, allow_infinity=False, width=64),
     st.text(max_size=15).map(lambda s: _ILLEGAL_XML.sub("", s)),
     st.sampled_from(KNOWN_HEADERS),
     st.booleans(),
     st.datetimes(min_value=_dt.datetime(1901, 1, 1), max_value=_dt.datetime(2099, 12, 31)),
     st.dates(min_value=_dt.date(1901, 1, 1), max_value=_dt.date(2099, 12, 31)),
-    st.sampled_from(["(mm)", "(N)", "(s)", "before", "after", "Y", "N", "12,5", "1e3", "#", "# key: value"]),
+    st.sampled_from(
+        ["(mm)", "(N)", "(s)", "before", "after", "Y", "N", "12,5", "1e3", "#", "# key: value"]
+    ),
 )
 
 
@@ -913,7 +1191,9 @@ def workbook_bytes(draw):
         ws = wb.active if s == 0 else wb.create_sheet()
         ncols = draw(st.integers(0, 6))
         if ncols and draw(st.booleans()):
-            ws.append(draw(st.lists(st.sampled_from(KNOWN_HEADERS), min_size=ncols, max_size=ncols)))
+            ws.append(
+                draw(st.lists(st.sampled_from(KNOWN_HEADERS), min_size=ncols, max_size=ncols))
+            )
         for _ in range(draw(st.integers(0, 8))):
             ws.append(draw(st.lists(cell_value, min_size=0, max_size=ncols)))
     buf = io.BytesIO()
@@ -921,13 +1201,63 @@ def workbook_bytes(draw):
     return buf.getvalue()
 
 
-TOML_VALUES = st.sampled_from(['"x"', '""', "1", "-3", "2.5", "nan", "inf", "true", "false", "[1, 2]", '["a", 3]',
-                               "1979-05-27", "1979-05-27T07:32:00Z", "{a = 1}", '"""\nmulti\n"""', "'lit'",
-                               '"crushing"', '"sieve"', '"before"', '"after"', '"volume"', '"number"'])
-TOML_KEYS = st.sampled_from(["kind", "stage", "basis", "values", "notes", "operator", "delimiter", "decimal",
-                             "sheet", "header_line", "skip", "units", "material", "apparatus", "x"])
-KINDS = ["crushing", "curves", "fragments", "sieve", "bed_curve", "size_distribution", "ignore", "setup",
-         "nonsense", ""]
+TOML_VALUES = st.sampled_from(
+    [
+        '"x"',
+        '""',
+        "1",
+        "-3",
+        "2.5",
+        "nan",
+        "inf",
+        "true",
+        "false",
+        "[1, 2]",
+        '["a", 3]',
+        "1979-05-27",
+        "1979-05-27T07:32:00Z",
+        "{a = 1}",
+        '"""\nmulti\n"""',
+        "'lit'",
+        '"crushing"',
+        '"sieve"',
+        '"before"',
+        '"after"',
+        '"volume"',
+        '"number"',
+    ]
+)
+TOML_KEYS = st.sampled_from(
+    [
+        "kind",
+        "stage",
+        "basis",
+        "values",
+        "notes",
+        "operator",
+        "delimiter",
+        "decimal",
+        "sheet",
+        "header_line",
+        "skip",
+        "units",
+        "material",
+        "apparatus",
+        "x",
+    ]
+)
+KINDS = [
+    "crushing",
+    "curves",
+    "fragments",
+    "sieve",
+    "bed_curve",
+    "size_distribution",
+    "ignore",
+    "setup",
+    "nonsense",
+    "",
+]
 
 
 @st.composite
@@ -941,10 +1271,22 @@ def recording_toml(draw, names):
         out.append("[columns]")
         for _ in range(draw(st.integers(0, 3))):
             key = draw(st.sampled_from(KNOWN_HEADERS + ["Fmax", "x"]))
-            val = draw(st.sampled_from(['"crushing_force_N"', '"displacement_mm"', '"diameter_um"', '"furlong"',
-                                        "3", '""']))
+            val = draw(
+                st.sampled_from(
+                    [
+                        '"crushing_force_N"',
+                        '"displacement_mm"',
+                        '"diameter_um"',
+                        '"furlong"',
+                        "3",
+                        '""',
+                    ]
+                )
+            )
             out.append(f'"{key}" = {val}')
-    for name in draw(st.lists(st.sampled_from(names + ["missing.csv"]), max_size=3)) if names else []:
+    for name in (
+        draw(st.lists(st.sampled_from(names + ["missing.csv"]), max_size=3)) if names else []
+    ):
         out.append(f'[file."{name}"]')
         if draw(st.booleans()):
             out.append(f'kind = "{draw(st.sampled_from(KINDS))}"')
@@ -953,7 +1295,9 @@ def recording_toml(draw, names):
     text = "\n".join(out) + "\n"
     if draw(st.integers(0, 4)) == 0 and text:  # sometimes broken TOML
         p = draw(st.integers(0, len(text) - 1))
-        text = text[:p] + draw(st.sampled_from(["[", "=", '"', "]]", "\n= 1\n", ""])) + text[p + 1:]
+        text = (
+            text[:p] + draw(st.sampled_from(["[", "=", '"', "]]", "\n= 1\n", ""])) + text[p + 1 :]
+        )
     return text
 
 
@@ -965,9 +1309,16 @@ def folder_file(draw, i):
         return f"f{i}{ext}", draw(st.binary(max_size=300))
     if what == "text":
         ext = draw(st.sampled_from([".csv", ".tsv", ".txt"]))
-        t = draw(st.text(max_size=300) | st.lists(
-            st.lists(st.sampled_from(KNOWN_HEADERS + ["1", "2,5", "3.7", "x", "", "before"]), max_size=5)
-            .map(lambda r: draw(st.sampled_from([",", ";", "\t"])).join(r)), max_size=8).map("\n".join))
+        t = draw(
+            st.text(max_size=300)
+            | st.lists(
+                st.lists(
+                    st.sampled_from(KNOWN_HEADERS + ["1", "2,5", "3.7", "x", "", "before"]),
+                    max_size=5,
+                ).map(lambda r: draw(st.sampled_from([",", ";", "\t"])).join(r)),
+                max_size=8,
+            ).map("\n".join)
+        )
         return f"f{i}{ext}", t.encode("utf-8", errors="replace")
     if what == "xlsx":
         return f"f{i} book.xlsx", draw(workbook_bytes())
@@ -978,7 +1329,9 @@ def folder_file(draw, i):
     table = draw(TABLES[kind](sty.unit_style))
     raw, header_idx = render(table, sty)
     if what == "corrupt":
-        raw = mutate(draw_proxy(draw), raw, sty.delimiter, header_idx, draw(st.sampled_from(MUTATIONS)))
+        raw = mutate(
+            draw_proxy(draw), raw, sty.delimiter, header_idx, draw(st.sampled_from(MUTATIONS))
+        )
     return f"f{i} {kind}.csv", raw
 
 
@@ -991,7 +1344,9 @@ class draw_proxy:  # lets mutate() use a composite's draw like st.data()
 @given(data=st.data())
 def test_random_folders(data, tmp_path_factory):
     folder = tmp_path_factory.mktemp("folder")
-    files = [data.draw(folder_file(i), label=f"file {i}") for i in range(data.draw(st.integers(0, 4)))]
+    files = [
+        data.draw(folder_file(i), label=f"file {i}") for i in range(data.draw(st.integers(0, 4)))
+    ]
     written = []
     for name, raw in files:
         written.append(write(folder, name, raw))
@@ -1032,14 +1387,16 @@ def test_random_files_each_reader(data, tmp_path_factory):
     else:
         name, raw = "r.xlsx", data.draw(workbook_bytes())
     path = write(folder, name, raw)
-    for kind in data.draw(st.lists(st.sampled_from(sorted(READERS)), min_size=1, max_size=3, unique=True)):
+    for kind in data.draw(
+        st.lists(st.sampled_from(sorted(READERS)), min_size=1, max_size=3, unique=True)
+    ):
         report = {}
         call_reader(READERS[kind], path, report=report)
 
 
-# ----------------------------------------------------------------------------------------------------------
+# -------------------------------------------------------------------------------------------------
 # 5. a percent-retained table that sums to less than 100 % keeps its fractions
-# ----------------------------------------------------------------------------------------------------------
+# -------------------------------------------------------------------------------------------------
 
 
 @fuzz_settings(30)
@@ -1060,5 +1417,12 @@ def test_percent_shortfall_is_not_rescaled(data, tmp_path_factory):
         tests = [norm(t) for t in np.asarray(ds["test"].values).tolist()]
         stages = np.asarray(ds["stage"].values).tolist()
         for lab, stg, fracs in table.expect["rows"]:
-            u = float(ds["mass_unreported"].isel(test=tests.index(norm(lab)), stage=stages.index(stg)))
-            assert math.isclose(u, 1 - sum(fracs), rel_tol=1e-9, abs_tol=1e-12), (lab, stg, u, 1 - sum(fracs))
+            u = float(
+                ds["mass_unreported"].isel(test=tests.index(norm(lab)), stage=stages.index(stg))
+            )
+            assert math.isclose(u, 1 - sum(fracs), rel_tol=1e-9, abs_tol=1e-12), (
+                lab,
+                stg,
+                u,
+                1 - sum(fracs),
+            )

@@ -1,3 +1,5 @@
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -22,7 +24,9 @@ grids = st.builds(
 def test_columns_sum_to_one_and_lower_triangular(grid, c, r, q):
     b = breakage_matrix(grid, BreakageFunction(c=c, dmax_ratio=r), parent_points=q)
     assert np.all(b >= 0)
-    np.testing.assert_allclose(b.sum(axis=0), 1.0, rtol=0, atol=4e-16)
+    # exact column sums (math.fsum): one to the two roundings of the pan's residual, <= 1 ulp
+    exact = np.array([math.fsum(col) for col in b.T])
+    np.testing.assert_allclose(exact, 1.0, rtol=0, atol=np.spacing(1.0))
     assert np.all(np.triu(b, 1) == 0)  # no fragment is coarser than its parent
 
 

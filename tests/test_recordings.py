@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import string
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -98,14 +99,17 @@ def test_speed_and_time_suffixes(tmp_path):
     np.testing.assert_allclose(ds.force, [0, 1e-3, 3e-3])
     np.testing.assert_allclose(ds.loading_rate, 1e-3)  # 60 mm/min = 1 mm/s
     assert ds.loading_rate.units == "m s-1"
-    assert (ds.particle_id == 0).all()
+    # one curve without a label column: labelled "0" (labels are text)
+    assert ds.particle_id.dtype.kind == "U" and (ds.particle_id == "0").all()
 
 
 @pytest.mark.parametrize(
     ("text", "line", "words"),
     [
-        ("particle_id,diameter_in,crushing_force_N\n1,2,3\n", 1, "'_in'"),
-        ("particle_id,diameter_mm,crushing_force_lbf\n1,2,3\n", 1, "'_lbf'"),
+        # a suffix that is no unit symbol makes a covariate of that name: diameter missing
+        ("particle_id,diameter_furlong,crushing_force_N\n1,2,3\n", 1, "missing column"),
+        ("particle_id,diameter_mm,crushing_force_lb\n1,2,3\n", 1, "crushing_force"),
+        ("particle_id,diameter (zorks),crushing_force_N\n1,2,3\n", 1, "'zorks'"),
         ("particle_id,diameter_N,crushing_force_N\n1,2,3\n", 1, "is a force"),
         ("particle_id,crushing_force_N\n1,3\n", 1, "missing column"),
         ("particle_id,diameter_mm,diameter_um,crushing_force_N\n1,2,3,4\n", 1, "same quantity"),
@@ -115,9 +119,10 @@ def test_speed_and_time_suffixes(tmp_path):
         ("particle_id,diameter_mm,crushing_force_N\n1,2,3\n2,2,4\n1,2,5\n", 4, "duplicate"),
         ("particle_id,diameter_mm,crushing_force_N\n1,2,3\n2,2,4\n", None, "too few tests"),
         ("particle_id,diameter_mm,crushing_force_N\n1,0,3\n2,2,4\n3,1,1\n", 2, "positive"),
-        ("particle_id,diameter_mm,crushing_force_N\n1.5,1,3\n", 2, "not an integer"),
+        ("particle_id,diameter_mm,crushing_force_N\n,1,3\n", 2, "empty label"),
         ("particle_id,diameter_mm,crushing_force_N\n1,2\n", 2, "fields"),
-        ("particle_id,diameter_mm,crushing_force_N,broken\n1,2,3,2\n", 2, "1 or 0"),
+        ("particle_id,diameter_mm,crushing_force_N,broken\n1,2,3,2\n", 2, "1/0, Y/N"),
+        ("particle_id,diameter_mm,crushing_force_N,broken\n1,2,3,maybe\n", 2, "1/0, Y/N"),
         ("# only metadata\n", None, "no header"),
     ],
 )
@@ -129,6 +134,22 @@ def test_crushing_faults_name_file_line_and_fault(tmp_path, text, line, words):
     assert err.path == str(path) and err.line == line
     assert words in err.fault
     assert str(path) in str(err)
+
+
+def test_crushing_text_labels_inch_pound_force_and_word_flags(tmp_path):
+    """Labels are text in order of appearance (never int, never sorted); ``_in`` and
+    ``_lbf`` are unit symbols; broken flags may be written Y/N, yes/no, true/false."""
+    text = ("particle_id,diameter_in,crushing_force_lbf,broken\n"
+            "1.5,1,1,Y\nB-2,2,2,no\n007,0.5,3,true\n10,1,4,N\n2,1,5,yes\n3,1,6,FALSE\n"
+            "4,1,7,1\n")
+    ds = read_crushing(write(tmp_path, "crushing.csv", text))
+    assert ds.particle_id.dtype.kind == "U"
+    assert ds.particle_id.values.tolist() == ["1.5", "B-2", "007", "10", "2", "3", "4"]
+    np.testing.assert_allclose(ds.diameter, np.array([1, 2, 0.5, 1, 1, 1, 1]) * 0.0254,
+                               rtol=1e-12)
+    np.testing.assert_allclose(ds.crushing_force, np.arange(1, 8) * 4.4482216152605,
+                               rtol=1e-9)
+    assert ds.broken.values.tolist() == [1, 0, 1, 0, 1, 0, 1]
 
 
 def test_too_few_broken_counts_only_broken(tmp_path):
@@ -178,9 +199,10 @@ def test_sieve_grid_descending_with_pan_last(tmp_path):
     np.testing.assert_allclose(ds.aperture, [4.75e-3, 3.35e-3, 2.36e-3, 0.0])
     assert ds.stage.values.tolist() == ["before", "after"]
     np.testing.assert_allclose(
-        ds.mass_retained.sel(test=1, stage="after"), [8e-3, 6e-3, np.nan, 1.1e-3]
+        ds.mass_retained.sel(test="1", stage="after"), [8e-3, 6e-3, np.nan, 1.1e-3]
     )
-    assert np.isnan(ds.mass_retained.sel(test=2, stage="after")).all()
+    assert ds.test.values.tolist() == ["1", "2"]  # text labels, in order of appearance
+    assert np.isnan(ds.mass_retained.sel(test="2", stage="after")).all()
     np.testing.assert_allclose(ds.layer.sel(stage="before"), [1, 2])
 
 
@@ -266,9 +288,15 @@ def test_netcdf_write_is_atomic(tmp_path):
 def test_folder_and_setup(tmp_path):
     write(tmp_path, "crushing.csv", CRUSHING)
     write(tmp_path, "sieve.csv", SIEVE)
-    write(tmp_path, "recording.toml", 'material = "peppercorn"\n[setup]\ndie_diameter_mm = 40\n')
+    write(tmp_path, "recording.toml",
+          'material = "peppercorn"\n[setup]\ndie_diameter_mm = 40\nhumidity_pct = 45\n')
     out = read_recording_folder(tmp_path)
-    assert set(out) == {"crushing", "sieve", "setup"}
+    assert set(out) == {"crushing", "sieve", "setup", "report"}
+    assert {(Path(f["file"]).name, f["kind"], f["used"]) for f in out["report"]["files"]} == {
+        ("crushing.csv", "crushing", True), ("sieve.csv", "sieve", True)}
+    # a key no computation reads is kept and listed, never fatal
+    assert out["report"]["setup"]["unused_keys"] == {"setup.humidity_pct": 45}
+    assert out["setup"]["setup"]["humidity_pct"] == 45
     assert out["setup"]["setup"]["die_diameter_mm"] == 40
     write(tmp_path, "recording.toml", "material = \n")
     with pytest.raises(RecordingError, match="TOML"):

@@ -92,14 +92,14 @@ def test_fractions_of_a_recorded_sieve(tmp_path):
     )
     ds = sieve_fractions(read_sieve(path))
     np.testing.assert_allclose(
-        ds.mass_fraction.sel(test=1, stage="before"), [10 / 16, 5 / 16, 1 / 16, 0]
+        ds.mass_fraction.sel(test="1", stage="before"), [10 / 16, 5 / 16, 1 / 16, 0]
     )
-    after = ds.sel(test=1, stage="after")
+    after = ds.sel(test="1", stage="after")
     assert np.isnan(after.mass_fraction.sel(aperture=1.7e-3))  # sieve missing from the stack
     np.testing.assert_allclose(after.cumulative_passing.sel(aperture=3.35e-3), 2 / 16)
     coarse = sieve_fractions(read_sieve(path), apertures=[3.35e-3, 0])
-    np.testing.assert_allclose(coarse.mass_retained.sel(test=1, stage="after"), [14e-3, 2e-3])
-    np.testing.assert_allclose(coarse.mass_retained.sel(test=1, stage="before"), [15e-3, 1e-3])
+    np.testing.assert_allclose(coarse.mass_retained.sel(test="1", stage="after"), [14e-3, 2e-3])
+    np.testing.assert_allclose(coarse.mass_retained.sel(test="1", stage="before"), [15e-3, 1e-3])
 
 
 def test_empty_population_keeps_the_fines():

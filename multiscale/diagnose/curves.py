@@ -26,6 +26,7 @@ import xarray as xr
 
 from multiscale.curves import analyse_curve, effective_modulus
 from multiscale.diagnose.locate import Comparison, trend_comparison, unit_mean_comparison
+from multiscale.errors import MultiscaleError, RecordingError
 
 __all__ = ["CurvesComponent", "contact_force"]
 
@@ -124,13 +125,18 @@ class CurvesComponent:
     interval_method = "unit_bootstrap"
 
     def __init__(self, curves: list[dict], poisson: float = 0.252, wall_modulus: float = 200e9,
-                 wall_poisson: float = 0.3):
-        """``curves``: dicts with ``displacement``, ``force``, ``diameter`` (SI) per curve."""
+                 wall_poisson: float = 0.3, source: str = "curves"):
+        """``curves``: dicts with ``displacement``, ``force``, ``diameter`` (SI) per curve;
+        ``source`` names the recording in a refusal."""
         self.poisson, self.wall_modulus, self.wall_poisson = poisson, wall_modulus, wall_poisson
         self.curves = []
         for c in curves:
             x, f, d = np.asarray(c["displacement"]), np.asarray(c["force"]), float(c["diameter"])
-            res = analyse_curve(x, f, d, poisson, wall_modulus, wall_poisson)
+            try:
+                res = analyse_curve(x, f, d, poisson, wall_modulus, wall_poisson)
+            except MultiscaleError as err:
+                raise RecordingError(source, None, f"curve {str(c.get('id', '?'))!r}: "
+                                     f"{err}") from err
             if res.break_index is None or not np.isfinite(res.E):
                 continue
             lo = max(0, res.contact_index - _PRE_CONTACT)
@@ -160,7 +166,8 @@ class CurvesComponent:
             sel = ids == pid
             curves.append({"displacement": ds["displacement"].values[sel],
                            "force": ds["force"].values[sel], "diameter": d[sel][0], "id": pid})
-        return cls(curves, poisson=float(setup.get("poisson", 0.252)))
+        return cls(curves, poisson=float(setup.get("poisson", 0.252)),
+                   source=str(ds.attrs.get("source_file", "curves")))
 
     def base_start(self) -> np.ndarray:
         return np.zeros(0)
