@@ -329,6 +329,9 @@ def _infer_values(table, order, cells, recovered, notes) -> str:
         guess = "cumulative_passing"
     elif np.all(sums <= 100.5) and np.all(sums >= 50):
         guess = "percent_retained"
+    elif np.any(sums > 100.5 * (1 + _SUM_TOLERANCE)):
+        guess = "mass_retained"  # classes summing far above 100 are no percentages
+        notes.append("class values summing above 100 read as masses in g")
     else:
         raise table.error(None, "cannot tell whether the class values are masses, percent "
                           "retained or cumulative percent passing: state values = "
@@ -476,6 +479,7 @@ def read_sieve(path, *, stage: str | None = None, values: str | None = None,
     unreported_col = next((c for c in covariates if c.name == "mass_unreported"), None)
     covariates = [c for c in covariates if c is not unreported_col]
 
+    tests = _split_samples(table, tests, labels, aperture, covariates, notes)
     blocks: dict[tuple[str, str], list[int]] = {}
     for i, key in enumerate(zip(tests.tolist(), labels, strict=True)):
         blocks.setdefault(key, []).append(i)
@@ -545,6 +549,44 @@ def read_sieve(path, *, stage: str | None = None, values: str | None = None,
         report["values"] = values or "mass_retained"
         report["notes"] = report.get("notes", []) + notes
     return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+_SAMPLE_WORDS = ("layer", "depth", "position", "sample", "level", "height", "replicate")
+
+
+def _split_samples(table, tests, stages, aperture, covariates, notes) -> np.ndarray:
+    """Samples of one test told apart by a column (a bed sieved by layer or depth): where an
+    aperture repeats within a (test, stage), the first covariate column that is constant
+    within every stack and tells the stacks apart joins the test's label
+    (``"B1-1 depth_mm=4.6"``); the report says so."""
+    key = [f"{t}\x00{s}" for t, s in zip(tests.tolist(), stages, strict=True)]
+    seen: dict[str, set] = {}
+    repeats = False
+    for k, a in zip(key, aperture.tolist(), strict=True):
+        if a in seen.setdefault(k, set()):
+            repeats = True
+            break
+        seen[k].add(a)
+    if not repeats:
+        return tests
+    ranked = sorted(covariates, key=lambda c: (not any(w in c.name for w in _SAMPLE_WORDS)))
+    for col in ranked:
+        cells = [" ".join(r[col.index].split()) for r in table.rows]
+        split_keys = [f"{k}\x00{c}" for k, c in zip(key, cells, strict=True)]
+        stacks: dict[str, set] = {}
+        ok = True
+        for k, a in zip(split_keys, aperture.tolist(), strict=True):
+            if a in stacks.setdefault(k, set()):
+                ok = False
+                break
+            stacks[k].add(a)
+        if ok:
+            notes.append(f"samples of one test told apart by {col.file_column}: each "
+                         f"(test, {col.file_column}) is one sieved sample, labelled "
+                         f"'<test> {col.file_column}=<value>'")
+            return np.array([f"{t} {col.file_column}={c}" for t, c in
+                             zip(tests.tolist(), cells, strict=True)], dtype=str)
+    return tests
 
 
 def _check_apertures(table, blocks, aperture) -> int:

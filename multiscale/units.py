@@ -154,6 +154,13 @@ def parse_unit(text: str) -> Unit | None:
             units = ureg.parse_units(low)
         except Exception:
             return None
+    try:
+        return _unit_of(ureg, units, text)
+    except Exception:  # pint overflows or fails on odd powers ("m**999"): not a unit here
+        return None
+
+
+def _unit_of(ureg, units, text: str) -> Unit | None:
     written = text.strip().strip("()[]{}").strip()
     name = str(units)
     if name in ("percent",):
@@ -171,11 +178,8 @@ def parse_unit(text: str) -> Unit | None:
     target = si if si is not None else base
     pint_target = {"m s-1": "m/s", "s-1": "1/s", "kg m-3": "kg/m**3", "m2": "m**2",
                    "m s-2": "m/s**2", "N m-1": "N/m"}.get(target, target)
-    try:
-        zero = float(ureg.Quantity(0.0, units).to(pint_target).magnitude)
-        one = float(ureg.Quantity(1.0, units).to(pint_target).magnitude)
-    except Exception:
-        return None
+    zero = float(ureg.Quantity(0.0, units).to(pint_target).magnitude)
+    one = float(ureg.Quantity(1.0, units).to(pint_target).magnitude)
     if not (math.isfinite(zero) and math.isfinite(one)) or one == zero:
         return None
     return Unit(written, dimension, one - zero, zero, str(si if si is not None else base))

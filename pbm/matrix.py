@@ -18,6 +18,7 @@ is the unit vector of the pan.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -28,6 +29,20 @@ from pbm.protocols import CumulativeBreakage
 
 #: Tolerance on a decrease of B between class edges before it counts as non-monotone.
 MONOTONE_TOL = 1e-12
+
+
+@functools.lru_cache(maxsize=32)
+def _gauss_legendre_unit(n: int) -> tuple[np.ndarray, np.ndarray]:
+    t, w = np.polynomial.legendre.leggauss(n)
+    t, w = 0.5 * (t + 1.0), 0.5 * w
+    t.flags.writeable = False
+    w.flags.writeable = False
+    return t, w
+
+
+def gauss_legendre_unit(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights on [0, 1] (cached: numpy recomputes them per call)."""
+    return _gauss_legendre_unit(int(n))
 
 
 def breakage_matrix(
@@ -61,8 +76,7 @@ def breakage_matrix(
     n = grid.n_classes
     edges = grid.edges  # (n + 1,)
     # Gauss-Legendre nodes on [0, 1] in log d_p across each parent class
-    t, w = np.polynomial.legendre.leggauss(int(parent_points))
-    t, w = 0.5 * (t + 1.0), 0.5 * w
+    t, w = gauss_legendre_unit(int(parent_points))
     hi, lo = edges[:-1, None], edges[1:, None]
     dp = hi * (lo / hi) ** t[None, :]  # (n, q)
     dmax = r * dp

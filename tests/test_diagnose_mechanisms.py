@@ -7,6 +7,7 @@ from scipy import integrate
 from multiscale.comminution.breakage import BreakageFunction
 from multiscale.comminution.strength import make_strength
 from multiscale.curves import effective_modulus, hertz_force
+from multiscale.diagnose.covariates import resolve
 from multiscale.diagnose import CATALOGUE, fitting
 from multiscale.diagnose.crushing import CrushingComponent
 from multiscale.diagnose.curves import CurvesComponent, contact_force
@@ -78,7 +79,7 @@ def test_every_mechanism_at_its_null_is_the_base_model(maker):
     for mech, reason in comp.candidates().items():
         if reason is not None:
             continue
-        null = np.array([p.null for p in CATALOGUE[mech].parameters])
+        null = np.array([p.null for p in resolve(mech).parameters])
         if mech == "bimodal_breakage":
             null = np.array([0.0, 1.3])  # w = 0: any chip exponent is the base
         np.testing.assert_allclose(comp.loglik(base, null, mech), l0, rtol=1e-10, atol=1e-9)

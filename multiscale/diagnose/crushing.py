@@ -29,6 +29,8 @@ from multiscale.diagnose.locate import (
     uniform_bin_comparisons,
     unit_mean_comparison,
 )
+from multiscale.diagnose.covariates import Covariate, factor, family, is_covariate, parse, resolve
+from multiscale.diagnose.covariates import split as split_mechanism
 from multiscale.diagnose.mechanisms import Parameter
 
 __all__ = ["CrushingComponent"]
@@ -53,11 +55,16 @@ class CrushingComponent:
     kind = "crushing"
     n_nuisance = 0
 
-    def __init__(self, force, diameter, broken, covariates=None, form: str = "logistic"):
+    def __init__(self, force, diameter, broken, covariates=None, form: str = "logistic",
+                 covariate_info: dict | None = None):
         self.force = np.asarray(force, dtype=float)
         self.diameter = np.asarray(diameter, dtype=float)
         self.broken = np.asarray(broken, dtype=bool)
         self.covariates = {k: np.asarray(v, dtype=float) for k, v in (covariates or {}).items()}
+        self.covariate_info = dict(covariate_info or {})
+        #: the covariates as the family of :mod:`multiscale.diagnose.covariates` sees them
+        self.family_covariates = {k: Covariate(k, v, *self.covariate_info.get(k, ("1", k)))
+                                  for k, v in self.covariates.items()}
         self.form = form
         self.n_units = self.force.size
         self.d_ref = float(np.median(self.diameter))
@@ -84,8 +91,10 @@ class CrushingComponent:
             str(k): ds[k].values for k in ds.data_vars
             if k not in _RESERVED and ds[k].dims == ("test",) and ds[k].dtype.kind in "fiu"
         }
+        info = {k: (ds[k].attrs.get("units", "1"), ds[k].attrs.get("file_column", k))
+                for k in cov}
         return cls(ds["crushing_force"].values, ds["diameter"].values, ds["broken"].values,
-                   cov, form)
+                   cov, form, info)
 
     # ------------------------------------------------------------------ protocol
     def base_start(self) -> np.ndarray:
@@ -97,34 +106,62 @@ class CrushingComponent:
     def candidates(self) -> dict[str, str | None]:
         out: dict[str, str | None] = {}
         out["size_effect"] = None if np.ptp(self.diameter) > 0 else "all diameters equal"
-        rate = self.covariates.get("loading_rate")
-        out["rate_effect"] = (
-            None if rate is not None and np.nanmin(rate) > 0 and np.ptp(rate[np.isfinite(rate)]) > 0
-            else "no varying loading_rate_mm_s column")
         out["fatigue"] = (
             None if np.any(self._load > 0) and np.any(self._load != self._load.max())
             else "no preload_N column with preloaded and other tests")
         out["non_breaking_fraction"] = (
             None if np.any(~self.broken) else "every test broke (no broken = 0 tests)")
+        # any rate (and every other covariate) through the covariate family
+        out.update(family(self.kind, self.family_covariates,
+                          ("a", "b") if self.form != "lognormal" else ("a",)))
         return out
 
-    def _scale(self, a: float, ext: np.ndarray, mechanism: str | None) -> np.ndarray:
-        if mechanism == "size_effect":
-            return (self.diameter / self.d_ref) ** ext[0]
-        if mechanism == "rate_effect":
-            return (self.covariates["loading_rate"] / self.v_ref) ** ext[0]
-        if mechanism == "fatigue":
-            return np.exp(-ext[0] * self._load / a)
-        return np.ones(self.n_units)
+    def _parts(self, ext, mechanism):
+        """``(part, its extension parameters)`` of a (combined) mechanism."""
+        i = 0
+        for part in split_mechanism(mechanism):
+            n = resolve(part).n_parameters
+            yield part, ext[i:i + n]
+            i += n
 
-    def _logpdf_logsf(self, base: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _shape(self, b: float, ext, mechanism) -> np.ndarray | float:
+        """Strength shape per test: ``b`` times the factors of family members on b."""
+        out = b
+        for part, e in self._parts(ext, mechanism):
+            if is_covariate(part) and parse(part)[1] == "b":
+                _, _, name, form = parse(part)
+                out = out * factor(form, self.family_covariates[name], float(e[0]))
+        return out
+
+    def _never_breaks(self, ext, mechanism) -> float | None:
+        for part, e in self._parts(ext, mechanism):
+            if part == "non_breaking_fraction":
+                return float(e[0])
+        return None
+
+    def _scale(self, a: float, ext: np.ndarray, mechanism: str | None) -> np.ndarray:
+        """Force-scale factor of each test: the product over the mechanism's parts."""
+        s = np.ones(self.n_units)
+        for part, e in self._parts(ext, mechanism):
+            if part == "size_effect":
+                s = s * (self.diameter / self.d_ref) ** e[0]
+            elif part == "rate_effect":
+                s = s * (self.covariates["loading_rate"] / self.v_ref) ** e[0]
+            elif part == "fatigue":
+                s = s * np.exp(-e[0] * self._load / a)
+            elif is_covariate(part) and parse(part)[1] == "a":
+                _, _, name, form = parse(part)
+                s = s * factor(form, self.family_covariates[name], float(e[0]))
+        return s
+
+    def _logpdf_logsf(self, base, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``log p(y)``, ``log(1 - P(y))`` of the base distribution.
 
         For the logistic and Weibull forms ``P(F; a, b) = P((F/a)^b; 1, 1)``, so the
         standard distribution is frozen once and evaluated at ``t = (F/a)^b`` (freezing a
         scipy distribution per likelihood call costs more than the call itself).
         """
-        a, b = float(base[0]), float(base[1])
+        a, b = float(base[0]), base[1]
         if self.form == "lognormal":
             dist = make_strength(self.form, a, b).scipy()
             return dist.logpdf(y), dist.logsf(y)
@@ -138,12 +175,13 @@ class CrushingComponent:
 
     def loglik(self, base, ext, mechanism) -> np.ndarray:
         s = np.maximum(self._scale(float(base[0]), ext, mechanism), 1e-300)
+        b = self._shape(float(base[1]), ext, mechanism)
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
             y = self.force / s
-            logpdf, logsf = self._logpdf_logsf(base, y)
+            logpdf, logsf = self._logpdf_logsf((float(base[0]), b), y)
             ll = np.where(self.broken, logpdf - np.log(s), logsf)
-        if mechanism == "non_breaking_fraction":
-            phi = float(ext[0])
+        phi = self._never_breaks(ext, mechanism)
+        if phi is not None:
             with np.errstate(divide="ignore"):
                 ll = np.where(self.broken, np.log1p(-phi) + ll,
                               np.log(phi + (1.0 - phi) * np.exp(ll)))
@@ -151,20 +189,50 @@ class CrushingComponent:
 
     def cdf(self, base, ext, mechanism) -> np.ndarray:
         """Model probability of having broken by the recorded force, each test (shape (n,))."""
-        dist = make_strength(self.form, float(base[0]), float(base[1]))
-        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-            u = dist.cdf(self.force / self._scale(float(base[0]), ext, mechanism))
-        if mechanism == "non_breaking_fraction":
-            u = (1.0 - float(ext[0])) * u
-        return u
+        y = self.force / self._scale(float(base[0]), ext, mechanism)
+        u = self._cdf_at(float(base[0]), self._shape(float(base[1]), ext, mechanism), y)
+        phi = self._never_breaks(ext, mechanism)
+        return u if phi is None else (1.0 - phi) * u
 
-    def simulate(self, base, rng: np.random.Generator) -> CrushingComponent:
-        dist = make_strength(self.form, float(base[0]), float(base[1]))
-        strength = dist.sample(rng, self.n_units)
-        force = np.where(self.broken, strength, np.minimum(strength, self.force))
-        broken = self.broken | (strength <= self.force)
+    def _cdf_at(self, a: float, b, y):
+        """P(y) of the base form with scale ``a`` and shape ``b`` (scalar or per test)."""
+        if self.form == "lognormal":
+            return make_strength(self.form, a, float(b)).cdf(y)
+        if self._unit is None:
+            self._unit = make_strength(self.form, 1.0, 1.0).scipy()
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            return self._unit.cdf(np.exp(b * np.log(y / a)))
+
+    def simulate(self, base, rng: np.random.Generator, ext=None, mechanism=None
+                 ) -> CrushingComponent:
+        """Same tests (diameters, covariates, stop forces); strengths drawn from the base
+        model, or from it extended by ``mechanism`` with parameters ``ext``."""
+        ext = np.zeros(0) if ext is None else np.asarray(ext, dtype=float)
+        a = float(base[0])
+        if mechanism is None:
+            strength = make_strength(self.form, a, float(base[1])).sample(rng, self.n_units)
+            return self._simulated(base, strength)
+        u = rng.random(self.n_units)
+        scale = self._scale(a, ext, mechanism)
+        if self.form == "lognormal":
+            strength = make_strength(self.form, a, float(base[1])).ppf(u) * scale
+        else:
+            if self._unit is None:
+                self._unit = make_strength(self.form, 1.0, 1.0).scipy()
+            b = self._shape(float(base[1]), ext, mechanism)
+            strength = a * scale * self._unit.ppf(u) ** (1.0 / b)
+        phi = self._never_breaks(ext, mechanism)
+        if phi is not None:
+            strength = np.where(rng.random(self.n_units) < phi, np.inf, strength)
+        return self._simulated(base, strength)
+
+    def _simulated(self, base, strength: np.ndarray) -> CrushingComponent:
+        """The tests as they would have been recorded with these strengths."""
+        breaks = np.isfinite(strength)  # inf: never breaks, stopped at its recorded force
+        force = np.where(self.broken & breaks, strength, np.minimum(strength, self.force))
+        broken = (self.broken & breaks) | (strength <= self.force)
         sim = CrushingComponent(force, self.diameter, broken.astype(int), self.covariates,
-                                self.form)
+                                self.form, self.covariate_info)
         sim._start = np.asarray(base, dtype=float).copy()
         return sim
 
@@ -210,13 +278,13 @@ class CrushingComponent:
         grid = np.asarray(x, dtype=float)
 
         def pooled(f):
-            dist = make_strength(self.form, float(f.base[0]), float(f.base[1]))
             s = self._scale(float(f.base[0]), f.ext, f.mechanism)
-            with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-                u = dist.cdf(grid[:, None] / s[None, :]).mean(axis=1)
-            if f.mechanism == "non_breaking_fraction":
-                u = (1.0 - float(f.ext[0])) * u
-            return u
+            b = np.broadcast_to(self._shape(float(f.base[1]), f.ext, f.mechanism),
+                                (self.n_units,))
+            u = self._cdf_at(float(f.base[0]), b[None, :], grid[:, None] / s[None, :])
+            u = u.mean(axis=1)
+            phi = self._never_breaks(f.ext, f.mechanism)
+            return u if phi is None else (1.0 - phi) * u
 
         return {"x": grid, "observed": np.asarray(p), "before": pooled(before),
                 "after": None if after is None else pooled(after), "xlabel": "force (N)",

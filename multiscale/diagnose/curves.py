@@ -215,15 +215,19 @@ class CurvesComponent:
             out[i] = -0.5 * n * (np.log(2 * np.pi * max(np.mean(r**2), 1e-300)) + 1.0)
         return out
 
-    def simulate(self, base, rng: np.random.Generator) -> CurvesComponent:
+    def simulate(self, base, rng: np.random.Generator, ext=None, mechanism=None
+                 ) -> CurvesComponent:
+        """Same particles, Hertz (or, with ``elastoplastic_contact``, yielding) curves."""
+        p_y = float(ext[0]) if mechanism == "elastoplastic_contact" else np.inf
         sim = object.__new__(CurvesComponent)
         sim.__dict__.update(self.__dict__)
         sim.curves = []
         for c in self.curves:
-            x0, e, r = self._fit_curve(c, np.inf)
+            x0, e, r = self._fit_curve(c, p_y)
             e_star = effective_modulus(e, self.poisson, self.wall_modulus, self.wall_poisson)
             sigma = np.sqrt(np.mean(r**2))
-            f = contact_force(c["x"] - x0, c["d"], e_star) + rng.normal(0, sigma, c["x"].size)
+            f = contact_force(c["x"] - x0, c["d"], e_star, p_y) + rng.normal(0, sigma,
+                                                                             c["x"].size)
             sim.curves.append({**c, "f": f})
         return sim
 

@@ -26,10 +26,12 @@ import numpy as np
 from scipy import optimize, stats
 
 from multiscale.diagnose.locate import Comparison
-from multiscale.diagnose.mechanisms import CATALOGUE, Parameter
+from multiscale.diagnose.covariates import resolve
+from multiscale.diagnose.mechanisms import Parameter
 
 __all__ = [
     "Component",
+    "quick_gain",
     "Fit",
     "bootstrap_max_score",
     "fit",
@@ -117,25 +119,28 @@ def _ext_starts(params: tuple[Parameter, ...]) -> list[np.ndarray]:
     return starts
 
 
-def _grid_start(nll, ub, eparams, free_idx, nb, fixed) -> np.ndarray:
+def _grid_start(nll, ub, eparams, free_idx, nb, fixed, prior=None, n_points=None,
+                keep: int = 1) -> list[np.ndarray]:
     """Best point of a coarse grid over the extension parameters (base held at ``ub``).
 
     Likelihood surfaces of the extensions can be flat far from the truth (a yield pressure
     above every break, a damage rate that breaks every particle), where a local optimizer
     started at the null or mid-range never moves; the grid finds the basin.
     """
-    bounds = _free_bounds(eparams)
-    n = 41 if len(eparams) == 1 else 7
+    prior = np.zeros(0) if prior is None else np.asarray(prior, dtype=float)
+    new = eparams[prior.size:]
+    bounds = _free_bounds(new)
+    n = n_points or (41 if len(new) == 1 else 7)
     axes = [np.linspace(lo, hi, n) for lo, hi in bounds]
     mesh = np.meshgrid(*axes, indexing="ij")
     pts = np.stack([m.ravel() for m in mesh], axis=1)
-    best, best_val = pts[0], np.inf
+    prior_free = _to_free(prior, eparams[:prior.size]) if prior.size else prior
+    vals = []
     for p in pts:
-        u = np.concatenate([ub, p])
-        val = nll(u[free_idx])
-        if val < best_val:
-            best, best_val = p, val
-    return best
+        u = np.concatenate([ub, prior_free, p])
+        vals.append(nll(u[free_idx]))
+    order = np.argsort(vals)[:keep]
+    return [np.concatenate([prior_free, pts[i]]) for i in order]
 
 
 def fit(
@@ -144,6 +149,8 @@ def fit(
     mask: np.ndarray | None = None,
     start: np.ndarray | None = None,
     fixed: dict[int, float] | None = None,
+    start_ext: np.ndarray | None = None,
+    dense: bool = False,
 ) -> Fit:
     """Maximum-likelihood fit of the base model (``mechanism=None``) or an extension.
 
@@ -157,9 +164,15 @@ def fit(
         Start of the base parameters (natural scale).
     fixed : dict, optional
         Extension parameter index -> value held fixed (profile likelihood).
+    start_ext : ndarray, optional
+        Start of the leading extension parameters (natural scale): a combined mechanism
+        ``"m1 + m2"`` refitted from the fit of ``m1`` (forward selection); the grid search
+        then runs over the new parameters only.
+    dense : bool
+        A denser grid and local fits from its five best points (a fit that did not move).
     """
     bparams = comp.base_parameters
-    eparams = CATALOGUE[mechanism].parameters if mechanism else ()
+    eparams = resolve(mechanism).parameters if mechanism else ()
     fixed = fixed or {}
     allp = bparams + eparams
     m = np.ones(comp.n_units, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
@@ -187,15 +200,37 @@ def fit(
         return Fit(mechanism, b, e, -nll(np.zeros(0)), 0, int(m.sum()))
     ustarts = []
     ub = _to_free(b0, bparams)
+    prior = None
+    if start_ext is not None and len(start_ext) and eparams:
+        prior = np.clip(np.asarray(start_ext, dtype=float)[:len(eparams)],
+                        [p.lower for p in eparams[:len(start_ext)]],
+                        [p.upper for p in eparams[:len(start_ext)]])
     starts = _ext_starts(eparams) if eparams else [np.zeros(0)]
-    if eparams:
-        starts = starts[:1] + [_grid_start(nll, ub, eparams, free_idx, nb, fixed)] + starts[1:]
+    if prior is not None:
+        prior_free = _to_free(prior, eparams[:prior.size])
+        starts = [np.concatenate([prior_free, s[prior.size:]]) for s in starts]
+    n_new = len(eparams) - (0 if prior is None else prior.size)
+    if n_new > 0:
+        grid = _grid_start(nll, ub, eparams, free_idx, nb, fixed, prior,
+                           n_points=(81 if n_new == 1 else 13) if dense else None,
+                           keep=5 if dense else 1)
+        from multiscale.diagnose.covariates import is_covariate, split
+
+        parts = split(mechanism)
+        # a covariate-family member is one smooth parameter: the null and the grid's best
+        # point suffice (the quarter-range starts cost a local fit each)
+        rest = [] if parts and is_covariate(parts[-1]) and not dense else starts[1:]
+        starts = starts[:1] + grid + rest
     for es in starts:
         u = np.concatenate([ub, es])
         ustarts.append(u[free_idx])
     bnds = [bounds_all[i] for i in free_idx]
     best = None
-    for u0 in ustarts:
+    unique = []
+    for u0 in ustarts:  # the same start twice is the same local fit
+        if not any(np.array_equal(u0, v) for v in unique):
+            unique.append(u0)
+    for u0 in unique:
         u0 = np.clip(u0, [b[0] for b in bnds], [b[1] for b in bnds])
         # SLSQP: L-BFGS-B stalled on the first line search of badly scaled problems
         res = optimize.minimize(nll, u0, method="SLSQP", bounds=bnds,
@@ -205,6 +240,28 @@ def fit(
     b, e = unpack(best.x)
     k = len(free_idx) + getattr(comp, "n_nuisance", 0)
     return Fit(mechanism, b, e, -float(best.fun), k, int(m.sum()))
+
+
+def quick_gain(comp: Component, current: Fit, mechanism: str, n_points: int = 8) -> float:
+    """A cheap lower bound of a one-parameter candidate's likelihood-ratio gain on top of the
+    ``current`` fit: its parameter (null 0) on a grid geometric in ``|k|`` from 1e-3 of its
+    range to the range on either side (``2 n_points`` values), everything else held at the
+    current fit. Used to screen the covariate family (the bootstrap screens each replicate
+    the same way, so the calibration stays that of the whole procedure)."""
+    from multiscale.diagnose.covariates import combine
+
+    (p,) = resolve(mechanism).parameters
+    combined = combine(current.mechanism, mechanism)
+    l0 = float(np.sum(comp.loglik(current.base, current.ext, current.mechanism)))
+    best = l0
+    steps = np.geomspace(1e-3, 1.0, n_points)
+    grid = np.concatenate([p.null + steps * (p.upper - p.null), p.null - steps * (p.null -
+                                                                                 p.lower)])
+    for k in grid:
+        ll = float(np.sum(comp.loglik(current.base, np.append(current.ext, k), combined)))
+        if np.isfinite(ll):
+            best = max(best, ll)
+    return 2.0 * (best - l0)
 
 
 def score(base_fit: Fit, ext_fit: Fit) -> tuple[float, float]:
@@ -223,7 +280,7 @@ def _folds(n_units: int, rng: np.random.Generator, k: int = 5) -> list[np.ndarra
 
 def held_out_gain(
     comp: Component, mechanism: str, rng: np.random.Generator, k: int = 5,
-    base_fit: Fit | None = None,
+    base_fit: Fit | None = None, base_mechanism: str | None = None,
 ) -> float:
     """K-fold held-out log-likelihood gain of ``mechanism`` over the base, whole units out.
 
@@ -234,13 +291,14 @@ def held_out_gain(
     if comp.n_units < 2:
         return float("nan")
     start = None if base_fit is None else base_fit.base
+    start_ext = None if base_fit is None or base_mechanism is None else base_fit.ext
     total = 0.0
     for test in _folds(comp.n_units, rng, k):
         train = np.ones(comp.n_units, dtype=bool)
         train[test] = False
-        f0 = fit(comp, None, train, start)
-        f1 = fit(comp, mechanism, train, f0.base)
-        l0 = comp.loglik(f0.base, f0.ext, None)[test].sum()
+        f0 = fit(comp, base_mechanism, train, start, start_ext=start_ext)
+        f1 = fit(comp, mechanism, train, f0.base, start_ext=f0.ext)
+        l0 = comp.loglik(f0.base, f0.ext, base_mechanism)[test].sum()
         l1 = comp.loglik(f1.base, f1.ext, mechanism)[test].sum()
         total += float(l1 - l0)
     return total
@@ -251,11 +309,14 @@ def bootstrap_max_score(
     base_fits: list[Fit],
     rng: np.random.Generator,
     n_boot: int = 39,
+    candidates_of=None,
 ) -> np.ndarray:
     """Parametric bootstrap of ``max_m T_m`` over all applicable candidates.
 
-    Each replicate draws new data of the same design from every fitted base model, refits
-    the base and every candidate, and keeps the largest score.
+    Each replicate draws new data of the same design from every fitted model (the base, or
+    the base with the mechanisms selected so far), refits it and every candidate on top of
+    it, and keeps the largest score. ``candidates_of(comp, fit)`` lists a component's
+    candidates on top of its fit (default: every applicable one).
 
     Returns
     -------
@@ -265,11 +326,17 @@ def bootstrap_max_score(
     for r in range(n_boot):
         best = 0.0
         for comp, bf in zip(components, base_fits, strict=True):
-            sim = comp.simulate(bf.base, rng)
-            f0 = fit(sim, None, start=bf.base)
-            for mech, reason in sim.candidates().items():
-                if reason is None:
-                    best = max(best, score(f0, fit(sim, mech, start=f0.base))[1])
+            if bf.mechanism is None:
+                sim = comp.simulate(bf.base, rng)
+            else:
+                sim = comp.simulate(bf.base, rng, bf.ext, bf.mechanism)
+            f0 = fit(sim, bf.mechanism, start=bf.base, start_ext=bf.ext)
+            mechs = (candidates_of(sim, f0) if candidates_of is not None else
+                     [m for m, reason in sim.candidates().items() if reason is None])
+            for mech in mechs:
+                combined = mech if bf.mechanism is None else f"{bf.mechanism} + {mech}"
+                f1 = fit(sim, combined, start=f0.base, start_ext=f0.ext)
+                best = max(best, score(f0, f1)[1])
         out[r] = best
     return out
 
@@ -283,12 +350,12 @@ def profile_interval(
     side that does not reach it within the parameter's bounds reports that bound.
     """
     mech = best.mechanism
-    p = CATALOGUE[mech].parameters[index]
+    p = resolve(mech).parameters[index]
     crit = stats.chi2.ppf(level, 1) / 2.0
     x_hat = float(best.ext[index])
 
     def drop(v: float) -> float:
-        f = fit(comp, mech, start=best.base, fixed={index: v})
+        f = fit(comp, mech, start=best.base, fixed={index: v}, start_ext=best.ext)
         return best.loglik - f.loglik - crit
 
     def side(limit: float) -> float:

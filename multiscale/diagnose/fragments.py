@@ -161,16 +161,19 @@ class FragmentsComponent:
         z = sum(k * _power_integral(cj - 4.0, x_det_unit) for k, cj in terms)
         return np.clip(part / z, 0.0, 1.0)
 
-    def simulate(self, base, rng: np.random.Generator) -> FragmentsComponent:
-        """Same particles; fragment counts (Poisson) and sizes drawn from the base model."""
+    def simulate(self, base, rng: np.random.Generator, ext=None, mechanism=None
+                 ) -> FragmentsComponent:
+        """Same particles; fragment counts (Poisson) and sizes drawn from the base model (or
+        the base extended by ``mechanism`` with parameters ``ext``)."""
+        ext = np.zeros(0) if ext is None else np.asarray(ext, dtype=float)
         sim = object.__new__(FragmentsComponent)
         sim.__dict__.update(self.__dict__)
-        n = (rng.poisson(self.expected_count(base, np.zeros(0), None)) if self.use_counts
+        n = (rng.poisson(self.expected_count(base, ext, mechanism)) if self.use_counts
              else self.n_small)
         xs, units = [], []
         for u in range(self.n_units):
             grid = np.geomspace(self.x_det[u], 1.0, 400)
-            cdf = self._cdf(base, np.zeros(0), None, grid, np.full(grid.size, self.x_det[u]))
+            cdf = self._cdf(base, ext, mechanism, grid, np.full(grid.size, self.x_det[u]))
             xs.append(np.interp(rng.random(n[u]), cdf, grid))
             units.append(np.full(n[u], u))
         sim.x, sim.unit = np.concatenate(xs), np.concatenate(units)

@@ -71,6 +71,10 @@ class DiagnosisReport:
     seed: int = 0
     figure_data: dict = field(default_factory=dict, repr=False)
     dem_confirmation: object | None = None
+    #: every mechanism named by forward selection, in order (the first is ``mechanism``)
+    mechanisms: list = field(default_factory=list)
+    #: per component: located before -> after and what stays unexplained
+    per_component: dict = field(default_factory=dict)
     #: what the readers understood of the recordings folder (:func:`multiscale.folders.
     #: read_folder`'s report); printed by the CLI, in ``--json`` as ``recordings_understood``
     understanding: dict | None = field(default=None, repr=False)
@@ -86,6 +90,8 @@ class DiagnosisReport:
             "intervals": {k: list(v) for k, v in self.intervals.items()},
             "fit_before": self.fit_before,
             "fit_after": self.fit_after,
+            "mechanisms": self.mechanisms,
+            "per_component": self.per_component,
             "located": self.located,
             "located_after": self.located_after,
             "ruled_out": [c for c in self.candidates if c.get("verdict") != "named"],
@@ -173,11 +179,21 @@ class DiagnosisReport:
             lines.append("  no significant mismatch located")
         if self.mechanism == "none":
             lines.append("  mechanism: none (no mechanism earns its parameters)")
-        else:
-            lines.append(f"  mechanism: {self.mechanism} (in {self.data})")
-            for k, v in self.parameters.items():
-                lo, hi = self.intervals.get(k, (np.nan, np.nan))
-                lines.append(f"    {k} = {v:.4g}  95% interval [{lo:.4g}, {hi:.4g}]")
+        for i, m in enumerate(self.mechanisms or []):
+            lines.append(f"  mechanism {i + 1}: {m['mechanism']} (in {m['data']}; likelihood "
+                         f"gain {m['lr_gain']:.2f}, AIC {m['delta_aic']:+.2f}, held-out "
+                         f"{m['held_out_gain']:+.2f})")
+            for k, v in m["parameters"].items():
+                if isinstance(v, float):
+                    lo, hi = m["intervals"].get(k, (np.nan, np.nan))
+                    iv = f"  95% interval [{lo:.4g}, {hi:.4g}]" if k in m["intervals"] else ""
+                    lines.append(f"    {k} = {v:.4g}{iv}")
+                else:
+                    lines.append(f"    {k} = {v}")
+        for kind, pc in (self.per_component or {}).items():
+            lines.append(f"  {kind}: located {pc['located_before']} -> {pc['located_after']}"
+                         + (f"; unexplained: {'; '.join(pc['unexplained'][:4])}"
+                            if pc["unexplained"] else ""))
         lines.append(f"  fit before: loglik {fb['loglik']:.2f}  AIC {fb['aic']:.2f}  "
                      f"located {fb['n_located']}")
         lines.append(f"  fit after:  loglik {fa['loglik']:.2f}  AIC {fa['aic']:.2f}  "

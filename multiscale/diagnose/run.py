@@ -9,7 +9,6 @@ import numpy as np
 from multiscale.diagnose.explain import run_catalogue
 from multiscale.diagnose.fitting import Component, Fit
 from multiscale.diagnose.locate import control_false_discoveries
-from multiscale.diagnose.mechanisms import CATALOGUE
 from multiscale.diagnose.report import DiagnosisReport
 from multiscale.errors import MultiscaleError
 
@@ -52,6 +51,51 @@ def build_components(recordings: dict, simulation=None) -> list[Component]:
     return comps
 
 
+def _named(cand, components, intervals: dict) -> dict:
+    """One selected mechanism for the report: its physics name, parameters, intervals."""
+    from multiscale.diagnose.covariates import describe, is_covariate, resolve
+
+    comp = next(c for c in components if c.kind == cand.data)
+    ext = cand.ext_values()
+    if is_covariate(cand.mechanism):
+        name, params = describe(cand.mechanism, ext, getattr(comp, "family_covariates", {}))
+    else:
+        name = cand.mechanism
+        params = {p.name: float(v) for p, v in zip(resolve(cand.mechanism).parameters, ext,
+                                                   strict=True)}
+    return {"mechanism": name, "identifier": cand.mechanism, "data": cand.data,
+            "parameters": params,
+            "intervals": {k: [float(v[0]), float(v[1])] for k, v in intervals.items()},
+            "lr_gain": cand.gain, "score": cand.score, "delta_aic": cand.delta_aic,
+            "held_out_gain": cand.held_out_gain, "round": cand.round,
+            "located_before": cand.located_before[0],
+            "located_with": None if cand.located_with is None else cand.located_with[0]}
+
+
+def _per_component(components, before, after) -> dict:
+    """Per component: located parts before -> after, and what stays unexplained (where)."""
+    out = {}
+    for comp in components:
+        b = [c for c in before if c.data == comp.kind and c.significant]
+        a = [c for c in after if c.data == comp.kind and c.significant]
+        out[comp.kind] = {"located_before": len(b), "located_after": len(a),
+                          "unexplained": [f"{c.axis}: {c.where} (residual {c.residual:+.2f})"
+                                          for c in a]}
+    return out
+
+
+def _at_bounds(comp, f) -> list[str]:
+    """Base parameters fitted at (within 0.1 % of the log range of) a bound."""
+    out = []
+    for p, v in zip(comp.base_parameters, f.base, strict=True):
+        span = np.log(p.upper / p.lower) if p.lower > 0 else (p.upper - p.lower)
+        for bound, side in ((p.lower, "lower"), (p.upper, "upper")):
+            d = abs(np.log(v / bound)) if p.lower > 0 and v > 0 else abs(v - bound)
+            if d <= 1e-3 * span:
+                out.append(f"{p.name} = {v:.4g} at its {side} bound {bound:g}")
+    return out
+
+
 def _fit_summary(components, fits: dict[str, Fit], comparisons) -> dict:
     ll = sum(f.loglik for f in fits.values())
     k = sum(f.n_parameters for f in fits.values())
@@ -91,30 +135,36 @@ def diagnose_components(
     if not components:
         raise MultiscaleError("no recordings to diagnose")
     rng = np.random.default_rng(rng_seed)
-    res = run_catalogue(components, rng, n_boot=n_boot, k_folds=k_folds, alpha=alpha)
+    res = run_catalogue(components, rng, n_boot=n_boot, k_folds=k_folds, alpha=alpha, q=q,
+                        seed=rng_seed)
     before = _comparisons(components, res.base_fits, rng_seed, q)
-    after_fits = dict(res.base_fits)
-    parameters: dict = {}
-    if res.winner is not None:
-        after_fits[res.winner.data] = res.winner.fit
-        params = CATALOGUE[res.winner.mechanism].parameters
-        parameters = {p.name: float(v) for p, v in zip(params, res.winner.fit.ext, strict=True)}
+    after_fits = dict(res.final_fits) if res.selected else dict(res.base_fits)
+    mechanisms = [_named(c, components, iv) for c, iv in zip(res.selected,
+                                                            res.selected_intervals,
+                                                            strict=True)]
+    parameters = mechanisms[0]["parameters"] if mechanisms else {}
     after = _comparisons(components, after_fits, rng_seed, q)
     figure_data = {}
     fig_comp = (next(c for c in components if c.kind == res.winner.data)
                 if res.winner is not None else components[0])
     if hasattr(fig_comp, "figure"):
         figure_data = fig_comp.figure(res.base_fits[fig_comp.kind],
-                                      res.winner.fit if res.winner is not None else None)
+                                      after_fits[fig_comp.kind] if res.winner is not None
+                                      else None)
     base_model = {}
     for comp in components:
         f = res.base_fits[comp.kind]
         base_model[comp.kind] = comp.describe(f.base, f.ext, None)
+        at = _at_bounds(comp, f)
+        if at:
+            base_model[comp.kind]["at_bounds"] = at
     return DiagnosisReport(
-        mechanism=res.winner.mechanism if res.winner is not None else "none",
+        mechanism=mechanisms[0]["mechanism"] if mechanisms else "none",
         data=res.winner.data if res.winner is not None else None,
         parameters=parameters,
         intervals=res.intervals,
+        mechanisms=mechanisms,
+        per_component=_per_component(components, before, after),
         fit_before=_fit_summary(components, res.base_fits, before),
         fit_after=_fit_summary(components, after_fits, after),
         located=[c.to_dict() for c in before if c.significant],
@@ -123,6 +173,7 @@ def diagnose_components(
         comparisons_after=[c.to_dict() for c in after],
         candidates=[c.to_dict() for c in res.candidates],
         calibration={"threshold": res.threshold, "bootstrap": res.bootstrap.tolist(),
+                     "thresholds": res.thresholds,
                      "family_p": res.family_p, "alpha": alpha, "q": q,
                      "n_boot": int(res.bootstrap.size), "k_folds": k_folds,
                      "control": "winner must exceed the (1 - alpha) quantile of the "

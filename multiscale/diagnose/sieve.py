@@ -43,6 +43,8 @@ from multiscale.diagnose.locate import (
     dirichlet_multinomial_loglik,
     trend_comparison,
 )
+from multiscale.diagnose.covariates import Covariate, factor, family, is_covariate, parse, resolve
+from multiscale.diagnose.covariates import split as split_mechanism
 from multiscale.diagnose.mechanisms import Parameter
 from multiscale.sieves import class_labels
 from pbm.compression import CompressionModel
@@ -103,7 +105,8 @@ class SieveComponent:
 
     def __init__(self, apertures, before, after, covariates=None, setup=None, strength=None,
                  sigma0: float = 1e6, dmax_ratio: float = 1.0, c0: float = 3.0,
-                 d_cut0: float = 0.0, simulated=None, breakage_fixed: bool = False):
+                 d_cut0: float = 0.0, simulated=None, breakage_fixed: bool = False,
+                 covariate_info: dict | None = None):
         """
         Parameters
         ----------
@@ -133,6 +136,10 @@ class SieveComponent:
         self.fractions = cats / cats.sum(axis=1, keepdims=True)
         self.counts = self.fractions * _N_PSEUDO
         self.covariates = {k: np.asarray(v, dtype=float) for k, v in (covariates or {}).items()}
+        info = dict(covariate_info or {})
+        #: the covariates as the family of :mod:`multiscale.diagnose.covariates` sees them
+        self.family_covariates = {k: Covariate(k, v, *info.get(k, ("1", k)))
+                                  for k, v in self.covariates.items()}
         self.n_units = self.before.shape[0]
         self.sigma0 = float(sigma0)
         self.dmax_ratio = float(dmax_ratio)
@@ -185,8 +192,10 @@ class SieveComponent:
             ds, text = _unreported_pan(ds)
             assumptions.append(text)
         mass = ds["mass_retained"].values
+        info: dict = {}
         if "before" not in stages:
-            mass, assumptions = _intact_feed(ds)
+            mass, feed_assumption = _intact_feed(ds)
+            assumptions += feed_assumption
             stages = ["before", *stages]
         if len(stages) < 2:
             from multiscale.errors import MultiscaleError
@@ -199,6 +208,8 @@ class SieveComponent:
             if k != "mass_retained" and ds[k].dims == ("test", "stage") and \
                     ds[k].dtype.kind in "fiu":
                 cov[str(k)] = ds[k].values[:, list(ds["stage"].values).index(stages[i_a])]
+                info[str(k)] = (ds[k].attrs.get("units", "1"),
+                                ds[k].attrs.get("file_column", str(k)))
         sigma0 = float(setup.get("max_stress_Pa", 0.0))
         area = np.pi * (float(setup.get("die_diameter_mm", 40.0)) * 1e-3) ** 2 / 4
         if "bed_curve" in recordings:
@@ -228,7 +239,7 @@ class SieveComponent:
             if d_sim is not None:
                 d_cut0 = d_sim
         comp = cls(ds["aperture"].values, mass[:, i_b, :], mass[:, i_a, :], cov, setup,
-                   strength, sigma0, dmax_ratio, c0, d_cut0, simulated, fixed)
+                   strength, sigma0, dmax_ratio, c0, d_cut0, simulated, fixed, info)
         comp.assumptions = assumptions
         return comp
 
@@ -263,11 +274,14 @@ class SieveComponent:
 
     def candidates(self) -> dict[str, str | None]:
         depth_ok = self.depth is not None and np.ptp(self.depth[np.isfinite(self.depth)]) > 0
-        return {
+        out = {
             "secondary_breakage": None,
             "wall_friction": None if depth_ok else "no varying layer / depth_mm covariate",
             "fines_truncation": None,
         }
+        params = ("bed_stress",) if self.breakage_fixed else ("bed_stress", "c", "dmax_ratio")
+        out.update(family(self.kind, self.family_covariates, params))
+        return out
 
     def _model(self, c: float, r: float, d_cut: float) -> tuple[CompressionModel, SizeGrid, bool]:
         cut = 1e-7 < d_cut < self.apertures[-2]
@@ -283,22 +297,53 @@ class SieveComponent:
     def predict(self, base, ext, mechanism) -> np.ndarray:
         """Predicted after-fractions per sample and the unaccounted mass, shape (t, a + 1)."""
         c, r, lam, _, b = self._unpack(base)
-        d_cut = float(ext[0]) if mechanism == "fines_truncation" else self.d_cut0
+        parts, i = [], 0
+        for part in split_mechanism(mechanism):
+            n = resolve(part).n_parameters
+            parts.append((part, ext[i:i + n]))
+            i += n
+        named = dict(parts)
+        d_cut = float(named["fines_truncation"][0]) if "fines_truncation" in named \
+            else self.d_cut0
         # a cut above the finest sieve loses the whole pan (and the sieve data cannot say
         # more): clamp just below it
         d_cut = min(d_cut, 0.999 * self.apertures[-2])
         model, grid, cut = self._model(c, r, d_cut)
         stress = np.full(self.n_units, lam * self.sigma0)
-        if mechanism == "wall_friction":
-            stress = stress * np.exp(-4.0 * float(ext[0]) * self.depth / self.die)
+        if "wall_friction" in named:
+            stress = stress * np.exp(-4.0 * float(named["wall_friction"][0]) * self.depth /
+                                     self.die)
+        c_t = np.full(self.n_units, c)
+        r_t = np.full(self.n_units, r)
+        for part, e in parts:
+            if is_covariate(part):  # a base parameter depends on a covariate of the test
+                _, parameter, name, form = parse(part)
+                f = factor(form, self.family_covariates[name], float(e[0]))
+                if parameter == "bed_stress":
+                    stress = stress * f
+                elif parameter == "c":
+                    c_t = c_t * f
+                else:
+                    r_t = np.clip(r_t * f, 0.05, 1.0)
+        per_test = np.ptp(c_t) > 0 or np.ptp(r_t) > 0
         table = self._selection.table(grid.diameters[:-1], stress, b)
         feed = np.concatenate([self.before, np.zeros((self.n_units, 1))], axis=1) if cut \
             else self.before
-        mass = _one_stage(feed, model.matrix, table)
-        if mechanism == "secondary_breakage":
-            again = float(ext[0]) * ((feed * table) @ model.matrix.T)
+        if per_test:  # one breakage matrix per test (breakage varying with a covariate)
+            matrix = _test_matrices(grid, np.clip(c_t, 0.05, 200.0), r_t,
+                                    model.parent_points)
+            broken = feed * table
+            mass = feed - broken + np.einsum("tij,tj->ti", matrix, broken)
+        else:
+            matrix = model.matrix
+            mass = _one_stage(feed, matrix, table)
+        if "secondary_breakage" in named:
+            fresh = (feed * table) @ matrix.T if not per_test else \
+                np.einsum("tij,tj->ti", matrix, feed * table)
+            again = float(named["secondary_breakage"][0]) * fresh
             again[:, -1] = 0.0  # the pan is a sink
-            mass = mass - again + again @ model.matrix.T
+            mass = mass - again + (again @ matrix.T if not per_test else
+                                   np.einsum("tij,tj->ti", matrix, again))
         if cut:  # mass below d_cut is lost; [d_cut, finest aperture) is the recorded pan
             mass = mass[:, :-1]
         out = np.clip(mass, 0.0, None) / feed.sum(axis=1, keepdims=True)
@@ -310,8 +355,10 @@ class SieveComponent:
         return dirichlet_multinomial_loglik(self.counts, self.predict(base, ext, mechanism),
                                             self._unpack(base)[3])
 
-    def simulate(self, base, rng: np.random.Generator) -> SieveComponent:
-        p = self.predict(base, np.zeros(0), None)
+    def simulate(self, base, rng: np.random.Generator, ext=None, mechanism=None
+                 ) -> SieveComponent:
+        """Same beds; after-fractions drawn from the (extended) model."""
+        p = self.predict(base, np.zeros(0) if ext is None else ext, mechanism)
         sim = object.__new__(SieveComponent)
         sim.__dict__.update(self.__dict__)
         a = self._unpack(base)[3]
@@ -415,6 +462,32 @@ def _intact_feed(ds) -> tuple[np.ndarray, list[str]]:
                      f"{'is' if d >= top else 'is NOT'} above that sieve")
             break
     return np.concatenate([feed, mass], axis=1), [text]
+
+
+def _test_matrices(grid: SizeGrid, c: np.ndarray, r: np.ndarray, parent_points: int
+                   ) -> np.ndarray:
+    """Breakage matrices of B = (d/d_max)^c, d_max = r d_p, one per test: shape (t, n+1, n+1).
+
+    The class integration of :func:`pbm.matrix.breakage_matrix` (Gauss-Legendre points in
+    log d_p across each parent class, the pan as the residual), vectorised over tests; for
+    equal parameters it equals that matrix to rounding (tested).
+    """
+    from pbm.matrix import gauss_legendre_unit
+
+    n = grid.n_classes
+    edges = grid.edges
+    t, w = gauss_legendre_unit(parent_points)
+    hi, lo = edges[:-1, None], edges[1:, None]
+    dp = hi * (lo / hi) ** t[None, :]  # (n, q)
+    x = edges[None, None, None, :] / (r[:, None, None, None] * dp[None, :, :, None])
+    cum = np.clip(x, 0.0, 1.0) ** c[:, None, None, None]  # (t, n, q, n + 1)
+    cum = np.einsum("tjqe,q->tje", cum, w)
+    frac = np.maximum(cum[:, :, :-1] - cum[:, :, 1:], 0.0)  # (t, parent j, class i < n)
+    out = np.zeros((c.size, n + 1, n + 1))
+    out[:, :n, :n] = np.transpose(frac, (0, 2, 1))
+    out[:, n, :n] = np.maximum(1.0 - out[:, :n, :n].sum(axis=1), 0.0)  # the pan: residual
+    out[:, n, n] = 1.0
+    return out
 
 
 def _one_stage(feed: np.ndarray, matrix: np.ndarray, table: np.ndarray) -> np.ndarray:
