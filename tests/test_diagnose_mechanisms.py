@@ -7,8 +7,8 @@ from scipy import integrate
 from multiscale.comminution.breakage import BreakageFunction
 from multiscale.comminution.strength import make_strength
 from multiscale.curves import effective_modulus, hertz_force
-from multiscale.diagnose.covariates import resolve
 from multiscale.diagnose import CATALOGUE, fitting
+from multiscale.diagnose.covariates import resolve
 from multiscale.diagnose.crushing import CrushingComponent
 from multiscale.diagnose.curves import CurvesComponent, contact_force
 from multiscale.diagnose.fragments import FragmentsComponent, _power_integral

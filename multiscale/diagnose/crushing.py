@@ -24,6 +24,7 @@ import xarray as xr
 from multiscale.comminution.strength import fit_strength, make_strength
 from multiscale.diagnose.locate import (
     Comparison,
+    extreme_comparisons,
     pit_normal_scores,
     trend_comparison,
     uniform_bin_comparisons,
@@ -247,6 +248,9 @@ class CrushingComponent:
         labels = [f"F in [{lo:.3g}, {hi:.3g}] N" for lo, hi in zip(edges[:-1], edges[1:],
                                                                   strict=True)]
         out = uniform_bin_comparisons(pit, labels, "force_range", self.kind)
+        # the tails of the strength form: the largest and smallest broken test
+        out += extreme_comparisons(np.where(self.broken, u, np.nan), self.kind, self.force,
+                                   "N")
         c = trend_comparison(z, self.diameter * 1e3, "diameter", self.kind, "mm")
         if c is not None:
             out.append(c)
@@ -263,8 +267,22 @@ class CrushingComponent:
 
     def describe(self, base, ext, mechanism) -> dict:
         """Fitted base parameters in words for the report."""
-        return {"a_N": float(base[0]), "b": float(base[1]), "form": self.form,
-                "n_tests": self.n_units, "n_unbroken": int((~self.broken).sum())}
+        out = {"a_N": float(base[0]), "b": float(base[1]), "form": self.form,
+               "n_tests": self.n_units, "n_unbroken": int((~self.broken).sum())}
+        out["form_aic"] = self._form_aic()
+        return out
+
+    def _form_aic(self) -> dict:
+        """AIC of the three strength forms of Table 1 on these tests (censored MLE): is the
+        base form adequate, or does another describe the tails better?"""
+        from multiscale.comminution.strength import compare_forms
+        from multiscale.errors import MultiscaleError
+
+        try:
+            fits = compare_forms(self.force, self.broken.astype(int), n_boot=0)
+        except MultiscaleError:
+            return {}
+        return {f.form: float(f.aic) for f in fits}
 
     def figure(self, before, after) -> dict:
         """Empirical P(F) with the base and extended model (pooled over the tests).

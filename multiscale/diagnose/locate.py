@@ -283,3 +283,38 @@ def unit_mean_comparison(
         z = mean / (sd / np.sqrt(v.size))
         p = _two_sided(z)
     return Comparison(axis, where, data, mean, 0.0, z, p)
+
+
+def extreme_comparisons(u: np.ndarray, data: str, values: np.ndarray | None = None,
+                        unit: str = "") -> list[Comparison]:
+    """The tails of a fitted distribution: the largest and the smallest of ``n`` uncensored
+    units against their distribution under the fit.
+
+    With ``u`` the fitted CDF at each unit's value, ``max u`` has CDF ``t^n`` and ``min u``
+    has CDF ``1 - (1 - t)^n``; the p-values are two-sided, the residual the signed normal
+    score (positive: the extreme lies further out than the fit expects). Observed is the
+    recorded extreme (``values``, in ``unit``), expected the median extreme under the fit
+    expressed as a CDF level. (The paper's peppercorns: Table 3's maximum 123.56 N has
+    ``P(max <= 123.56) = 0.0027`` for 100 tests under Table 4's logistic.)
+    """
+    u = np.asarray(u, dtype=float)
+    ok = np.isfinite(u)
+    if ok.sum() < 5:
+        return []
+    u = np.clip(u[ok], 1e-300, 1 - 1e-16)
+    v = None if values is None else np.asarray(values, dtype=float)[ok]
+    n = u.size
+    out = []
+    for which, i in (("largest", int(np.argmax(u))), ("smallest", int(np.argmin(u)))):
+        level = float(u[i])
+        cdf = level**n if which == "largest" else 1.0 - (1.0 - level) ** n
+        p = float(min(1.0, 2 * min(cdf, 1.0 - cdf)))
+        # further out than expected: a large maximum (cdf near 1), a small minimum (near 0)
+        sign = (1.0 if cdf > 0.5 else -1.0) * (1.0 if which == "largest" else -1.0)
+        z = float(sign * stats.norm.isf(max(p, 1e-300) / 2))
+        expected = 0.5 ** (1.0 / n) if which == "largest" else 1.0 - 0.5 ** (1.0 / n)
+        observed = float(v[i]) if v is not None else level
+        where = f"{which} of {n} tests" + (f" ({observed:.4g} {unit})" if unit else "")
+        out.append(Comparison("tail", where, data, observed, expected, z, p))
+    return out
+

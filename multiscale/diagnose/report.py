@@ -94,7 +94,8 @@ class DiagnosisReport:
             "per_component": self.per_component,
             "located": self.located,
             "located_after": self.located_after,
-            "ruled_out": [c for c in self.candidates if c.get("verdict") != "named"],
+            "ruled_out": [c for c in self.candidates
+                          if not c.get("verdict", "").startswith("named")],
             "candidates": self.candidates,
             "calibration": {k: v for k, v in self.calibration.items() if k != "bootstrap"},
             "base_model": self.base_model,
@@ -201,10 +202,17 @@ class DiagnosisReport:
         lines.append(f"  calibrated score threshold {self.calibration['threshold']:.2f} "
                      f"(bootstrap of the max over the catalogue, "
                      f"{len(self.calibration.get('bootstrap', []))} replicates)")
-        lines.append("  ruled out:")
+        lines.append("  ruled out (round 1):")
+        screened = 0
         for c in self.candidates:
-            if c.get("verdict") != "named":
-                lines.append(f"    {c['mechanism']} ({c['data']}): {c.get('verdict', '')}")
+            verdict = c.get("verdict", "")
+            if verdict.startswith("screened out"):
+                screened += 1
+            elif not verdict.startswith("named") and c.get("round", 1) == 1:
+                lines.append(f"    {c['mechanism']} ({c['data']}): {verdict}")
+        if screened:
+            lines.append(f"    ({screened} covariate-family candidates, over all rounds, "
+                         "screened out by their quick gain)")
         if self.dem_confirmation is not None:
             lines.extend(self.dem_confirmation.summary_lines())
         return "\n".join(lines)
@@ -233,7 +241,8 @@ class DiagnosisReport:
         ax = axes[1]
         cands = [c for c in self.candidates if "score" in c]
         ax.bar(range(len(cands)), [c["score"] for c in cands],
-               color=["tab:green" if c["verdict"] == "named" else "tab:gray" for c in cands])
+               color=["tab:green" if c["verdict"].startswith("named") else "tab:gray"
+                      for c in cands])
         ax.axhline(self.calibration["threshold"], color="tab:red", ls="--",
                    label="calibrated threshold")
         ax.set_xticks(range(len(cands)), [f"{c['mechanism']}\n({c['data']})" for c in cands],

@@ -141,7 +141,8 @@ class SieveComponent:
         self.family_covariates = {k: Covariate(k, v, *info.get(k, ("1", k)))
                                   for k, v in self.covariates.items()}
         self.n_units = self.before.shape[0]
-        self.sigma0 = float(sigma0)
+        #: the bed stress each sample was loaded to (Pa), one value or one per sample
+        self.sigma0 = np.broadcast_to(np.asarray(sigma0, dtype=float), (self.n_units,)).copy()
         self.dmax_ratio = float(dmax_ratio)
         self.c0 = float(c0)
         self.d_cut0 = float(d_cut0)
@@ -220,6 +221,12 @@ class SieveComponent:
         elif not sigma0 and "max_force_N" in setup:
             sigma0 = float(setup["max_force_N"]) / area
         sigma0 = sigma0 or 1e6
+        applied = _applied_stress(cov, info, area)
+        if applied is not None:  # the bed stress each test was loaded to: the base model's
+            sigma0, column = applied
+            assumptions.append(f"the bed stress of each test from its {column} column"
+                               + (" over the die area" if info[column][0] == "N" else ""))
+            cov = {k: v for k, v in cov.items() if k != column}
         strength = None
         if "crushing" in recordings:
             from multiscale.comminution.strength import fit_strength
@@ -309,7 +316,7 @@ class SieveComponent:
         # more): clamp just below it
         d_cut = min(d_cut, 0.999 * self.apertures[-2])
         model, grid, cut = self._model(c, r, d_cut)
-        stress = np.full(self.n_units, lam * self.sigma0)
+        stress = lam * self.sigma0
         if "wall_friction" in named:
             stress = stress * np.exp(-4.0 * float(named["wall_friction"][0]) * self.depth /
                                      self.die)
@@ -405,7 +412,7 @@ class SieveComponent:
         c, r, lam, a, b = self._unpack(base)
         return {"model": "PBM, single break", "c": c, "breakage_from": "fragments.csv" if
                 self.breakage_fixed else "fitted to the sieve products",
-                "bed_stress_Pa": lam * self.sigma0 * self.a0,
+                "bed_stress_Pa": float(np.median(lam * self.sigma0 * self.a0)),
                 "strength_shape_b": b, "concentration": a,
                 "dmax_ratio": r, "smallest_fragment_m": self.d_cut0,
                 "n_samples": self.n_units, "assumptions": list(self.assumptions)}
@@ -421,6 +428,23 @@ class SieveComponent:
                 "xlabel": "sieve class (0 = top; " + ", ".join(class_labels(self.apertures))
                 + ", unaccounted)", "ylabel": "mass fraction after compression",
                 "title": "sieve: after-compression size distribution"}
+
+
+_LOAD_WORDS = ("load", "force", "stress", "pressure")
+
+
+def _applied_stress(cov: dict, info: dict, area: float):
+    """``(stress per test in Pa, column)`` of a load or stress column of the sieve table (a
+    bed compressed to a recorded load), or None. A force is taken over the die area."""
+    for name, values in cov.items():
+        units = info.get(name, ("1",))[0]
+        if units not in ("N", "Pa") or not any(w in name for w in _LOAD_WORDS):
+            continue
+        v = np.asarray(values, dtype=float)
+        if not (np.all(np.isfinite(v)) and np.all(v > 0)):
+            continue
+        return (v / area if units == "N" else v), name
+    return None
 
 
 def _unreported_pan(ds):
