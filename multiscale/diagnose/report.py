@@ -75,6 +75,8 @@ class DiagnosisReport:
     mechanisms: list = field(default_factory=list)
     #: per component: located before -> after and what stays unexplained
     per_component: dict = field(default_factory=dict)
+    #: the base parameters of every component's final model (with its named mechanisms)
+    final_model: dict = field(default_factory=dict)
     #: what the readers understood of the recordings folder (:func:`multiscale.folders.
     #: read_folder`'s report); printed by the CLI, in ``--json`` as ``recordings_understood``
     understanding: dict | None = field(default=None, repr=False)
@@ -92,6 +94,7 @@ class DiagnosisReport:
             "fit_after": self.fit_after,
             "mechanisms": self.mechanisms,
             "per_component": self.per_component,
+            "final_model": self.final_model,
             "located": self.located,
             "located_after": self.located_after,
             "ruled_out": [c for c in self.candidates

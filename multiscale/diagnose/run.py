@@ -165,6 +165,10 @@ def diagnose_components(
         intervals=res.intervals,
         mechanisms=mechanisms,
         per_component=_per_component(components, before, after),
+        final_model={comp.kind: comp.describe(after_fits[comp.kind].base,
+                                              after_fits[comp.kind].ext,
+                                              after_fits[comp.kind].mechanism)
+                     for comp in components},
         fit_before=_fit_summary(components, res.base_fits, before),
         fit_after=_fit_summary(components, after_fits, after),
         located=[c.to_dict() for c in before if c.significant],
