@@ -22,6 +22,8 @@ import numpy as np
 import xarray as xr
 
 from multiscale.comminution.strength import fit_strength, make_strength
+from multiscale.diagnose.covariates import Covariate, factor, family, is_covariate, parse, resolve
+from multiscale.diagnose.covariates import split as split_mechanism
 from multiscale.diagnose.locate import (
     Comparison,
     extreme_comparisons,
@@ -30,8 +32,6 @@ from multiscale.diagnose.locate import (
     uniform_bin_comparisons,
     unit_mean_comparison,
 )
-from multiscale.diagnose.covariates import Covariate, factor, family, is_covariate, parse, resolve
-from multiscale.diagnose.covariates import split as split_mechanism
 from multiscale.diagnose.mechanisms import Parameter
 
 __all__ = ["CrushingComponent"]

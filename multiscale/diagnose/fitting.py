@@ -25,8 +25,8 @@ from typing import Protocol
 import numpy as np
 from scipy import optimize, stats
 
-from multiscale.diagnose.locate import Comparison
 from multiscale.diagnose.covariates import resolve
+from multiscale.diagnose.locate import Comparison
 from multiscale.diagnose.mechanisms import Parameter
 
 __all__ = [

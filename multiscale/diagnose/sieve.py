@@ -37,14 +37,14 @@ import numpy as np
 from multiscale.comminution.breakage import BreakageFunction
 from multiscale.comminution.selection import Selection
 from multiscale.comminution.strength import make_strength
+from multiscale.diagnose.covariates import Covariate, factor, family, is_covariate, parse, resolve
+from multiscale.diagnose.covariates import split as split_mechanism
 from multiscale.diagnose.locate import (
     Comparison,
     class_residuals,
     dirichlet_multinomial_loglik,
     trend_comparison,
 )
-from multiscale.diagnose.covariates import Covariate, factor, family, is_covariate, parse, resolve
-from multiscale.diagnose.covariates import split as split_mechanism
 from multiscale.diagnose.mechanisms import Parameter
 from multiscale.sieves import class_labels
 from pbm.compression import CompressionModel

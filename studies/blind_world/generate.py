@@ -112,6 +112,7 @@ Nuisance covariates: 0-3 per case in the crushing and/or sieve tables, drawn fro
 lab vocabulary and made-up names, with no effect.  Two-effect cases never put two
 effects on the same covariate.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -131,24 +132,91 @@ import numpy as np
 import openpyxl
 from scipy.optimize import brentq
 
-CATALOGUE = ["size_effect", "fatigue", "non_breaking_fraction", "bimodal_breakage",
-             "elastoplastic_contact", "secondary_breakage", "wall_friction", "fines_truncation"]
+CATALOGUE = [
+    "size_effect",
+    "fatigue",
+    "non_breaking_fraction",
+    "bimodal_breakage",
+    "elastoplastic_contact",
+    "secondary_breakage",
+    "wall_friction",
+    "fines_truncation",
+]
 UNLISTED = ["covariate_strength_scale", "covariate_strength_shape", "covariate_bed_stress"]
 EFFECTS = CATALOGUE + UNLISTED
-RECORDING = {"size_effect": "crushing", "fatigue": "crushing", "non_breaking_fraction": "crushing",
-             "bimodal_breakage": "fragments", "elastoplastic_contact": "curves",
-             "secondary_breakage": "sieve", "wall_friction": "sieve", "fines_truncation": "sieve",
-             "covariate_strength_scale": "crushing", "covariate_strength_shape": "crushing",
-             "covariate_bed_stress": "sieve"}
-ISO_SQRT2 = [0.045, 0.063, 0.09, 0.125, 0.18, 0.25, 0.355, 0.5, 0.71, 1.0, 1.4, 2.0, 2.8, 4.0,
-             5.6, 8.0, 11.2, 16.0, 22.4, 31.5, 45.0, 63.0]
-SEEDS = ["black pepper", "coriander seed", "mustard seed", "alumina granules", "zeolite beads",
-         "urea prills", "catalyst pellets", "glass-ceramic beads", "soy beans (dried)"]
-ROCKS = ["Malsburg granite", "Maggia gneiss", "Lausitz greywacke", "Carrara marble",
-         "Seeberger sandstone", "Eifel basalt"]
-UNIT_SUFFIX = {"1/s": "1_s", "mm/s": "mm_s", "%": "pct", "°C": "C", "K": "K", "days": "days",
-               "h": "h", "N": "N", "kN": "kN", "mm": "mm", "g": "g", "MPa": "MPa", "s": "s",
-               "kPa": "kPa", "cycles": ""}
+RECORDING = {
+    "size_effect": "crushing",
+    "fatigue": "crushing",
+    "non_breaking_fraction": "crushing",
+    "bimodal_breakage": "fragments",
+    "elastoplastic_contact": "curves",
+    "secondary_breakage": "sieve",
+    "wall_friction": "sieve",
+    "fines_truncation": "sieve",
+    "covariate_strength_scale": "crushing",
+    "covariate_strength_shape": "crushing",
+    "covariate_bed_stress": "sieve",
+}
+ISO_SQRT2 = [
+    0.045,
+    0.063,
+    0.09,
+    0.125,
+    0.18,
+    0.25,
+    0.355,
+    0.5,
+    0.71,
+    1.0,
+    1.4,
+    2.0,
+    2.8,
+    4.0,
+    5.6,
+    8.0,
+    11.2,
+    16.0,
+    22.4,
+    31.5,
+    45.0,
+    63.0,
+]
+SEEDS = [
+    "black pepper",
+    "coriander seed",
+    "mustard seed",
+    "alumina granules",
+    "zeolite beads",
+    "urea prills",
+    "catalyst pellets",
+    "glass-ceramic beads",
+    "soy beans (dried)",
+]
+ROCKS = [
+    "Malsburg granite",
+    "Maggia gneiss",
+    "Lausitz greywacke",
+    "Carrara marble",
+    "Seeberger sandstone",
+    "Eifel basalt",
+]
+UNIT_SUFFIX = {
+    "1/s": "1_s",
+    "mm/s": "mm_s",
+    "%": "pct",
+    "°C": "C",
+    "K": "K",
+    "days": "days",
+    "h": "h",
+    "N": "N",
+    "kN": "kN",
+    "mm": "mm",
+    "g": "g",
+    "MPa": "MPa",
+    "s": "s",
+    "kPa": "kPa",
+    "cycles": "",
+}
 
 # covariate vocabulary: snake name, title name, unit, distribution
 VOCAB = [
@@ -252,8 +320,12 @@ def cell_text(v, spec, decimal):
 def write_csv(path, table, conv):
     d, dec = conv["delimiter"], conv["decimal"]
     buf = io.StringIO()
-    w = csv.writer(buf, delimiter=d, lineterminator="\n",
-                   quoting=csv.QUOTE_ALL if conv.get("quote_all") else csv.QUOTE_MINIMAL)
+    w = csv.writer(
+        buf,
+        delimiter=d,
+        lineterminator="\n",
+        quoting=csv.QUOTE_ALL if conv.get("quote_all") else csv.QUOTE_MINIMAL,
+    )
     for line in table.preamble:
         if isinstance(line, str):
             buf.write(line + "\n")
@@ -294,14 +366,18 @@ def write_xlsx(path, tables, conv):
     buf = io.BytesIO()
     wb.save(buf)
     # re-pack with fixed zip timestamps so a seed gives byte-identical workbooks
-    with zipfile.ZipFile(io.BytesIO(buf.getvalue())) as zin, \
-            zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zout:
+    with (
+        zipfile.ZipFile(io.BytesIO(buf.getvalue())) as zin,
+        zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zout,
+    ):
         for item in zin.infolist():
             zi = zipfile.ZipInfo(item.filename, date_time=(2024, 1, 1, 0, 0, 0))
             zi.compress_type = zipfile.ZIP_DEFLATED
             data = zin.read(item.filename)
             if item.filename == "docProps/core.xml":
-                data = re.sub(rb"(<dcterms:modified[^>]*>)[^<]*", rb"\g<1>2024-01-01T00:00:00Z", data)
+                data = re.sub(
+                    rb"(<dcterms:modified[^>]*>)[^<]*", rb"\g<1>2024-01-01T00:00:00Z", data
+                )
             zout.writestr(zi, data)
 
 
@@ -356,8 +432,9 @@ def new_covariate(rng, n, used, allow_vocab=True):
         info.update(low=lo, high=hi)
     x = rnd(x, spec)
     # power forms only for covariates that are positive by nature (not deg C, not signed ones)
-    info["positive"] = bool(dist not in ("tempC",) and np.all(x > 0) and
-                            not (dist == "arbitrary" and info["low"] <= 0))
+    info["positive"] = bool(
+        dist not in ("tempC",) and np.all(x > 0) and not (dist == "arbitrary" and info["low"] <= 0)
+    )
     return {"snake": snake, "title": title, "unit": unit, "values": x, "spec": spec, "info": info}
 
 
@@ -433,8 +510,9 @@ def make_case(rng, effects, case_name):
     material = str(rng.choice(ROCKS if rock else SEEDS))
     a = rng.uniform(5e4, 4e5) if rock else rng.uniform(20, 150)
     b = rng.uniform(2.5, 8)
-    world.update(material=material, material_class="rock cylinders" if rock else "seeds/granules",
-                 a_N=a, b=b)
+    world.update(
+        material=material, material_class="rock cylinders" if rock else "seeds/granules", a_N=a, b=b
+    )
 
     # ---------------- conventions
     conv = {"delimiter": str(rng.choice([",", ";", "\t"], p=[0.5, 0.3, 0.2]))}
@@ -500,14 +578,20 @@ def make_case(rng, effects, case_name):
         cv = effect_covariate(crush_covs, n_tests)
         form, k, xref, F, f = calibrate_form(rng, cv["values"], (1.5, 3.0), cv["info"]["positive"])
         a_i = a_i * f
-        eff_out["covariate_strength_scale"] = {"cov": cv, "form": form,
-                                               "values": covariate_truth(form, k, xref, F)}
+        eff_out["covariate_strength_scale"] = {
+            "cov": cv,
+            "form": form,
+            "values": covariate_truth(form, k, xref, F),
+        }
     if "covariate_strength_shape" in E:
         cv = effect_covariate(crush_covs, n_tests)
         form, k, xref, F, f = calibrate_form(rng, cv["values"], (1.8, 3.0), cv["info"]["positive"])
         b_i = b_i * f
-        eff_out["covariate_strength_shape"] = {"cov": cv, "form": form,
-                                               "values": covariate_truth(form, k, xref, F)}
+        eff_out["covariate_strength_shape"] = {
+            "cov": cv,
+            "form": form,
+            "values": covariate_truth(form, k, xref, F),
+        }
     u = rng.uniform(1e-9, 1 - 1e-9, n_tests)
     F = a_i * (u / (1 - u)) ** (1 / b_i)
     preload = None
@@ -524,9 +608,14 @@ def make_case(rng, effects, case_name):
             ncyc = np.where(pre, n_case, 0)
         F = F * np.exp(-beta * ncyc * P / a)
         preload = (P, ncyc, with_cycles)
-        eff_out["fatigue"] = {"values": {"beta": beta, "preloaded_fraction": float(pre.mean()),
-                                         "cycles_column": with_cycles,
-                                         "n_cycles_if_no_column": None if with_cycles else n_case}}
+        eff_out["fatigue"] = {
+            "values": {
+                "beta": beta,
+                "preloaded_fraction": float(pre.mean()),
+                "cycles_column": with_cycles,
+                "n_cycles_if_no_column": None if with_cycles else n_case,
+            }
+        }
     L = rng.uniform(2, 3) * a
     broken = np.ones(n_tests, bool)
     rec = F.copy()
@@ -534,8 +623,9 @@ def make_case(rng, effects, case_name):
     if "non_breaking_fraction" in E:
         phi = rng.uniform(0.1, 0.3)
         never = rng.random(n_tests) < phi
-        eff_out["non_breaking_fraction"] = {"values": {"phi": phi, "L_N": L,
-                                                       "n_never": int(never.sum())}}
+        eff_out["non_breaking_fraction"] = {
+            "values": {"phi": phi, "L_N": L, "n_never": int(never.sum())}
+        }
     stop_frac = rng.uniform(0, 0.10)
     stopped = (~never) & (rng.random(n_tests) < stop_frac)
     rec[stopped] = np.minimum(rng.uniform(0.2, 0.95, n_tests)[stopped] * F[stopped], L)
@@ -545,30 +635,69 @@ def make_case(rng, effects, case_name):
     broken[over] = False
     fspec = force_spec(rec / fscale)
     rec = rnd(rec / fscale, fspec) * fscale
-    world.update(L_N=L, stop_fraction=stop_frac, n_stopped=int(stopped.sum()),
-                 n_censored_at_L=int(over.sum()), n_broken=int(broken.sum()))
+    world.update(
+        L_N=L,
+        stop_fraction=stop_frac,
+        n_stopped=int(stopped.sum()),
+        n_censored_at_L=int(over.sum()),
+        n_broken=int(broken.sum()),
+    )
 
     labels = pick_labels(rng, n_tests, material)
     id_col = str(rng.choice(["particle", "specimen", "sample", "test", "name"]))
-    cols = [Col(id_col, id_col.capitalize(), "", labels, role="id"),
-            Col("diameter", "Diameter", "mm", d, ("f", 2), role="diameter")]
+    cols = [
+        Col(id_col, id_col.capitalize(), "", labels, role="id"),
+        Col("diameter", "Diameter", "mm", d, ("f", 2), role="diameter"),
+    ]
     if rock:
-        cols.append(Col("length", "Length", "mm", rnd(2 * d * rng.uniform(0.95, 1.0, n_tests), ("f", 2)),
-                        ("f", 2)))
+        cols.append(
+            Col(
+                "length",
+                "Length",
+                "mm",
+                rnd(2 * d * rng.uniform(0.95, 1.0, n_tests), ("f", 2)),
+                ("f", 2),
+            )
+        )
     fname_force = str(rng.choice(["peak_force", "force", "fmax", "max_load"]))
     ftitle = {"peak_force": "Peak force", "force": "Force", "fmax": "Fmax", "max_load": "Max load"}
-    cols.append(Col(fname_force, ftitle[fname_force], force_unit, rec / fscale, fspec, role="force"))
-    cols.append(Col(brk_col, brk_col.capitalize(), "", [brk_true if x else brk_false for x in broken],
-                    role="broken"))
+    cols.append(
+        Col(fname_force, ftitle[fname_force], force_unit, rec / fscale, fspec, role="force")
+    )
+    cols.append(
+        Col(
+            brk_col,
+            brk_col.capitalize(),
+            "",
+            [brk_true if x else brk_false for x in broken],
+            role="broken",
+        )
+    )
     if preload is not None:
         P, ncyc, with_cycles = preload
-        cols.append(Col("preload", "Preload", force_unit, P / fscale, force_spec(P[P > 0] / fscale),
-                        role="preload"))
+        cols.append(
+            Col(
+                "preload",
+                "Preload",
+                force_unit,
+                P / fscale,
+                force_spec(P[P > 0] / fscale),
+                role="preload",
+            )
+        )
         if with_cycles:
             cols.append(Col("preload_cycles", "Preload cycles", "", ncyc, ("i", 0), role="cycles"))
     for cv in crush_covs:
-        cols.append(Col(cv["snake"], cv["title"], cv["unit"], cv["values"], cv["spec"],
-                        role="cov:" + cv["snake"]))
+        cols.append(
+            Col(
+                cv["snake"],
+                cv["title"],
+                cv["unit"],
+                cv["values"],
+                cv["spec"],
+                role="cov:" + cv["snake"],
+            )
+        )
         cv["table"] = "crushing"
     if rock:
         cols.append(Col("method", "Method", "", ["quasi-static"] * n_tests))
@@ -577,21 +706,38 @@ def make_case(rng, effects, case_name):
         rest = cols[1:]
         rng.shuffle(rest)
         cols = [cols[0]] + rest
-    crush_name = str(rng.choice(["strength_tests.csv", "UCS results.csv", "crush_export.csv",
-                                 "single particle compression.csv", "Fmax.csv", "data_1.csv",
-                                 "results_table.csv"]))
+    crush_name = str(
+        rng.choice(
+            [
+                "strength_tests.csv",
+                "UCS results.csv",
+                "crush_export.csv",
+                "single particle compression.csv",
+                "Fmax.csv",
+                "data_1.csv",
+                "results_table.csv",
+            ]
+        )
+    )
     pre = []
     if conv["preamble"]:
         if rng.random() < 0.5:
-            pre = [["Sample ID:", labels[0].split("-")[0]], ["Method:", "compression"],
-                   ["Operator:", "J. Doe"], []]
+            pre = [
+                ["Sample ID:", labels[0].split("-")[0]],
+                ["Method:", "compression"],
+                ["Operator:", "J. Doe"],
+                [],
+            ]
         else:
-            pre = [f"# material: {material}", f"# exported: 2024-0{int(rng.integers(1, 10))}-1{int(rng.integers(0, 9))}"]
+            pre = [
+                f"# material: {material}",
+                f"# exported: 2024-0{int(rng.integers(1, 10))}-1{int(rng.integers(0, 9))}",
+            ]
     crush = Table("crushing", crush_name, cols, pre, sheet="Strength")
     tables = [crush]
-    diam_by_label = dict(zip(labels, d))
-    force_by_label = dict(zip(labels, rec))
-    broken_labels = [lab for lab, x in zip(labels, broken) if x]
+    diam_by_label = dict(zip(labels, d, strict=False))
+    force_by_label = dict(zip(labels, rec, strict=False))
+    broken_labels = [lab for lab, x in zip(labels, broken, strict=False) if x]
 
     # ---------------- fragments
     # fines_truncation: c restricted to 1.5-3.5 and 6 sieves so the lost fines are visible
@@ -603,7 +749,9 @@ def make_case(rng, effects, case_name):
         n_par = int(rng.integers(8, 16))
         match = bool(rng.random() < 0.7)
         if match:
-            par = list(rng.choice(broken_labels, size=min(n_par, len(broken_labels)), replace=False))
+            par = list(
+                rng.choice(broken_labels, size=min(n_par, len(broken_labels)), replace=False)
+            )
             pd_ = [diam_by_label[p] for p in par]
         else:
             par = [f"F{i + 1}" for i in range(n_par)]
@@ -614,31 +762,51 @@ def make_case(rng, effects, case_name):
             c_f = rng.uniform(0.5, 1.2)
             eff_out["bimodal_breakage"] = {"values": {"w": w, "c_f": c_f, "c": c_exp}}
         rows_l, rows_d, rows_x = [], [], []
-        for lab, dp in zip(par, pd_):
+        for lab, dp in zip(par, pd_, strict=False):
             xmax = r * dp
-            vol = dp ** 3
+            vol = dp**3
             used_v = 0.0
             while used_v < vol:
                 uu = rng.random()
                 cc = c_f if (bim and rng.random() < w) else c_exp
                 x = xmax * uu ** (1 / cc)
-                if used_v + x ** 3 > vol:
+                if used_v + x**3 > vol:
                     x = (vol - used_v) ** (1 / 3)
-                used_v += x ** 3
+                used_v += x**3
                 if x >= det:
                     rows_l.append(lab)
                     rows_d.append(dp)
                     rows_x.append(x * math.exp(0.05 * rng.standard_normal()))
-        world.update(detection_mm=det, fragment_labels_match_crushing=match, n_fragment_parents=n_par)
+        world.update(
+            detection_mm=det, fragment_labels_match_crushing=match, n_fragment_parents=n_par
+        )
         pc = str(rng.choice(["parent", "particle", "sample", "specimen"]))
-        fcols = [Col(pc, pc.capitalize(), "", rows_l, role="id"),
-                 Col("parent_diameter", "Parent diameter", "mm", rows_d, ("f", 2), role="parent_diameter"),
-                 Col(str(rng.choice(["fragment_size", "feret_diameter", "feret"])),
-                     str(rng.choice(["Fragment size", "Feret diameter", "Feret"])), "mm", rows_x, ("f", 3),
-                     role="fragment_size")]
-        tables.append(Table("fragments", str(rng.choice(["fragments_feret.csv", "frag sizes.csv",
-                                                          "fragment sizes.csv", "feret.csv"])),
-                            fcols, sheet="Fragments"))
+        fcols = [
+            Col(pc, pc.capitalize(), "", rows_l, role="id"),
+            Col(
+                "parent_diameter", "Parent diameter", "mm", rows_d, ("f", 2), role="parent_diameter"
+            ),
+            Col(
+                str(rng.choice(["fragment_size", "feret_diameter", "feret"])),
+                str(rng.choice(["Fragment size", "Feret diameter", "Feret"])),
+                "mm",
+                rows_x,
+                ("f", 3),
+                role="fragment_size",
+            ),
+        ]
+        tables.append(
+            Table(
+                "fragments",
+                str(
+                    rng.choice(
+                        ["fragments_feret.csv", "frag sizes.csv", "fragment sizes.csv", "feret.csv"]
+                    )
+                ),
+                fcols,
+                sheet="Fragments",
+            )
+        )
 
     # ---------------- curves
     curve_tables = []
@@ -650,43 +818,54 @@ def make_case(rng, effects, case_name):
         ep = "elastoplastic_contact" in E
         for _ in range(200):
             E_mod = rng.uniform(0.3e9, 3e9)
-            Estar = 1 / ((1 - nu ** 2) / E_mod + (1 - 0.09) / 200e9)
+            Estar = 1 / ((1 - nu**2) / E_mod + (1 - 0.09) / 200e9)
             if not ep:
                 break
             p_y = rng.uniform(20e6, 100e6)
-            Rmin = min(diam_by_label[x] for x in clabs) / 2e3
-            Fy_max = max(4 / 3 * Estar * math.sqrt(diam_by_label[x] / 2e3)
-                         * (diam_by_label[x] / 2e3 * (3 * math.pi * p_y / (4 * Estar)) ** 2) ** 1.5
-                         for x in clabs)
+            min(diam_by_label[x] for x in clabs) / 2e3
+            Fy_max = max(
+                4
+                / 3
+                * Estar
+                * math.sqrt(diam_by_label[x] / 2e3)
+                * (diam_by_label[x] / 2e3 * (3 * math.pi * p_y / (4 * Estar)) ** 2) ** 1.5
+                for x in clabs
+            )
             if Fy_max < 0.4 * peaks.min():
                 break
         speed = 10 ** rng.uniform(-2, 0)
         world.update(E_Pa=E_mod, nu=nu, E_star_Pa=Estar, speed_mm_s=speed)
         if ep:
-            eff_out["elastoplastic_contact"] = {"values": {"p_y_Pa": p_y, "slope_factor": 0.3,
-                                                           "max_yield_force_over_min_peak":
-                                                               float(Fy_max / peaks.min())}}
+            eff_out["elastoplastic_contact"] = {
+                "values": {
+                    "p_y_Pa": p_y,
+                    "slope_factor": 0.3,
+                    "max_yield_force_over_min_peak": float(Fy_max / peaks.min()),
+                }
+            }
         with_diam = bool(rng.random() < 0.5)
         per_file = bool(rng.random() < 0.5) and not conv["xlsx"]
         conv["curves_layout"] = "per_particle" if per_file else "single_file"
         conv["curves_have_diameter"] = with_diam
-        cf_unit = str(rng.choice(["N", "kN"], p=[0.7, 0.3])) if not rock else str(rng.choice(["N", "kN"]))
+        cf_unit = (
+            str(rng.choice(["N", "kN"], p=[0.7, 0.3])) if not rock else str(rng.choice(["N", "kN"]))
+        )
         cfs = 1000.0 if cf_unit == "kN" else 1.0
         allrows = {"lab": [], "t": [], "s": [], "f": [], "d": []}
         per = []
-        for lab, Fp in zip(clabs, peaks):
+        for lab, Fp in zip(clabs, peaks, strict=False):
             R = diam_by_label[lab] / 2e3
             K = 4 / 3 * Estar * math.sqrt(R)
             if ep:
                 dcy = R * (3 * math.pi * p_y / (4 * Estar)) ** 2
-                Fy = K * dcy ** 1.5
+                Fy = K * dcy**1.5
                 ky = 2 * Estar * math.sqrt(R * dcy)
             else:
                 dcy, Fy, ky = np.inf, np.inf, 0.0
 
             def force(dc):
                 dc = np.asarray(dc, float)
-                out = K * dc ** 1.5
+                out = K * dc**1.5
                 if ep:
                     out = np.where(dc > dcy, Fy + 0.3 * ky * (dc - dcy), out)
                 return out
@@ -728,12 +907,16 @@ def make_case(rng, effects, case_name):
                 cc = []
                 if lab_in:
                     cc.append(Col(lab_col, lab_col.capitalize(), "", [lab] * len(t), role="id"))
-                cc += [Col(tname, tname.capitalize(), "s", t, tsp),
-                       Col(sname, sname.capitalize(), "mm", s, ssp),
-                       Col(fname, fname.capitalize(), cf_unit, fv / cfs, fsp)]
+                cc += [
+                    Col(tname, tname.capitalize(), "s", t, tsp),
+                    Col(sname, sname.capitalize(), "mm", s, ssp),
+                    Col(fname, fname.capitalize(), cf_unit, fv / cfs, fsp),
+                ]
                 if with_diam:
-                    cc.append(Col("diameter", "Diameter", "mm", [diam_by_label[lab]] * len(t), ("f", 2)))
-                pre = [[f"Specimen:", lab]] if conv["preamble"] else []
+                    cc.append(
+                        Col("diameter", "Diameter", "mm", [diam_by_label[lab]] * len(t), ("f", 2))
+                    )
+                pre = [["Specimen:", lab]] if conv["preamble"] else []
                 curve_tables.append(Table("curves", name_tpl.format(lab), cc, pre))
         else:
             for lab, t, s, fv in per:
@@ -742,14 +925,22 @@ def make_case(rng, effects, case_name):
                 allrows["s"] += list(s)
                 allrows["f"] += list(fv / cfs)
                 allrows["d"] += [diam_by_label[lab]] * len(t)
-            cc = [Col(lab_col, lab_col.capitalize(), "", allrows["lab"], role="id"),
-                  Col(tname, tname.capitalize(), "s", allrows["t"], tsp),
-                  Col(sname, sname.capitalize(), "mm", allrows["s"], ssp),
-                  Col(fname, fname.capitalize(), cf_unit, allrows["f"], fsp)]
+            cc = [
+                Col(lab_col, lab_col.capitalize(), "", allrows["lab"], role="id"),
+                Col(tname, tname.capitalize(), "s", allrows["t"], tsp),
+                Col(sname, sname.capitalize(), "mm", allrows["s"], ssp),
+                Col(fname, fname.capitalize(), cf_unit, allrows["f"], fsp),
+            ]
             if with_diam:
                 cc.insert(1, Col("diameter", "Diameter", "mm", allrows["d"], ("f", 2)))
-            curve_tables.append(Table("curves", str(rng.choice(["curves.csv", "force_displacement.csv",
-                                                                 "raw_data.csv"])), cc, sheet="Curves"))
+            curve_tables.append(
+                Table(
+                    "curves",
+                    str(rng.choice(["curves.csv", "force_displacement.csv", "raw_data.csv"])),
+                    cc,
+                    sheet="Curves",
+                )
+            )
         world["curve_labels"] = clabs
         world["curve_force_unit"] = cf_unit
     tables += curve_tables
@@ -773,7 +964,7 @@ def make_case(rng, effects, case_name):
         drep = np.sqrt(np.where(lo > 0, lo, hi / math.sqrt(2)) * hi)
         kf = int(rng.integers(1, 4))
         feed = np.zeros(nc)
-        feed[1:1 + kf] = rng.dirichlet(np.full(kf, 3.0))
+        feed[1 : 1 + kf] = rng.dirichlet(np.full(kf, 3.0))
         b_bed = b * rng.uniform(0.9, 1.1)
         conc = rng.uniform(200, 1000)
         s_sec = rng.uniform(0.3, 0.8) if "secondary_breakage" in E else 0.0
@@ -782,13 +973,15 @@ def make_case(rng, effects, case_name):
         d_cut = None
         if "fines_truncation" in E:
             d_cut = ap[-1] * rng.uniform(1.1, 1.4)
-            eff_out["fines_truncation"] = {"values": {"d_cut_mm": d_cut, "finest_aperture_mm": ap[-1]}}
+            eff_out["fines_truncation"] = {
+                "values": {"d_cut_mm": d_cut, "finest_aperture_mm": ap[-1]}
+            }
         # extended classes (d_cut as an extra inner boundary)
         if d_cut is not None:
             kcut = n_ap - 1
-            elo = np.concatenate([lo[:kcut], [d_cut, lo[kcut]], lo[kcut + 1:]])
-            ehi = np.concatenate([hi[:kcut], [hi[kcut], d_cut], hi[kcut + 1:]])
-            edrep = np.concatenate([drep[:kcut], [drep[kcut], drep[kcut]], drep[kcut + 1:]])
+            elo = np.concatenate([lo[:kcut], [d_cut, lo[kcut]], lo[kcut + 1 :]])
+            ehi = np.concatenate([hi[:kcut], [hi[kcut], d_cut], hi[kcut + 1 :]])
+            edrep = np.concatenate([drep[:kcut], [drep[kcut], drep[kcut]], drep[kcut + 1 :]])
             emap = np.concatenate([np.arange(kcut), [kcut, kcut], np.arange(kcut + 1, nc)])
         else:
             elo, ehi, edrep, emap = lo, hi, drep, np.arange(nc)
@@ -796,17 +989,18 @@ def make_case(rng, effects, case_name):
 
         def Bfrac(dpar, i):
             """Mass fractions of a class-i particle (size dpar) broken by B, over classes >= i."""
-            Bf = lambda x: np.minimum(1.0, (np.asarray(x) / (r * dpar)) ** c_exp)
+            def Bf(x):
+                return np.minimum(1.0, (np.asarray(x) / (r * dpar)) ** c_exp)
             out = np.zeros(ne)
-            out[i + 1:] = Bf(ehi[i + 1:]) - Bf(elo[i + 1:])
+            out[i + 1 :] = Bf(ehi[i + 1 :]) - Bf(elo[i + 1 :])
             out[i] = 1.0 - Bf(elo[i])
             return out
 
         def sel(sig):
-            return 1.0 / (1.0 + (sig * drep ** 2 / (a * d_ref ** 2)) ** (-b_bed))
+            return 1.0 / (1.0 + (sig * drep**2 / (a * d_ref**2)) ** (-b_bed))
 
         def product(before_e, sig):
-            Sx = 1.0 / (1.0 + (sig * edrep ** 2 / (a * d_ref ** 2)) ** (-b_bed))
+            Sx = 1.0 / (1.0 + (sig * edrep**2 / (a * d_ref**2)) ** (-b_bed))
             Sx[-1] = 0.0
             out = before_e * (1 - Sx)
             fresh = np.zeros(ne)
@@ -836,7 +1030,7 @@ def make_case(rng, effects, case_name):
         sig_eff_nom = np.exp(rng.uniform(math.log(s10), math.log(s40), n_beds))
         kappa = float(np.median(sig_eff_nom)) / rng.uniform(3, 30)
         stress_style = str(rng.choice(["stress", "load"], p=[0.75, 0.25]))
-        area = math.pi * D ** 2 / 4
+        area = math.pi * D**2 / 4
         if stress_style == "stress":
             sig_w = rnd(sig_eff_nom / kappa, ("g", 3))
             sig_col_vals = sig_w
@@ -849,26 +1043,36 @@ def make_case(rng, effects, case_name):
         fbed = np.ones(n_beds)
         if "covariate_bed_stress" in E:
             cv = effect_covariate(bed_covs, n_beds)
-            form, k, xref, Fs, fbed = calibrate_form(rng, cv["values"], (1.5, 4.0), cv["info"]["positive"])
-            eff_out["covariate_bed_stress"] = {"cov": cv, "form": form,
-                                               "values": covariate_truth(form, k, xref, Fs)}
+            form, k, xref, Fs, fbed = calibrate_form(
+                rng, cv["values"], (1.5, 4.0), cv["info"]["positive"]
+            )
+            eff_out["covariate_bed_stress"] = {
+                "cov": cv,
+                "form": form,
+                "values": covariate_truth(form, k, xref, Fs),
+            }
         wall = "wall_friction" in E
         layered = wall or rng.random() < 0.3
         n_lay = int(rng.integers(2, 4)) if layered else 1
         depth_style = layered and rng.random() < 0.4
         muK = rng.uniform(0.2, 0.5) if wall else 0.0
         if wall:
-            eff_out["wall_friction"] = {"values": {"muK": muK, "die_diameter_mm": D, "bed_height_mm": H,
-                                                   "n_layers": n_lay}}
+            eff_out["wall_friction"] = {
+                "values": {"muK": muK, "die_diameter_mm": D, "bed_height_mm": H, "n_layers": n_lay}
+            }
         M = rng.uniform(100, 2000)
         layout = str(rng.choice(["long", "wide"]))
         values_kind = str(rng.choice(["g", "percent"], p=[0.65, 0.35]))
         header_style = str(rng.choice(["aperture", "range"]))
-        bed_labels = [str(x) for x in
-                      {0: [f"T{i + 1}" for i in range(n_beds)],
-                       1: [f"bed {i + 1}" for i in range(n_beds)],
-                       2: [f"B{int(rng.integers(1, 9))}-{i + 1}" for i in range(n_beds)],
-                       3: [f"run {i + 1}" for i in range(n_beds)]}[int(rng.integers(4))]]
+        bed_labels = [
+            str(x)
+            for x in {
+                0: [f"T{i + 1}" for i in range(n_beds)],
+                1: [f"bed {i + 1}" for i in range(n_beds)],
+                2: [f"B{int(rng.integers(1, 9))}-{i + 1}" for i in range(n_beds)],
+                3: [f"run {i + 1}" for i in range(n_beds)],
+            }[int(rng.integers(4))]
+        ]
         stage_words = ("before", "after") if rng.random() < 0.7 else ("Before", "After")
         rows = []  # (bed index, layer, stage, masses over sieve classes, sample mass)
         bed_world = []
@@ -897,18 +1101,39 @@ def make_case(rng, effects, case_name):
                 np.add.at(aft, emap[keep], noisy[keep])
                 rows.append((bi, l, z, 0, bef * Ms, Ms))
                 rows.append((bi, l, z, 1, aft * Ms, Ms))
-                bed_world.append({"bed": bed_labels[bi], "layer": l if layered else None,
-                                  "z_mm": z if layered else None, "sigma_eff_N": sig_l,
-                                  "broken_fraction": brk,
-                                  "lost_fraction": float(1 - aft.sum()) if d_cut is not None else 0.0})
-        world.update(die_diameter_mm=D, bed_height_mm=H, apertures_mm=list(map(float, ap)), b_bed=b_bed,
-                     kappa_N_per_MPa=kappa, dirichlet_conc=conc, sample_mass_g=M, feed_fractions=list(feed),
-                     bed_samples=bed_world, sigma_eff_nominal_N=list(map(float, sig_eff)))
-        conv.update(sieve_layout=layout, sieve_values=values_kind,
-                    sieve_percent_basis="before-sample mass (percent of the sample)" if values_kind == "percent" else None,
-                    sieve_header_style=header_style if layout == "wide" else None,
-                    bed_stress_column=stress_style, layered=layered,
-                    layer_column="depth" if depth_style else ("layer" if layered else None))
+                bed_world.append(
+                    {
+                        "bed": bed_labels[bi],
+                        "layer": l if layered else None,
+                        "z_mm": z if layered else None,
+                        "sigma_eff_N": sig_l,
+                        "broken_fraction": brk,
+                        "lost_fraction": float(1 - aft.sum()) if d_cut is not None else 0.0,
+                    }
+                )
+        world.update(
+            die_diameter_mm=D,
+            bed_height_mm=H,
+            apertures_mm=list(map(float, ap)),
+            b_bed=b_bed,
+            kappa_N_per_MPa=kappa,
+            dirichlet_conc=conc,
+            sample_mass_g=M,
+            feed_fractions=list(feed),
+            bed_samples=bed_world,
+            sigma_eff_nominal_N=list(map(float, sig_eff)),
+        )
+        conv.update(
+            sieve_layout=layout,
+            sieve_values=values_kind,
+            sieve_percent_basis="before-sample mass (percent of the sample)"
+            if values_kind == "percent"
+            else None,
+            sieve_header_style=header_style if layout == "wide" else None,
+            bed_stress_column=stress_style,
+            layered=layered,
+            layer_column="depth" if depth_style else ("layer" if layered else None),
+        )
         # columns
         tcol = str(rng.choice(["test", "sample", "name", "bed"]))
         split_stage = (not conv["xlsx"]) and rng.random() < 0.2
@@ -925,26 +1150,57 @@ def make_case(rng, effects, case_name):
             rws = rows_sel
             base = [Col(tcol, tcol.capitalize(), "", [bed_labels[r_[0]] for r_ in rws], role="id")]
             if with_stage:
-                base.append(Col("stage", "Stage", "", [stage_words[r_[3]] for r_ in rws], role="stage"))
+                base.append(
+                    Col("stage", "Stage", "", [stage_words[r_[3]] for r_ in rws], role="stage")
+                )
             if layered:
                 if depth_style:
-                    base.append(Col("depth", "Depth", "mm", [r_[2] for r_ in rws], ("f", 1), role="depth"))
+                    base.append(
+                        Col("depth", "Depth", "mm", [r_[2] for r_ in rws], ("f", 1), role="depth")
+                    )
                 else:
-                    base.append(Col("layer", "Layer", "", [r_[1] for r_ in rws], ("i", 0), role="layer"))
+                    base.append(
+                        Col("layer", "Layer", "", [r_[1] for r_ in rws], ("i", 0), role="layer")
+                    )
             if stress_style == "stress":
                 sn = stress_name
-                base.append(Col(sn, sn.replace("_", " ").capitalize(), "MPa",
-                                [sig_col_vals[r_[0]] for r_ in rws], ("g", 3), role="bed_stress"))
+                base.append(
+                    Col(
+                        sn,
+                        sn.replace("_", " ").capitalize(),
+                        "MPa",
+                        [sig_col_vals[r_[0]] for r_ in rws],
+                        ("g", 3),
+                        role="bed_stress",
+                    )
+                )
             else:
-                base.append(Col("load", "Load", "kN", [sig_col_vals[r_[0]] for r_ in rws], ("g", 4),
-                                role="bed_load"))
+                base.append(
+                    Col(
+                        "load",
+                        "Load",
+                        "kN",
+                        [sig_col_vals[r_[0]] for r_ in rws],
+                        ("g", 4),
+                        role="bed_load",
+                    )
+                )
             for cv in bed_covs:
-                base.append(Col(cv["snake"], cv["title"], cv["unit"], [cv["values"][r_[0]] for r_ in rws],
-                                cv["spec"], role="cov:" + cv["snake"]))
+                base.append(
+                    Col(
+                        cv["snake"],
+                        cv["title"],
+                        cv["unit"],
+                        [cv["values"][r_[0]] for r_ in rws],
+                        cv["spec"],
+                        role="cov:" + cv["snake"],
+                    )
+                )
                 cv["table"] = "sieve"
             if with_sample_mass:
                 base.append(Col("sample_mass", "Sample mass", "g", [r_[5] for r_ in rws], ("f", 1)))
-            conv_vals = lambda m, Ms: (m / Ms * 100 if values_kind == "percent" else m)
+            def conv_vals(m, Ms):
+                return m / Ms * 100 if values_kind == "percent" else m
             vspec = ("f", 3) if values_kind == "percent" else ("f", 2)
             if layout == "wide":
                 for j in range(nc):
@@ -957,7 +1213,9 @@ def make_case(rng, effects, case_name):
                             h = f"s < {ap_txt(ap[-1])} (mm)"
                         else:
                             h = f"{ap_txt(ap[j])} < s < {ap_txt(ap[j - 1])} (mm)"
-                    cc = Col(h, h, "", [conv_vals(r_[4][j], r_[5]) for r_ in rws], vspec, role="class")
+                    cc = Col(
+                        h, h, "", [conv_vals(r_[4][j], r_[5]) for r_ in rws], vspec, role="class"
+                    )
                     cc.fixed = True
                     base.append(cc)
                 return base
@@ -982,16 +1240,32 @@ def make_case(rng, effects, case_name):
                 out.append(Col("mass", "Mass retained", "g", mv, vspec, role="mass"))
             return out
 
-        sname_ = str(rng.choice(["Sieving B3.csv", "sieve_analysis.csv", "bed_tests.csv",
-                                 "PSD before-after.csv", "run 4.csv", "sieve_wide.csv"]))
+        sname_ = str(
+            rng.choice(
+                [
+                    "Sieving B3.csv",
+                    "sieve_analysis.csv",
+                    "bed_tests.csv",
+                    "PSD before-after.csv",
+                    "run 4.csv",
+                    "sieve_wide.csv",
+                ]
+            )
+        )
         spre = []
         if conv["preamble"]:
-            spre = [f"# sieves: ISO 565, apertures in mm",
-                    f"# values: {'percent of sample mass retained' if values_kind == 'percent' else 'mass retained (g)'}"]
+            spre = [
+                "# sieves: ISO 565, apertures in mm",
+                f"# values: {'percent of sample mass retained' if values_kind == 'percent' else 'mass retained (g)'}",
+            ]
         if split_stage:
-            for st, nm in ((0, str(rng.choice(["feed.csv", "before.csv"]))),
-                           (1, str(rng.choice(["product.csv", "after.csv"])))):
-                tables.append(Table("sieve", nm, build([r_ for r_ in rows if r_[3] == st], False), spre))
+            for st, nm in (
+                (0, str(rng.choice(["feed.csv", "before.csv"]))),
+                (1, str(rng.choice(["product.csv", "after.csv"]))),
+            ):
+                tables.append(
+                    Table("sieve", nm, build([r_ for r_ in rows if r_[3] == st], False), spre)
+                )
                 toml_extra[nm] = {"kind": "sieve", "stage": ["before", "after"][st]}
         else:
             tables.append(Table("sieve", sname_, build(rows, True), spre, sheet="Sieve"))
@@ -1018,19 +1292,36 @@ def make_case(rng, effects, case_name):
             cov, param = header_of_role[("crushing", "preload")], "a"
         elif e in ("covariate_strength_scale", "covariate_strength_shape", "covariate_bed_stress"):
             cov = header_of_role[(info["cov"]["table"], "cov:" + info["cov"]["snake"])]
-            param = {"covariate_strength_scale": "a", "covariate_strength_shape": "b",
-                     "covariate_bed_stress": "bed_stress"}[e]
+            param = {
+                "covariate_strength_scale": "a",
+                "covariate_strength_shape": "b",
+                "covariate_bed_stress": "bed_stress",
+            }[e]
             form = info["form"]
         elif e == "wall_friction":
             role = "depth" if conv.get("layer_column") == "depth" else "layer"
             cov, param, form = header_of_role[("sieve", role)], "bed_stress", "exponential"
-        truth_eff.append({"effect": e, "recording": RECORDING[e], "covariate": cov, "parameter": param,
-                          "form": form, "values": info["values"]})
+        truth_eff.append(
+            {
+                "effect": e,
+                "recording": RECORDING[e],
+                "covariate": cov,
+                "parameter": param,
+                "form": form,
+                "values": info["values"],
+            }
+        )
     nuis = []
     for cv in crush_covs + bed_covs:
         if cv["role"] == "nuisance":
-            nuis.append({"column": header_of_role[(cv["table"], "cov:" + cv["snake"])], "table": cv["table"],
-                         "unit": cv["unit"], **cv["info"]})
+            nuis.append(
+                {
+                    "column": header_of_role[(cv["table"], "cov:" + cv["snake"])],
+                    "table": cv["table"],
+                    "unit": cv["unit"],
+                    **cv["info"],
+                }
+            )
     conv["nuisance_covariates"] = nuis
     return tables, truth_eff, world, conv, toml_extra
 
@@ -1071,10 +1362,16 @@ def write_case(root, rng, effects, case_name):
     if "die_diameter_mm" in world:
         lines.append(f"die_diameter_mm = {world['die_diameter_mm']:.1f}")
         lines.append(f"bed_height_mm = {world['bed_height_mm']:.1f}")
-    lines.append(f"apparatus = {toml_str(rng.choice(['Zwick Z010 universal tester', 'Instron 5967', 'TA XTPlus texture analyser', 'servo-hydraulic press MTS 815']))}")
-    lines.append(f"operator = {toml_str(rng.choice(['M. Krüger', 'L. Brandt', 'S. Oyelaran', 'A. N. Other']))}")
+    lines.append(
+        f"apparatus = {toml_str(rng.choice(['Zwick Z010 universal tester', 'Instron 5967', 'TA XTPlus texture analyser', 'servo-hydraulic press MTS 815']))}"
+    )
+    lines.append(
+        f"operator = {toml_str(rng.choice(['M. Krüger', 'L. Brandt', 'S. Oyelaran', 'A. N. Other']))}"
+    )
     if rng.random() < 0.5:
-        lines.append(f'notes = {toml_str("Tests in the order of the labels. Platens wiped between tests.")}')
+        lines.append(
+            f"notes = {toml_str('Tests in the order of the labels. Platens wiped between tests.')}"
+        )
     instr = dict(toml_extra)
     for t in tables:
         if not conv["xlsx"] and t.name in generic and t.name not in instr:
@@ -1091,8 +1388,13 @@ def write_case(root, rng, effects, case_name):
     conv_out["units_style"] = conv["unit_style"]
     conv_out["columns"] = columns
     conv_out["toml_file_instructions"] = instr
-    truth = {"case": case_name, "effects": truth_eff, "files": files, "conventions": conv_out,
-             "world": world}
+    truth = {
+        "case": case_name,
+        "effects": truth_eff,
+        "files": files,
+        "conventions": conv_out,
+        "world": world,
+    }
     with open(os.path.join(root, "truth.json"), "w", encoding="utf-8") as f:
         json.dump(truth, f, indent=1, default=_json_default, ensure_ascii=False)
 
@@ -1131,9 +1433,9 @@ def main(argv=None):
     t0 = time.time()
     rng = np.random.default_rng(args.seed)
     specs = plan(rng, args.null, args.single, args.double)
-    seeds = rng.integers(0, 2 ** 63 - 1, size=len(specs))
+    seeds = rng.integers(0, 2**63 - 1, size=len(specs))
     os.makedirs(args.out, exist_ok=True)
-    for i, (eff, s) in enumerate(zip(specs, seeds)):
+    for i, (eff, s) in enumerate(zip(specs, seeds, strict=False)):
         name = f"case_{i:03d}"
         root = os.path.join(args.out, name)
         if os.path.exists(root):
