@@ -50,9 +50,11 @@ __all__ = [
 FORMS = ("power", "power_log", "exponential")
 _PREFIX = "covariate|"
 #: covariates a catalogue mechanism already models for a parameter: (covariate, parameter)
-#: pairs the family leaves to it (fatigue: preload; wall friction: depth and layer)
-_CATALOGUE_OWNS = {("preload", "a"), ("preload_cycles", "a"), ("depth", "bed_stress"),
-                   ("layer", "bed_stress")}
+#: pairs the family leaves to it (fatigue: preload; wall friction: where in the die a sample
+#: came from, for every bed parameter - depth acts on a bed through its stress)
+_CATALOGUE_OWNS = {("preload", "a"), ("preload_cycles", "a")} | {
+    (where, parameter) for where in ("depth", "layer")
+    for parameter in ("bed_stress", "c", "dmax_ratio")}
 _BOUNDS = {"power": (-4.0, 4.0), "power_log": (-2.0, 2.0), "exponential": (-3.0, 3.0)}
 _FLOOR = 0.05
 
