@@ -554,33 +554,29 @@ def read_sieve(path, *, stage: str | None = None, values: str | None = None,
 _SAMPLE_WORDS = ("layer", "depth", "position", "sample", "level", "height", "replicate")
 
 
+def _aperture_repeats(keys: list[str], aperture: np.ndarray) -> bool:
+    """Some aperture appears twice under one key (one sieve stack)."""
+    seen: dict[str, set] = {}
+    for k, a in zip(keys, aperture.tolist(), strict=True):
+        if a in seen.setdefault(k, set()):
+            return True
+        seen[k].add(a)
+    return False
+
+
 def _split_samples(table, tests, stages, aperture, covariates, notes) -> np.ndarray:
     """Samples of one test told apart by a column (a bed sieved by layer or depth): where an
     aperture repeats within a (test, stage), the first covariate column that is constant
     within every stack and tells the stacks apart joins the test's label
     (``"B1-1 depth_mm=4.6"``); the report says so."""
     key = [f"{t}\x00{s}" for t, s in zip(tests.tolist(), stages, strict=True)]
-    seen: dict[str, set] = {}
-    repeats = False
-    for k, a in zip(key, aperture.tolist(), strict=True):
-        if a in seen.setdefault(k, set()):
-            repeats = True
-            break
-        seen[k].add(a)
-    if not repeats:
+    if not _aperture_repeats(key, aperture):
         return tests
     ranked = sorted(covariates, key=lambda c: (not any(w in c.name for w in _SAMPLE_WORDS)))
     for col in ranked:
         cells = [" ".join(r[col.index].split()) for r in table.rows]
-        split_keys = [f"{k}\x00{c}" for k, c in zip(key, cells, strict=True)]
-        stacks: dict[str, set] = {}
-        ok = True
-        for k, a in zip(split_keys, aperture.tolist(), strict=True):
-            if a in stacks.setdefault(k, set()):
-                ok = False
-                break
-            stacks[k].add(a)
-        if ok:
+        if not _aperture_repeats([f"{k}\x00{c}" for k, c in zip(key, cells, strict=True)],
+                                 aperture):
             notes.append(f"samples of one test told apart by {col.file_column}: each "
                          f"(test, {col.file_column}) is one sieved sample, labelled "
                          f"'<test> {col.file_column}=<value>'")
