@@ -144,7 +144,10 @@ def outcome(reader, path, exc=RecordingError):
         message = str(err)
         assert str(path) in message, message
         where = Path(getattr(err, "path", path))  # a folder reader names the file inside
-        n_lines = where.read_bytes().count(b"\n") + 1 if where.is_file() else 0
+        # lines as the reader counts them: CR, LF and CRLF all end a line
+        raw = where.read_bytes().replace(b"\r\n", b"\n").replace(b"\r", b"\n") \
+            if where.is_file() else b""
+        n_lines = raw.count(b"\n") + 1 if where.is_file() else 0
         line = getattr(err, "line", None)
         if line is None:
             found = re.search(r", line (\d+):", message)

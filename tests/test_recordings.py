@@ -329,7 +329,9 @@ def only_own_errors(reader, path):
         reader(path)
     except RecordingError as err:
         assert err.fault and err.path == str(path)
-        assert err.line is None or 1 <= err.line <= path.read_bytes().count(b"\n") + 1
+        # lines as the reader (and any editor) counts them: CR, LF and CRLF all end a line
+        raw = path.read_bytes().replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+        assert err.line is None or 1 <= err.line <= raw.count(b"\n") + 1
         where = f"{path}, line {err.line}: " if err.line is not None else f"{path}: "
         assert str(err).startswith(where) and "\n" not in str(err)
 
