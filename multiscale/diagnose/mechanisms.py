@@ -2,7 +2,8 @@
 
 Each mechanism is a parametrised extension of the base model: with its parameters at their
 ``null`` values it *is* the base model (nested), so a likelihood-ratio gain measures what
-it explains.  This module holds the catalogue itself (identifiers, parameters, bounds,
+it explains.  Effects on covariates no entry lists are the covariate family of
+:mod:`multiscale.diagnose.covariates`.  This module holds the catalogue itself (identifiers, parameters, bounds,
 expected signature, on which recordings it acts); the likelihoods live with the recording
 kind they act on, in :mod:`multiscale.diagnose.components`.
 
@@ -16,7 +17,9 @@ fatigue                damage_rate beta           preloaded tests weaker: D = 1 
 non_breaking_fraction  fraction phi               broken = 0 tests far above the strength
                                                   distribution; P(F) plateaus at 1 - phi (crushing)
 rate_effect            rate_exponent r            strength residuals trend with loading rate;
-                                                  a(v) = a_ref (v/v_ref)^r (crushing)
+                                                  a(v) = a_ref (v/v_ref)^r (crushing; no longer
+                                                  offered: the covariate family of
+                                                  covariates.py models any rate column)
 bimodal_breakage       chip_fraction w,           excess fine fragments:
                        chip_exponent c_f          B = (1 - w) x^c + w x^c_f (fragments)
 fines_truncation       cut_diameter d_cut (m)     mass below d_cut missing: pan and unaccounted
