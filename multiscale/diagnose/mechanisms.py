@@ -3,9 +3,9 @@
 Each mechanism is a parametrised extension of the base model: with its parameters at their
 ``null`` values it *is* the base model (nested), so a likelihood-ratio gain measures what
 it explains.  Effects on covariates no entry lists are the covariate family of
-:mod:`multiscale.diagnose.covariates`.  This module holds the catalogue itself (identifiers, parameters, bounds,
-expected signature, on which recordings it acts); the likelihoods live with the recording
-kind they act on, in :mod:`multiscale.diagnose.components`.
+:mod:`multiscale.diagnose.covariates`.  This module holds the catalogue itself
+(identifiers, parameters, bounds, expected signature, on which recordings it acts); the
+likelihoods live with the recording kind they act on (``crushing.py``, ``sieve.py``, ...).
 
 =====================  =========================  ============================================
 identifier             parameters                 expected signature
