@@ -190,6 +190,13 @@ def map_columns(header: list[str], kind: str, columns: dict[str, str] | None = N
     return out
 
 
+def _unit_fits(q: Quantity, unit: Unit) -> bool:
+    """A column's unit fits its quantity: the same dimension, or a percentage for the mass
+    of a sieve class, or a plain number for a fraction."""
+    return (unit.dimension == q.dimension or (q.name == "mass" and unit.dimension == "fraction")
+            or (q.dimension == "fraction" and unit.dimension == "dimensionless"))
+
+
 def recognise(header: list[str], columns: dict[str, str] | None = None,
               wide_sieve: bool = False) -> tuple[str | None, list[str], str]:
     """The kind of a table from its header.
@@ -220,11 +227,7 @@ def recognise(header: list[str], columns: dict[str, str] | None = None,
         if all(q.name in found for q in quantities if q.required):
             dimensional = [m for m in matches if m.quantity is not None and
                            m.quantity.dimension is not None]
-            fit = all(m.unit is None or m.unit.dimension == m.quantity.dimension or
-                      (m.quantity.name == "mass" and m.unit.dimension == "fraction") or
-                      (m.quantity.dimension == "fraction" and m.unit.dimension ==
-                       "dimensionless")
-                      for m in dimensional)
+            fit = all(m.unit is None or _unit_fits(m.quantity, m.unit) for m in dimensional)
             if fit:
                 scored.append((len(found), kind, sorted(found)))
     if not scored:
@@ -318,10 +321,7 @@ def locate(table, kind: str, columns: dict[str, str] | None = None) -> Located:
                 if unit is None:
                     raise table.error(line, f"column {column!r}: {q.name} needs a unit "
                                       f"(e.g. {_example(q)} or '{column} (unit)')")
-                ok = unit.dimension == q.dimension or (
-                    q.name == "mass" and unit.dimension == "fraction") or (
-                    q.dimension == "fraction" and unit.dimension == "dimensionless")
-                if not ok:
+                if not _unit_fits(q, unit):
                     raise table.error(line, f"column {column!r}: unit {unit.text!r} is a "
                                       f"{unit.dimension}, {q.name} is a {q.dimension}")
                 col = _Column(m.index, q.name, unit.scale, unit.si, column, unit.offset,

@@ -266,20 +266,14 @@ def _long_rows(table, classes, label_col, stage_col, recovered_col, stage, value
             raise table.error(table.lines[i], f"{label_col.file_column}: empty label")
         st = row[stage_col.index] if stage_col is not None else stage
         v = cells[i]
-        have = np.isfinite(v)
         if values == "cumulative_passing":
             if any(c.lower == 0 for c in order):
                 raise table.error(table.header_line, "a pan column in a cumulative-passing "
                                   "table")
-            p = v / 100.0
-            if np.any(p[have] > 1 + _SUM_TOLERANCE) or np.any(np.diff(p[have]) > 1e-9):
+            retained = _retained_from_passing(v / 100.0)
+            if retained is None:
                 raise table.error(table.lines[i], "cumulative passing must fall from the "
                                   "largest sieve to the smallest and stay within 100 %")
-            retained = np.empty(p.size + 1)
-            retained[0] = 1.0 - p[0]
-            retained[1:-1] = p[:-1] - p[1:]
-            retained[-1] = p[-1]
-            retained = np.clip(retained, 0.0, None)
             apertures = [c.lower for c in order] + [0.0]
             fractions, unreported = retained, 0.0
         else:
@@ -381,13 +375,12 @@ def _wide_table(table, classes, stage, values, columns, notes):
         raise table.error(None, "some rows have a recovered mass and some not: give it for "
                           "every test or for none")
     header = ["test_id", "stage", "aperture_m", f"mass {unit}", f"mass_unreported {unit}"]
-    keep = [m for m in other]
-    header += [m.file_column for m in keep]
+    header += [m.file_column for m in other]
     long_rows, lines = [], []
     for line, test, st, a, mass, unreported, _, i in rows:
         long_rows.append([test, st, repr(float(a)), repr(float(mass * scale)),
                           repr(float(unreported * scale))] +
-                         [table.rows[i][m.index] for m in keep])
+                         [table.rows[i][m.index] for m in other])
         lines.append(line)
     from multiscale.tables import _Table
 
@@ -608,19 +601,29 @@ def _passing_to_retained(table, blocks, grid, t_index, s_index, col):
     for (t, s), rows in blocks.items():
         p = grid[t_index[t], s_index[s], :-1]
         have = np.isfinite(p)
-        pv = p[have]
-        if np.any(pv > 1 + _SUM_TOLERANCE) or np.any(np.diff(pv) > 1e-9):
+        r = _retained_from_passing(p[have])  # a sieve missing from this stack: skipped
+        if r is None:
             raise table.error(table.lines[rows[0]], f"{col.file_column}: cumulative passing of "
                               f"test {t!r}, stage {s} must fall from the largest sieve to the "
                               "smallest and stay within 100 %")
-        r = np.empty(pv.size + 1)
-        r[0] = 1.0 - pv[0]
-        r[1:-1] = pv[:-1] - pv[1:]
-        r[-1] = pv[-1]
-        idx = np.flatnonzero(have)
-        out[t_index[t], s_index[s], idx] = np.clip(r[:-1], 0.0, None)
+        out[t_index[t], s_index[s], np.flatnonzero(have)] = r[:-1]
         out[t_index[t], s_index[s], -1] = r[-1]
     return out
+
+
+def _retained_from_passing(p: np.ndarray) -> np.ndarray | None:
+    """Fractions retained on each sieve and in the pan from cumulative passing ``p``
+    (fractions, largest sieve first; NaN where a sieve is missing): ``1 - p_0``,
+    ``p_{j-1} - p_j``, and ``p_last`` in the pan (module docstring). None when ``p`` rises
+    towards the smaller sieves or exceeds 100 %."""
+    finite = p[np.isfinite(p)]
+    if np.any(finite > 1 + _SUM_TOLERANCE) or np.any(np.diff(finite) > 1e-9):
+        return None
+    r = np.empty(p.size + 1)
+    r[0] = 1.0 - p[0]
+    r[1:-1] = p[:-1] - p[1:]
+    r[-1] = p[-1]
+    return np.clip(r, 0.0, None)
 
 
 def _check_percent_sums(table, blocks, grid, t_index, s_index) -> None:

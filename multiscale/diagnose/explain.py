@@ -154,10 +154,11 @@ def _all(comp: Component, f: Fit, seed: int) -> list:
     return comp.comparisons(f.base, f.ext, f.mechanism, rng)
 
 
-def _fit_candidate(comp: Component, current: Fit, mech: str) -> Fit:
+def _fit_candidate(comp: Component, current: Fit, mech: str, dense: bool = False) -> Fit:
+    """``mech`` fitted on top of the ``current`` model, from its parameters."""
     combined = combine(current.mechanism, mech)
     start_ext = None if current.mechanism is None else current.ext
-    return fitting.fit(comp, combined, start=current.base, start_ext=start_ext)
+    return fitting.fit(comp, combined, start=current.base, start_ext=start_ext, dense=dense)
 
 
 def run_catalogue(
@@ -180,10 +181,12 @@ def run_catalogue(
     first_boot, first_threshold, family_p = np.zeros(0), float("inf"), 1.0
     for rnd in range(1, max_mechanisms + 1):
         round_candidates: list[Candidate] = []
+        located_of: dict[str, list] = {}  # each component's located parts, current model
         for comp in components:
             f0 = current[comp.kind]
             taken = set(split(f0.mechanism))
             before_located = _located(comp, f0, seed, q)
+            located_of[comp.kind] = before_located
             chosen_here, quick = _screened(comp, f0)
             for mech, reason in comp.candidates().items():
                 if mech in taken:
@@ -205,15 +208,12 @@ def run_catalogue(
                                  delta_aic=f1.aic - f0.aic, delta_bic=f1.bic - f0.bic,
                                  round=rnd, located_before=_mismatch(before_located))
                 if g < _NO_GAIN and _signature_located(mech, before_located):
-                    dense = fitting.fit(comp, combine(f0.mechanism, mech), start=f0.base,
-                                        start_ext=None if f0.mechanism is None else f0.ext,
-                                        dense=True)
+                    dense = _fit_candidate(comp, f0, mech, dense=True)
                     cand.refitted = True
                     if dense.loglik > f1.loglik:
                         cand.fit = dense
                         cand.gain, cand.score = fitting.score(f0, dense)
                         cand.delta_aic, cand.delta_bic = dense.aic - f0.aic, dense.bic - f0.bic
-                cand.before_list = before_located
                 round_candidates.append(cand)
         applicable = [c for c in round_candidates if c.applicable]
         if not applicable:
@@ -252,7 +252,7 @@ def run_catalogue(
                 c.verdict = (f"ruled out: no held-out gain ({c.held_out_gain:.2f}) although "
                              f"the score {c.score:.2f} passes the threshold")
                 continue
-            ok, with_located = _consistent(c.before_list, comp, c.fit, seed, q)
+            ok, with_located = _consistent(located_of[c.data], comp, c.fit, seed, q)
             c.located_with = with_located
             if not ok:
                 c.verdict = (f"ruled out: does not reduce the located mismatch of {c.data} "
@@ -272,8 +272,6 @@ def run_catalogue(
         selected_intervals.append(_intervals(by_kind[c.data], current[c.data], c, rng))
     if selected:
         intervals = selected_intervals[0]
-    for c in all_candidates:
-        c.__dict__.pop("before_list", None)
     return CatalogueResult(base_fits, all_candidates, selected[0] if selected else None,
                            first_threshold, first_boot, family_p, intervals, alpha,
                            selected, current, thresholds, selected_intervals)

@@ -25,7 +25,7 @@ from typing import Protocol
 import numpy as np
 from scipy import optimize, stats
 
-from multiscale.diagnose.covariates import resolve
+from multiscale.diagnose.covariates import combine, is_covariate, resolve, split
 from multiscale.diagnose.locate import Comparison
 from multiscale.diagnose.mechanisms import Parameter
 
@@ -214,8 +214,6 @@ def fit(
         grid = _grid_start(nll, ub, eparams, free_idx, nb, fixed, prior,
                            n_points=(81 if n_new == 1 else 13) if dense else None,
                            keep=5 if dense else 1)
-        from multiscale.diagnose.covariates import is_covariate, split
-
         parts = split(mechanism)
         # a covariate-family member is one smooth parameter: the null and the grid's best
         # point suffice (the quarter-range starts cost a local fit each)
@@ -248,8 +246,6 @@ def quick_gain(comp: Component, current: Fit, mechanism: str, n_points: int = 8)
     range to the range on either side (``2 n_points`` values), everything else held at the
     current fit. Used to screen the covariate family (the bootstrap screens each replicate
     the same way, so the calibration stays that of the whole procedure)."""
-    from multiscale.diagnose.covariates import combine
-
     (p,) = resolve(mechanism).parameters
     combined = combine(current.mechanism, mechanism)
     l0 = float(np.sum(comp.loglik(current.base, current.ext, current.mechanism)))
