@@ -159,17 +159,30 @@ def _sniff_delimiter(path: Path, lines: list[tuple[int, str]], stated: str | Non
                           if (f := _split(t, d)) and len(f) == mode), None)
             first = _split(lines[start][1], d) if start is not None else None
             if first is not None and any(c and _NUMBER.fullmatch(c) is None for c in first):
-                good.append((-start, share, mode, d))
+                good.append((-start, share, mode, _numeric_share(lines[start + 1:], d), d))
     if not good:
         return ","
     good.sort(reverse=True)
-    if len(good) > 1 and good[0][:3] == good[1][:3]:
+    # a tie is settled by the cells: split the right way, a row's cells read as numbers
+    # ("A0", "0,00", "100,00" by ';' - not "A0;0", "00;100" by ',', when the class headers
+    # of a decimal-comma file carry commas too)
+    if len(good) > 1 and good[0][:4] == good[1][:4]:
         names = " and ".join(_DELIMITERS[d] for *_, d in good[:2])
         raise RecordingError(
             path, None, f"the separator is ambiguous ({names} both split every line into "
             f"{good[0][2]} fields): state it in recording.toml as "
-            f"[file.\"{path.name}\"] delimiter = \"{good[0][3]}\"".replace("\t", "\\t"))
-    return good[0][3]
+            f"[file.\"{path.name}\"] delimiter = \"{good[0][4]}\"".replace("\t", "\\t"))
+    return good[0][4]
+
+
+def _numeric_share(lines: list[tuple[int, str]], delimiter: str) -> float:
+    """Share of the non-empty cells that are numbers (decimal point or comma) when the lines
+    are split by ``delimiter``."""
+    cells = [c for _, t in lines[:200] if (f := _split(t, delimiter)) for c in f if c]
+    if not cells:
+        return 0.0
+    numbers = sum(1 for c in cells if _NUMBER.fullmatch(c) or _COMMA_NUMBER.fullmatch(c))
+    return numbers / len(cells)
 
 
 def _sniff_decimal(path: Path, rows: list[list[str]], delimiter: str, stated: str | None
