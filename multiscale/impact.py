@@ -1,0 +1,356 @@
+"""Impact tests: strength and breakage fitted through the equivalence function; held-out speeds.
+
+Data: size distributions before and after one impact per test (``multiscale.recordings.
+read_size_distribution``; covariates ``impact_speed`` m/s and ``impact_angle`` rad from the
+surface). Model: the PBM of one impact (:mod:`pbm.impact`) with the selection
+``S = P(F_eq(v, theta, d); d)`` (:class:`~multiscale.comminution.equivalence.ImpactSelection`)
+and the breakage function ``B = (d_f/d_max)^c`` (Eq 4); the feed of each test is its own
+measured ``before`` distribution.
+
+Parameters fitted (all tests of the calibration speeds at once, least squares of the
+cumulative fraction at every measured ``after`` size): the strength scale ``a`` (N) and
+shape ``b`` of the strength form, its size exponent ``k`` (``a(d) = a (d/d_ref)^k``,
+``d_ref`` the median feed size), the breakage ``c`` and ``dmax_ratio``, and the tangential
+weight ``kappa`` of the equivalence (in [0, 1]; ``fit_tangential=False`` fixes 0, the pure
+normal Hertz impact). The strength is in force and *conditional on the assumed elastic
+constants*: ``F_eq ~ rho^(3/5) E*^(2/5)``, so the data identify ``a / (rho^(3/5) E*^(2/5))``;
+another assumed particle gives a proportionally different ``a`` and the same predictions.
+
+Intervals: 95 %, normal, from a cluster-robust (sandwich) covariance of the transformed
+parameters with the tests as clusters: the residuals of one curve are correlated, so the
+plain Gauss-Newton covariance would be far too narrow.
+
+Prediction scores: the Kolmogorov distance ``D = max |Q_measured - Q_predicted|`` over the
+measured sizes of each test. The naive answer for a held-out test is the measured ``after``
+distribution of the nearest calibration speed at the same angle.
+
+Bases: the PBM is in mass. A number-based file is converted by d^3 weighting
+(:func:`multiscale.recordings.mass_basis`); a file that does not state its basis is taken as
+a mass (volume) basis, and the result says so.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import xarray as xr
+from scipy import optimize, stats
+
+from multiscale.comminution.breakage import BreakageFunction
+from multiscale.comminution.equivalence import Equivalence, ImpactSelection
+from multiscale.comminution.strength import make_strength
+from multiscale.errors import MultiscaleError
+from pbm.grid import SizeGrid
+from pbm.impact import ImpactModel, cumulative_passing
+
+__all__ = ["ImpactFit", "ImpactTest", "fit_impact", "fit_impact_file", "impact_tests",
+           "kolmogorov", "predict_impact"]
+
+#: Assumed particle when the recordings do not give one: soda-lime glass (E Pa, nu, rho).
+DEFAULT_PARTICLE = (63.0e9, 0.23, 2500.0)
+_PARAMS = ("a", "b", "k", "c", "dmax_ratio", "kappa")
+
+
+@dataclass(frozen=True)
+class ImpactTest:
+    """One impact test: speed (m/s), angle (rad), and cumulative mass fractions (sizes in m)."""
+
+    label: str
+    speed: float
+    angle: float
+    before_size: np.ndarray
+    before: np.ndarray
+    after_size: np.ndarray
+    after: np.ndarray
+
+
+def impact_tests(ds: xr.Dataset) -> list[ImpactTest]:
+    """Tests of a size-distribution Dataset with ``before`` and ``after`` stages and the
+    ``impact_speed`` and ``impact_angle`` covariates, in order of appearance."""
+    where = ds.attrs.get("source_file", "size distribution")
+    for name in ("impact_speed", "impact_angle"):
+        if name not in ds:
+            raise MultiscaleError(f"{where}: no {name} column (impact tests need the speed and "
+                                  "the angle of every test)")
+    t, s = ds["test_id"].values.astype(str), ds["stage"].values.astype(str)
+    out = []
+    for label in dict.fromkeys(t.tolist()):
+        parts = {}
+        for stage in ("before", "after"):
+            i = np.flatnonzero((t == label) & (s == stage))
+            if i.size < 2:
+                raise MultiscaleError(f"{where}: test {label!r} has {i.size} '{stage}' points "
+                                      "(need at least 2)")
+            parts[stage] = (ds["size"].values[i], ds["cumulative_fraction"].values[i])
+        j = np.flatnonzero(t == label)
+        speed, angle = (float(ds[n].values[j[0]]) for n in ("impact_speed", "impact_angle"))
+        if not (math.isfinite(speed) and speed > 0 and 0 < angle <= math.pi / 2 + 1e-12):
+            raise MultiscaleError(f"{where}: test {label!r}: speed {speed} m/s and angle "
+                                  f"{angle} rad must be > 0 and in (0, pi/2]")
+        out.append(ImpactTest(label, speed, min(angle, math.pi / 2), *parts["before"],
+                              *parts["after"]))
+    return out
+
+
+def _grid(tests: list[ImpactTest], n_classes: int = 48) -> SizeGrid:
+    sizes = np.concatenate([np.r_[t.before_size, t.after_size] for t in tests])
+    return SizeGrid.geometric(1.25 * sizes.max(), 0.25 * sizes.min(), n_classes)
+
+
+def _feed(grid: SizeGrid, sizes: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Class masses of a cumulative distribution: linear in log d between the points, to 0 at
+    half the smallest size and to 1 at 1.1 x the largest (stated tails); pan last."""
+    x = np.log(np.r_[0.5 * sizes[0], sizes, 1.1 * sizes[-1]])
+    y = np.r_[0.0, np.clip(q, 0.0, 1.0), 1.0]
+    y = np.maximum.accumulate(y)
+    below = np.interp(np.log(grid.edges), x, y)  # below each edge (descending)
+    m = np.empty(grid.n_classes + 1)
+    m[:-1] = below[:-1] - below[1:]
+    m[-1] = below[-1]
+    return np.maximum(m, 0.0)
+
+
+def kolmogorov(measured: np.ndarray, predicted: np.ndarray) -> float:
+    """``max |Q_measured - Q_predicted|`` over the measured sizes."""
+    return float(np.max(np.abs(np.asarray(measured) - np.asarray(predicted))))
+
+
+def _model(theta: np.ndarray, form: str, d_ref: float, equivalence: Equivalence, grid: SizeGrid
+           ) -> ImpactModel:
+    a, b, k, c, r, kappa = _natural(theta)
+    strength = make_strength(form, a, b, size_exponent=k, reference_diameter=d_ref)
+    sel = ImpactSelection(strength, equivalence.with_tangential_weight(kappa))
+    return ImpactModel(grid, sel, BreakageFunction(c, r))
+
+
+def _natural(theta: np.ndarray) -> tuple[float, ...]:
+    """Transformed parameters -> (a, b, k, c, dmax_ratio, kappa)."""
+    la, lb, k, lc, lr, lk = theta
+    return (math.exp(la), math.exp(lb), k, math.exp(lc), 0.05 + 0.95 * _expit(lr), _expit(lk))
+
+
+def _expit(x: float) -> float:
+    return 1.0 / (1.0 + math.exp(-x)) if x > -700 else 0.0
+
+
+def predict_impact(tests: list[ImpactTest], model: ImpactModel) -> list[np.ndarray]:
+    """Predicted cumulative mass fraction at each test's measured ``after`` sizes."""
+    out = []
+    for t in tests:
+        r = model.predict(_feed(model.grid, t.before_size, t.before), [t.speed], [t.angle])
+        out.append(cumulative_passing(model.grid, r.mass[-1], t.after_size))
+    return out
+
+
+def _residuals(theta, tests, form, d_ref, eq, grid, fixed_kappa) -> np.ndarray:
+    th = np.array(theta if fixed_kappa is None else [*theta, fixed_kappa])
+    pred = predict_impact(tests, _model(th, form, d_ref, eq, grid))
+    return np.concatenate([p - t.after for p, t in zip(pred, tests, strict=True)])
+
+
+@dataclass
+class ImpactFit:
+    """Result of :func:`fit_impact` (``to_json``, ``table``, ``to_dataset``)."""
+
+    form: str
+    params: dict
+    intervals: dict
+    equivalence: Equivalence
+    reference_diameter: float
+    calibration_speeds: list
+    held_out_speed: float | None
+    predictions: list
+    basis_note: str | None
+    rmse: float
+    understanding: dict | None = None
+    model: ImpactModel | None = field(default=None, repr=False)
+
+    def strength(self):
+        """The fitted strength distribution (the same object a compression study uses)."""
+        p = self.params
+        return make_strength(self.form, p["a"], p["b"], size_exponent=p["k"],
+                             reference_diameter=self.reference_diameter)
+
+    def breakage(self) -> BreakageFunction:
+        return BreakageFunction(self.params["c"], self.params["dmax_ratio"])
+
+    def to_json(self) -> dict:
+        d = [p["kolmogorov"] for p in self.predictions]
+        naive = [p["naive_kolmogorov"] for p in self.predictions if p["naive_kolmogorov"]
+                 is not None]
+        return {"form": self.form, "params": self.params, "intervals_95": self.intervals,
+                "reference_diameter_m": self.reference_diameter,
+                "equivalence": self.equivalence.attrs(),
+                "calibration_speeds_m_s": self.calibration_speeds,
+                "held_out_speed_m_s": self.held_out_speed, "rmse": self.rmse,
+                "basis": self.basis_note or "as recorded (mass)",
+                "kolmogorov_mean": float(np.mean(d)), "kolmogorov_max": float(np.max(d)),
+                "naive_kolmogorov_mean": float(np.mean(naive)) if naive else None,
+                "tests": self.predictions}
+
+    def table(self) -> str:
+        lines = [f"impact fit ({self.form} strength through the Hertz equivalence; calibrated "
+                 f"on {', '.join(f'{v:g}' for v in self.calibration_speeds)} m/s)"]
+        for name in _PARAMS:
+            lo, hi = self.intervals[name]
+            lines.append(f"  {name:>10} = {self.params[name]:.4g}   [{lo:.4g}, {hi:.4g}]")
+        if self.basis_note:
+            lines.append(f"  basis: {self.basis_note}")
+        what = (f"held-out {self.held_out_speed:g} m/s" if self.held_out_speed is not None
+                else "all tests (in sample)")
+        lines.append(f"  {what}: Kolmogorov distance per test (naive = nearest other speed)")
+        for p in self.predictions:
+            naive = "" if p["naive_kolmogorov"] is None else f"   naive {p['naive_kolmogorov']:.3f}"
+            lines.append(f"    {p['test']:>16}  {p['speed_m_s']:6.1f} m/s "
+                         f"{p['angle_deg']:5.1f} deg   D = {p['kolmogorov']:.3f}{naive}")
+        return "\n".join(lines)
+
+    def to_dataset(self) -> xr.Dataset:
+        """Measured and predicted cumulative fractions of the scored tests (dim ``point``)."""
+        rows = [(p["test"], s, m, q, p["speed_m_s"], p["angle_deg"])
+                for p in self.predictions for s, m, q in zip(p["size"], p["measured"],
+                                                             p["predicted"], strict=True)]
+        test, size, meas, pred, speed, angle = (np.array(c) for c in zip(*rows, strict=True))
+        attrs = {"model": "multiscale.impact", "form": self.form, "rmse": self.rmse,
+                 **{f"param_{k}": v for k, v in self.params.items()},
+                 **self.equivalence.attrs()}
+        return xr.Dataset(
+            {"size": ("point", size, {"units": "m"}),
+             "measured": ("point", meas, {"units": "1", "long_name": "cumulative fraction"}),
+             "predicted": ("point", pred, {"units": "1", "long_name": "predicted cumulative"}),
+             "impact_speed": ("point", speed, {"units": "m s-1"}),
+             "impact_angle": ("point", np.radians(angle), {"units": "rad"})},
+            coords={"test_id": ("point", test)}, attrs=attrs)
+
+
+def fit_impact(tests: list[ImpactTest], *, form: str = "logistic",
+               equivalence: Equivalence | None = None, hold_out_speed: float | None = None,
+               fit_tangential: bool = True, basis_note: str | None = None) -> ImpactFit:
+    """Fit strength, breakage and (optionally) the tangential weight to impact tests.
+
+    Parameters
+    ----------
+    tests : list of ImpactTest
+    form : str
+        Strength form (``logistic``, ``weibull``, ``lognormal``).
+    equivalence : Equivalence, optional
+        Elastic constants; default :data:`DEFAULT_PARTICLE` on stainless steel.
+    hold_out_speed : float, optional
+        Leave out the tests at this speed (m/s, matched to 0.5 %) and score them; None fits
+        all tests and scores them in sample.
+    fit_tangential : bool
+        Fit ``kappa`` (else 0).
+    """
+    eq = equivalence or Equivalence(*DEFAULT_PARTICLE)
+    speeds = sorted({round(t.speed, 6) for t in tests})
+    if hold_out_speed is None:
+        calib, scored = tests, tests
+    else:
+        near = [abs(t.speed - hold_out_speed) <= 5e-3 * hold_out_speed for t in tests]
+        scored = [t for t, h in zip(tests, near, strict=True) if h]
+        calib = [t for t, h in zip(tests, near, strict=True) if not h]
+        if not scored:
+            raise MultiscaleError(f"no test at {hold_out_speed:g} m/s (speeds: "
+                                  f"{', '.join(f'{v:g}' for v in speeds)})")
+        if not calib:
+            raise MultiscaleError("holding out that speed leaves no test to calibrate on")
+    grid = _grid(tests)
+    d_ref = float(np.median([np.interp(0.5, t.before, t.before_size) for t in calib]))
+    # start: the median strength at the median equivalent force of the calibration tests
+    f_mid = float(np.median([eq.force(d_ref, t.speed, t.angle) for t in calib]))
+    theta0 = np.array([math.log(f_mid), math.log(3.0), 0.0, math.log(1.5), 1.0, -1.0])
+    fixed = None if fit_tangential else -800.0
+    x0 = theta0 if fit_tangential else theta0[:-1]
+    args = (calib, form, d_ref, eq, grid, fixed)
+    best = None
+    for shift in (0.0, 1.5, -1.5):  # a few starts of the strength scale
+        x = x0.copy()
+        x[0] += shift
+        r = optimize.least_squares(_residuals, x, args=args, x_scale=1.0, diff_step=1e-6,
+                                   max_nfev=400)
+        if best is None or r.cost < best.cost:
+            best = r
+    theta = np.array(best.x if fit_tangential else [*best.x, fixed])
+    names = list(_PARAMS) if fit_tangential else list(_PARAMS[:-1])
+    sizes = [t.after_size.size for t in calib]
+    cov = _cluster_covariance(best.jac, best.fun, sizes)
+    z = stats.norm.ppf(0.975)
+    natural = dict(zip(_PARAMS, _natural(theta), strict=True))
+    intervals = {}
+    for i, name in enumerate(names):
+        sd = math.sqrt(max(cov[i, i], 0.0)) if cov is not None else math.inf
+        lo, hi = theta.copy(), theta.copy()
+        lo[i] -= z * sd if math.isfinite(sd) else 50.0
+        hi[i] += z * sd if math.isfinite(sd) else 50.0
+        intervals[name] = sorted([_natural(lo)[i], _natural(hi)[i]])
+    if not fit_tangential:
+        intervals["kappa"] = [0.0, 0.0]
+        natural["kappa"] = 0.0
+    model = _model(theta, form, d_ref, eq, grid)
+    preds = predict_impact(scored, model)
+    out = []
+    for t, p in zip(scored, preds, strict=True):
+        naive = _naive(t, calib) if hold_out_speed is not None else None
+        out.append({"test": t.label, "speed_m_s": t.speed, "angle_deg": math.degrees(t.angle),
+                    "size": t.after_size.tolist(), "measured": t.after.tolist(),
+                    "predicted": p.tolist(), "kolmogorov": kolmogorov(t.after, p),
+                    "naive_kolmogorov": None if naive is None else kolmogorov(t.after, naive)})
+    rmse = float(math.sqrt(np.mean(best.fun**2)))
+    return ImpactFit(form, {k: float(v) for k, v in natural.items()}, intervals,
+                     eq.with_tangential_weight(natural["kappa"]), d_ref,
+                     sorted({t.speed for t in calib}), hold_out_speed, out, basis_note, rmse,
+                     model=model)
+
+
+def _naive(test: ImpactTest, calib: list[ImpactTest]) -> np.ndarray | None:
+    """The measured ``after`` curve of the nearest calibration speed at the same angle,
+    at ``test``'s sizes (linear in log d; held at its ends)."""
+    same = [t for t in calib if abs(t.angle - test.angle) < 1e-6]
+    if not same:
+        return None
+    near = min(same, key=lambda t: abs(t.speed - test.speed))
+    return np.interp(np.log(test.after_size), np.log(near.after_size), near.after)
+
+
+def _cluster_covariance(jac: np.ndarray, resid: np.ndarray, sizes: list[int]
+                        ) -> np.ndarray | None:
+    """Sandwich covariance ``(J'J)^-1 (sum_g J_g' r_g r_g' J_g) (J'J)^-1``, tests as clusters,
+    with the small-sample factor G/(G-1)."""
+    try:
+        bread = np.linalg.inv(jac.T @ jac)
+    except np.linalg.LinAlgError:
+        return None
+    meat = np.zeros_like(bread)
+    start = 0
+    for n in sizes:
+        g = jac[start:start + n].T @ resid[start:start + n]
+        meat += np.outer(g, g)
+        start += n
+    n_g = len(sizes)
+    return bread @ meat @ bread * (n_g / max(n_g - 1, 1))
+
+
+def fit_impact_file(path, *, form: str = "logistic", hold_out_speed: float | None = None,
+                    equivalence: Equivalence | None = None, fit_tangential: bool = True,
+                    output=None) -> ImpactFit:
+    """Read impact size distributions from a file or folder and :func:`fit_impact` them."""
+    from multiscale.folders import read_kind
+    from multiscale.recordings import mass_basis
+
+    ds, report = read_kind(path, "size_distribution")
+    note = None
+    if ds.attrs.get("basis") == "number":
+        ds, note = mass_basis(ds)
+    elif ds.attrs.get("basis") not in ("mass", "volume"):
+        note = (f"basis {ds.attrs.get('basis')!r} (the file does not say): taken as a mass "
+                "(volume) basis")
+    fit = fit_impact(impact_tests(ds), form=form, hold_out_speed=hold_out_speed,
+                     equivalence=equivalence, fit_tangential=fit_tangential, basis_note=note)
+    fit.understanding = report
+    if output is not None:
+        from multiscale.archive import write_dataset
+
+        write_dataset(fit.to_dataset(), output)
+    return fit
