@@ -5,6 +5,7 @@ Sub-commands
 ``multiscale fit strength FILE``   strength distribution from ``crushing.csv`` (Eqs 1-3, Table 4)
 ``multiscale fit breakage FILE``   breakage function from ``fragments.csv`` (Eqs 4-7, Table 5)
 ``multiscale fit curve FILE``      modulus and crushing force from ``curves.csv`` (Table 6)
+``multiscale fit impact FILE``     strength and breakage from impact tests (equivalence function)
 ``multiscale study NAME|FILE``     the main job: the study named by a built-in name or a TOML file
 ``multiscale show ARCHIVE``        summary of a study archive, figures redrawn
 ``multiscale diagnose DIR``        locate and explain a mismatch between simulation and recordings
@@ -101,6 +102,22 @@ def _fit_curve(args: argparse.Namespace) -> dict | str:
     return _with_understanding(args, result)
 
 
+def _fit_impact(args: argparse.Namespace) -> dict | str:
+    from multiscale.comminution.equivalence import TARGETS, Equivalence
+    from multiscale.impact import fit_impact_file
+
+    eq = Equivalence(args.particle_modulus, args.particle_poisson, args.particle_density,
+                     *TARGETS[args.target])
+    result = fit_impact_file(args.file, form=args.form, hold_out_speed=args.hold_out_speed,
+                             equivalence=eq, fit_tangential=not args.normal_only,
+                             output=args.output)
+    if args.plot:
+        from multiscale import figures
+
+        figures.impact_figure(result.predictions, args.plot)
+    return _with_understanding(args, result)
+
+
 def _study(args: argparse.Namespace) -> dict | str:
     from multiscale import study
 
@@ -181,6 +198,26 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("file", type=Path, help="a curves file (any name) or a folder")
     common(p)
     p.set_defaults(handler=_fit_curve)
+    from multiscale.comminution.equivalence import TARGETS
+    from multiscale.impact import DEFAULT_PARTICLE
+
+    p = fit_sub.add_parser("impact", help="strength and breakage from impact tests through the "
+                           "equivalence function")
+    p.add_argument("file", type=Path, help="size distributions before/after impact with speed "
+                   "and angle columns (any name), or a folder")
+    p.add_argument("--hold-out-speed", type=float, metavar="V",
+                   help="leave out the tests at V m/s and predict them")
+    p.add_argument("--form", default="logistic", choices=["logistic", "weibull", "lognormal"])
+    p.add_argument("--particle-modulus", type=float, default=DEFAULT_PARTICLE[0], metavar="PA",
+                   help="particle Young's modulus (Pa; default glass, an ASSUMPTION)")
+    p.add_argument("--particle-poisson", type=float, default=DEFAULT_PARTICLE[1])
+    p.add_argument("--particle-density", type=float, default=DEFAULT_PARTICLE[2],
+                   metavar="KG_M3")
+    p.add_argument("--target", default="stainless_steel", choices=sorted(TARGETS))
+    p.add_argument("--normal-only", action="store_true",
+                   help="ignore the tangential speed (kappa = 0: pure Hertz normal impact)")
+    common(p)
+    p.set_defaults(handler=_fit_impact)
 
     p = sub.add_parser("inspect", help="what the readers understand of a recordings folder")
     p.add_argument("folder", type=Path, help="folder of recording files (any names, CSV/TSV/xlsx)")

@@ -6,6 +6,7 @@ returns the path; nothing here computes physics.
 * :func:`strength_figure`   -- Fig 4: cumulative breakage probability and the fitted P(F)
 * :func:`breakage_figure`   -- Figs 5-6: cumulative normalised mass vs fragment size, B fit
 * :func:`curve_figure`      -- Fig 3: force-displacement curves with the Hertz fit
+* :func:`impact_figure`     -- size distributions after impact, measured and predicted
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from multiscale.comminution.breakage import normalised_mass  # noqa: E402
 from multiscale.comminution.strength import empirical_probability  # noqa: E402
 from multiscale.curves import hertz_force  # noqa: E402
 
-__all__ = ["breakage_figure", "curve_figure", "save", "strength_figure"]
+__all__ = ["breakage_figure", "curve_figure", "impact_figure", "save", "strength_figure"]
 
 
 def save(fig, path: str | os.PathLike, **savefig) -> Path:
@@ -286,4 +287,52 @@ def bed_curve_figure(curves, path: str | os.PathLike) -> Path:
     ax.set_ylabel("platen force (N)")
     ax.set_title("bed compression")
     ax.legend(frameon=False, fontsize=8)
+    return save(fig, path)
+
+
+def impact_figure(predictions: list[dict], path: str | os.PathLike) -> Path:
+    """Measured (markers) and predicted (lines) size distributions after impact, one panel
+    per angle, one colour per speed; the naive nearest-speed answer dashed where given.
+
+    Parameters
+    ----------
+    predictions : list of dict
+        ``ImpactFit.predictions`` entries (keys ``speed_m_s``, ``angle_deg``, ``size``,
+        ``measured``, ``predicted``, ``kolmogorov``, optional ``naive``), from one or several
+        fits (e.g. each held-out speed in turn).
+    """
+    angles = sorted({round(p["angle_deg"], 3) for p in predictions})
+    speeds = sorted({p["speed_m_s"] for p in predictions})
+    colours = dict(zip(speeds, plt.cm.viridis(np.linspace(0.0, 0.85, len(speeds))),
+                       strict=True))
+    cols = min(4, len(angles))
+    rows = -(-len(angles) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.0 * cols, 2.6 * rows), sharex=True,
+                             sharey=True, squeeze=False)
+    for ax, angle in zip(axes.flat, angles, strict=False):
+        for p in (q for q in predictions if round(q["angle_deg"], 3) == angle):
+            c = colours[p["speed_m_s"]]
+            size = np.asarray(p["size"]) * 1e6
+            ax.plot(size, p["measured"], "o", ms=3, mfc="none", color=c)
+            ax.plot(size, p["predicted"], "-", color=c, lw=1.2,
+                    label=f"{p['speed_m_s']:g} m/s, D {p['kolmogorov']:.2f}")
+            if p.get("naive") is not None:
+                ax.plot(size, p["naive"], "--", color=c, lw=0.9, alpha=0.7)
+        ax.set_title(f"{angle:g} deg", fontsize=9)
+        ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        ax.xaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+        ax.set_xticks([t for t in (10, 20, 50, 100, 200, 500) if t * 1e-6 >= 0.8 * min(
+            min(q["size"]) for q in predictions) and t * 1e-6 <= 1.25 * max(
+            max(q["size"]) for q in predictions)])
+        ax.legend(frameon=False, fontsize=6, loc="lower right")
+    for ax in axes.flat[len(angles):]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel("size (um)")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("cumulative fraction")
+    fig.suptitle("after impact: measured (o), predicted (-), nearest other speed (--)",
+                 fontsize=10)
+    fig.tight_layout()
     return save(fig, path)

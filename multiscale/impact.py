@@ -215,6 +215,11 @@ class ImpactFit:
         test, size, meas, pred, speed, angle = (np.array(c) for c in zip(*rows, strict=True))
         attrs = {"model": "multiscale.impact", "form": self.form, "rmse": self.rmse,
                  **{f"param_{k}": v for k, v in self.params.items()},
+                 **{f"interval95_{k}": np.asarray(v) for k, v in self.intervals.items()},
+                 "reference_diameter_m": self.reference_diameter,
+                 "calibration_speeds_m_s": np.asarray(self.calibration_speeds),
+                 "held_out_speed_m_s": -1.0 if self.held_out_speed is None
+                 else self.held_out_speed, "basis": self.basis_note or "as recorded",
                  **self.equivalence.attrs()}
         return xr.Dataset(
             {"size": ("point", size, {"units": "m"}),
@@ -296,6 +301,7 @@ def fit_impact(tests: list[ImpactTest], *, form: str = "logistic",
         out.append({"test": t.label, "speed_m_s": t.speed, "angle_deg": math.degrees(t.angle),
                     "size": t.after_size.tolist(), "measured": t.after.tolist(),
                     "predicted": p.tolist(), "kolmogorov": kolmogorov(t.after, p),
+                    "naive": None if naive is None else naive.tolist(),
                     "naive_kolmogorov": None if naive is None else kolmogorov(t.after, naive)})
     rmse = float(math.sqrt(np.mean(best.fun**2)))
     return ImpactFit(form, {k: float(v) for k, v in natural.items()}, intervals,
