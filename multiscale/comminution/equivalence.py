@@ -243,7 +243,7 @@ class ImpactSelection:
             return np.asarray(self.strength.cdf(running,
                                                 diameter=np.broadcast_to(d, running.shape)))
         lo = np.log(np.maximum(forces.min(axis=0), 1e-300)) - 1.0
-        hi = np.log(forces.max(axis=0)) + 40.0  # far above any threshold
+        hi = np.log(np.maximum(forces.max(axis=0), 1e-300)) + 40.0  # far above any threshold
         out = np.empty_like(forces)
         for j in range(v.size):
             lo_j, hi_j = lo.copy(), hi.copy()
