@@ -107,10 +107,10 @@ def _fit_impact(args: argparse.Namespace) -> dict | str:
     from multiscale.impact import fit_impact_file
 
     eq = Equivalence(args.particle_modulus, args.particle_poisson, args.particle_density,
-                     *TARGETS[args.target])
+                     *TARGETS[args.target], tangential_weight=args.kappa)
     result = fit_impact_file(args.file, form=args.form, hold_out_speed=args.hold_out_speed,
                              equivalence=eq, fit_tangential=not args.normal_only,
-                             output=args.output)
+                             strength_from=args.strength_from, output=args.output)
     if args.plot:
         from multiscale import figures
 
@@ -216,6 +216,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--target", default="stainless_steel", choices=sorted(TARGETS))
     p.add_argument("--normal-only", action="store_true",
                    help="ignore the tangential speed (kappa = 0: pure Hertz normal impact)")
+    p.add_argument("--strength-from", type=Path, metavar="DIR",
+                   help="predict the impacts from the strength and breakage fitted to these "
+                   "compression recordings (crushing tests, fragments) instead of fitting")
+    p.add_argument("--kappa", type=float, default=0.0,
+                   help="tangential weight used with --strength-from (default 0)")
     common(p)
     p.set_defaults(handler=_fit_impact)
 

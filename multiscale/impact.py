@@ -46,7 +46,7 @@ from pbm.grid import SizeGrid
 from pbm.impact import ImpactModel, cumulative_passing
 
 __all__ = ["ImpactFit", "ImpactTest", "fit_impact", "fit_impact_file", "impact_tests",
-           "kolmogorov", "predict_impact"]
+           "kolmogorov", "predict_from_compression", "predict_impact"]
 
 #: Assumed particle when the recordings do not give one: soda-lime glass (E Pa, nu, rho).
 DEFAULT_PARTICLE = (63.0e9, 0.23, 2500.0)
@@ -166,12 +166,21 @@ class ImpactFit:
     rmse: float
     understanding: dict | None = None
     model: ImpactModel | None = field(default=None, repr=False)
+    calibrated_on: str = ""
 
     def strength(self):
         """The fitted strength distribution (the same object a compression study uses)."""
         p = self.params
         return make_strength(self.form, p["a"], p["b"], size_exponent=p["k"],
                              reference_diameter=self.reference_diameter)
+
+    def compression_prediction(self, probabilities=(0.1, 0.5, 0.9)) -> dict:
+        """The reverse direction: crushing forces (N) of single-particle compression tests at
+        the reference diameter that the impact-fitted strength predicts (``P(F) = q``)."""
+        q = np.asarray(probabilities, dtype=float)
+        f = self.strength().ppf(q, diameter=self.reference_diameter)
+        return {"diameter_m": self.reference_diameter,
+                "crushing_force_N": {f"{p:g}": float(v) for p, v in zip(q, f, strict=True)}}
 
     def breakage(self) -> BreakageFunction:
         return BreakageFunction(self.params["c"], self.params["dmax_ratio"])
@@ -185,14 +194,16 @@ class ImpactFit:
                 "equivalence": self.equivalence.attrs(),
                 "calibration_speeds_m_s": self.calibration_speeds,
                 "held_out_speed_m_s": self.held_out_speed, "rmse": self.rmse,
+                "calibrated_on": self.calibrated_on,
+                "compression_prediction": self.compression_prediction(),
                 "basis": self.basis_note or "as recorded (mass)",
                 "kolmogorov_mean": float(np.mean(d)), "kolmogorov_max": float(np.max(d)),
                 "naive_kolmogorov_mean": float(np.mean(naive)) if naive else None,
                 "tests": self.predictions}
 
     def table(self) -> str:
-        lines = [f"impact fit ({self.form} strength through the Hertz equivalence; calibrated "
-                 f"on {', '.join(f'{v:g}' for v in self.calibration_speeds)} m/s)"]
+        lines = [f"impact ({self.form} strength through the Hertz equivalence; calibrated on "
+                 f"{self.calibrated_on})"]
         for name in _PARAMS:
             lo, hi = self.intervals[name]
             lines.append(f"  {name:>10} = {self.params[name]:.4g}   [{lo:.4g}, {hi:.4g}]")
@@ -249,18 +260,9 @@ def fit_impact(tests: list[ImpactTest], *, form: str = "logistic",
         Fit ``kappa`` (else 0).
     """
     eq = equivalence or Equivalence(*DEFAULT_PARTICLE)
-    speeds = sorted({round(t.speed, 6) for t in tests})
-    if hold_out_speed is None:
-        calib, scored = tests, tests
-    else:
-        near = [abs(t.speed - hold_out_speed) <= 5e-3 * hold_out_speed for t in tests]
-        scored = [t for t, h in zip(tests, near, strict=True) if h]
-        calib = [t for t, h in zip(tests, near, strict=True) if not h]
-        if not scored:
-            raise MultiscaleError(f"no test at {hold_out_speed:g} m/s (speeds: "
-                                  f"{', '.join(f'{v:g}' for v in speeds)})")
-        if not calib:
-            raise MultiscaleError("holding out that speed leaves no test to calibrate on")
+    calib, scored = _split(tests, hold_out_speed)
+    if not calib:
+        raise MultiscaleError("holding out that speed leaves no test to calibrate on")
     grid = _grid(tests)
     d_ref = float(np.median([np.interp(0.5, t.before, t.before_size) for t in calib]))
     # start: the median strength at the median equivalent force of the calibration tests
@@ -294,20 +296,67 @@ def fit_impact(tests: list[ImpactTest], *, form: str = "logistic",
         intervals["kappa"] = [0.0, 0.0]
         natural["kappa"] = 0.0
     model = _model(theta, form, d_ref, eq, grid)
-    preds = predict_impact(scored, model)
+    return ImpactFit(form, {k: float(v) for k, v in natural.items()}, intervals,
+                     eq.with_tangential_weight(natural["kappa"]), d_ref,
+                     sorted({t.speed for t in calib}), hold_out_speed,
+                     _score(scored, calib if hold_out_speed is not None else None, model),
+                     basis_note, float(math.sqrt(np.mean(best.fun**2))), model=model,
+                     calibrated_on="impact tests at " + ", ".join(
+                         f"{v:g}" for v in sorted({t.speed for t in calib})) + " m/s")
+
+
+def _split(tests: list[ImpactTest], hold_out_speed: float | None
+           ) -> tuple[list[ImpactTest], list[ImpactTest]]:
+    """(calibration tests, scored tests): all and all without a held-out speed."""
+    if hold_out_speed is None:
+        return tests, tests
+    near = [abs(t.speed - hold_out_speed) <= 5e-3 * hold_out_speed for t in tests]
+    scored = [t for t, h in zip(tests, near, strict=True) if h]
+    calib = [t for t, h in zip(tests, near, strict=True) if not h]
+    if not scored:
+        speeds = sorted({t.speed for t in tests})
+        raise MultiscaleError(f"no test at {hold_out_speed:g} m/s (speeds: "
+                              f"{', '.join(f'{v:g}' for v in speeds)})")
+    return calib, scored
+
+
+def _score(scored: list[ImpactTest], calib: list[ImpactTest] | None, model: ImpactModel
+           ) -> list[dict]:
+    """Prediction and Kolmogorov distance of every scored test; the naive nearest-speed
+    answer from ``calib`` when given."""
     out = []
-    for t, p in zip(scored, preds, strict=True):
-        naive = _naive(t, calib) if hold_out_speed is not None else None
+    for t, p in zip(scored, predict_impact(scored, model), strict=True):
+        naive = _naive(t, calib) if calib else None
         out.append({"test": t.label, "speed_m_s": t.speed, "angle_deg": math.degrees(t.angle),
                     "size": t.after_size.tolist(), "measured": t.after.tolist(),
                     "predicted": p.tolist(), "kolmogorov": kolmogorov(t.after, p),
                     "naive": None if naive is None else naive.tolist(),
                     "naive_kolmogorov": None if naive is None else kolmogorov(t.after, naive)})
-    rmse = float(math.sqrt(np.mean(best.fun**2)))
-    return ImpactFit(form, {k: float(v) for k, v in natural.items()}, intervals,
-                     eq.with_tangential_weight(natural["kappa"]), d_ref,
-                     sorted({t.speed for t in calib}), hold_out_speed, out, basis_note, rmse,
-                     model=model)
+    return out
+
+
+def predict_from_compression(tests: list[ImpactTest], strength, breakage: BreakageFunction,
+                             equivalence: Equivalence, *, intervals: dict | None = None,
+                             source: str = "compression recordings",
+                             basis_note: str | None = None) -> ImpactFit:
+    """Impact outcomes predicted, without fitting, from a strength distribution and a
+    breakage function calibrated elsewhere (e.g. single-particle compression tests): the
+    equivalence function carries them from force to impact."""
+    grid = _grid(tests)
+    d_ref = float(np.median([np.interp(0.5, t.before, t.before_size) for t in tests]))
+    sel = ImpactSelection(strength, equivalence)
+    model = ImpactModel(grid, sel, breakage)
+    scores = _score(tests, None, model)
+    resid = np.concatenate([np.asarray(p["predicted"]) - np.asarray(p["measured"])
+                            for p in scores])
+    params = {"a": strength.a, "b": strength.b, "k": strength.size_exponent,
+              "c": breakage.c, "dmax_ratio": breakage.dmax_ratio,
+              "kappa": equivalence.tangential_weight}
+    given = {k: [v, v] for k, v in params.items()}
+    given.update(intervals or {})
+    return ImpactFit(strength.form, params, given, equivalence,
+                     strength.reference_diameter or d_ref, [], None, scores, basis_note,
+                     float(math.sqrt(np.mean(resid**2))), model=model, calibrated_on=source)
 
 
 def _naive(test: ImpactTest, calib: list[ImpactTest]) -> np.ndarray | None:
@@ -340,8 +389,15 @@ def _cluster_covariance(jac: np.ndarray, resid: np.ndarray, sizes: list[int]
 
 def fit_impact_file(path, *, form: str = "logistic", hold_out_speed: float | None = None,
                     equivalence: Equivalence | None = None, fit_tangential: bool = True,
-                    output=None) -> ImpactFit:
-    """Read impact size distributions from a file or folder and :func:`fit_impact` them."""
+                    strength_from=None, output=None) -> ImpactFit:
+    """Read impact size distributions from a file or folder and :func:`fit_impact` them.
+
+    With ``strength_from`` (a folder or file of single-particle compression recordings:
+    crushing tests and fragment sizes) nothing is fitted to the impacts: the strength
+    distribution (``form``, maximum likelihood) and the breakage function fitted there
+    predict every impact test (:func:`predict_from_compression`), ``kappa`` taken from
+    ``equivalence``.
+    """
     from multiscale.folders import read_kind
     from multiscale.recordings import mass_basis
 
@@ -352,8 +408,21 @@ def fit_impact_file(path, *, form: str = "logistic", hold_out_speed: float | Non
     elif ds.attrs.get("basis") not in ("mass", "volume"):
         note = (f"basis {ds.attrs.get('basis')!r} (the file does not say): taken as a mass "
                 "(volume) basis")
-    fit = fit_impact(impact_tests(ds), form=form, hold_out_speed=hold_out_speed,
-                     equivalence=equivalence, fit_tangential=fit_tangential, basis_note=note)
+    tests = impact_tests(ds)
+    if strength_from is not None:
+        from multiscale.calibrate import fit_breakage_file, fit_strength_file
+
+        s = fit_strength_file(strength_from, form=form).best
+        b = fit_breakage_file(strength_from)
+        fit = predict_from_compression(
+            _split(tests, hold_out_speed)[1], s.distribution, b.fit.function,
+            equivalence or Equivalence(*DEFAULT_PARTICLE),
+            intervals={**{k: list(v) for k, v in s.intervals.items()}, "c": b.c_interval()},
+            source=f"compression recordings {strength_from}", basis_note=note)
+    else:
+        fit = fit_impact(tests, form=form, hold_out_speed=hold_out_speed,
+                         equivalence=equivalence, fit_tangential=fit_tangential,
+                         basis_note=note)
     fit.understanding = report
     if output is not None:
         from multiscale.archive import write_dataset

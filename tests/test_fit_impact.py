@@ -105,3 +105,28 @@ def test_tests_need_speed_and_angle(tmp_path):
 
     with pytest.raises(MultiscaleError, match="impact_speed"):
         fit_impact_file(f)
+
+
+def test_compression_predicts_impact_and_impact_predicts_compression():
+    """Compression -> impact: a strength fitted to crushing forces drawn from the generating
+    distribution, carried by the equivalence function, predicts the impact tests. Impact ->
+    compression: the impact fit's crushing-force quantiles are the generating ones."""
+    from multiscale.comminution.strength import fit_strength
+    from multiscale.impact import predict_from_compression
+
+    tests = _synthetic_tests()
+    truth = make_strength("logistic", 1.5, 2.5, size_exponent=1.0, reference_diameter=54e-6)
+    forces = truth.sample(np.random.default_rng(3), 400, diameters=np.full(400, 54e-6))
+    crushing = fit_strength(forces, np.ones(400, dtype=np.int64), form="logistic",
+                            method="mle", n_boot=0)
+    assert crushing.params["a"] == pytest.approx(1.5, rel=0.1)
+    strength = make_strength("logistic", crushing.params["a"], crushing.params["b"],
+                             size_exponent=1.0, reference_diameter=54e-6)
+    eq = Equivalence(63e9, 0.23, 2500.0, tangential_weight=0.3)
+    pred = predict_from_compression(tests, strength, BreakageFunction(3.0, 0.7), eq)
+    assert max(p["kolmogorov"] for p in pred.predictions) < 0.05
+    fit = fit_impact(tests)
+    quantiles = fit.compression_prediction((0.1, 0.5, 0.9))
+    for q, f in quantiles["crushing_force_N"].items():
+        expected = float(truth.ppf(float(q), diameter=quantiles["diameter_m"]))
+        assert f == pytest.approx(expected, rel=0.03), q
