@@ -139,7 +139,7 @@ def impact(diameters, speed: float, angle: float = math.pi / 2, *,
     """
     import xarray as xr
 
-    from dem.results import particle_dataset_vars
+    from dem.results import _attr_value, particle_dataset_vars
 
     d = np.asarray(diameters, dtype=float).ravel()
     if d.size == 0 or np.any(~np.isfinite(d)) or np.any(d <= 0):
@@ -227,6 +227,5 @@ def impact(diameters, speed: float, angle: float = math.pi / 2, *,
         data.update(handler.dataset_vars())
         attrs.update(handler.dataset_attrs())
     ds = xr.Dataset(data, coords={"impact": ("impact", np.arange(1, int(n_impacts) + 1))})
-    ds.attrs = {k: (v if isinstance(v, int | float | str) else repr(v)) for k, v in
-                attrs.items()}
+    ds.attrs = {k: _attr_value(v) for k, v in attrs.items()}
     return ds

@@ -121,3 +121,28 @@ def test_selection_with_fatigue_matches_direct_simulation():
         se = math.sqrt(c[k] * (1 - c[k]) / sample.size)
         assert abs(broken.mean() - c[k]) < 4 * se + 1e-9
     assert np.all(np.diff(c) > 0)  # damage makes every impact count
+
+
+def test_dem_and_pbm_share_the_selection(tmp_path):
+    """One object, two engines: the fraction of shot particles that the elastic DEM breaks
+    in one impact is the ImpactSelection probability at the equivalent force (binomial
+    4 sigma); the Dataset goes to netCDF and back."""
+    from dem.breakage import BreakageModel
+    from dem.results import write_netcdf
+    from multiscale.comminution.breakage import BreakageFunction
+
+    strength = make_strength("logistic", 1.0, 3.0)
+    d, v, n = 50e-6, 110.0, 150
+    contact = ContactModel(particle=GLASS, wall=STAINLESS, restitution_pw=1.0, friction_pw=0.0)
+    model = BreakageModel(strength, BreakageFunction(2.0, 0.7), d_min=15e-6, seed=11)
+    ds = impact(np.full(n, d), v, math.pi / 2, contact=contact, breakage=model)
+    primary = int(np.sum(ds.parent_generation.values == 0))
+    p = float(ImpactSelection(strength, EQ).probability(d, v))
+    assert 0.2 < p < 0.8
+    assert abs(primary / n - p) < 4 * math.sqrt(p * (1 - p) / n)
+    import xarray as xr
+
+    path = write_netcdf(ds, tmp_path / "impact.nc")
+    with xr.open_dataset(path) as back:
+        np.testing.assert_array_equal(back.n_broken.values, ds.n_broken.values)
+        assert back.attrs["impact_speed_m_s"] == v
