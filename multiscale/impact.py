@@ -429,3 +429,46 @@ def fit_impact_file(path, *, form: str = "logistic", hold_out_speed: float | Non
 
         write_dataset(fit.to_dataset(), output)
     return fit
+
+
+def dem_impact(test: ImpactTest, fit: ImpactFit, *, n_particles: int = 300, seed: int = 0,
+               restitution: float = 1.0, d_min_ratio: float = 0.15):
+    """The DEM beside the PBM: ``n_particles`` spheres drawn from ``test``'s feed shot once at
+    its speed and angle with the fit's strength, breakage and elastic constants.
+
+    Diameters are drawn by number from the mass-basis feed (inverse CDF in log d, accepted
+    with probability ``(d_lo / d)^3``, seeded). Fragments below ``d_min = d_min_ratio x`` the
+    median feed size are fines. ``restitution`` 1 makes the DEM's peak contact force the
+    equivalent force the PBM uses. Returns ``(cumulative mass fraction at the measured after
+    sizes, DEM Dataset)``.
+    """
+    from dem.breakage import BreakageModel
+    from dem.contact import ContactModel
+    from dem.impact import impact
+    from dem.material import ElasticMaterial
+
+    rng = np.random.default_rng(seed)
+    x = np.log(np.r_[0.5 * test.before_size[0], test.before_size, 1.1 * test.before_size[-1]])
+    q = np.maximum.accumulate(np.r_[0.0, np.clip(test.before, 0, 1), 1.0])
+    d_lo = float(np.exp(x[0]))
+    sizes: list[float] = []
+    while len(sizes) < n_particles:
+        cand = np.exp(np.interp(rng.random(4 * n_particles), q, x))
+        keep = rng.random(cand.size) < (d_lo / cand) ** 3
+        sizes.extend(cand[keep].tolist())
+    d = np.asarray(sizes[:n_particles])
+    eq = fit.equivalence
+    contact = ContactModel(
+        particle=ElasticMaterial(eq.particle_modulus, eq.particle_poisson, eq.particle_density),
+        wall=ElasticMaterial(eq.target_modulus, eq.target_poisson, 7900.0),
+        restitution_pw=restitution, friction_pw=0.0)
+    d_ref = fit.reference_diameter
+    model = BreakageModel(fit.strength(), fit.breakage(), d_min=d_min_ratio * d_ref, seed=seed,
+                          size_scaling=True)
+    ds = impact(d, test.speed, test.angle, contact=contact, breakage=model)
+    m = ds["mass"].values
+    fines = float(ds["fines_mass_cumulative"].values[-1])
+    total = m.sum() + fines
+    dia = ds["diameter"].values
+    q_after = np.array([(m[dia < s].sum() + fines) / total for s in test.after_size])
+    return q_after, ds

@@ -12,6 +12,13 @@ interpolation, the two outer ones are extrapolations.
 Variants: ``kappa`` fitted (the default model) and ``kappa = 0`` (the normal speed alone, pure
 Hertz) to show what the tangential term buys.
 
+DEM beside PBM and experiment (``--dem``, on by default): with the parameters fitted to all
+tests, the normal (90 degree) test at each speed is also run in the DEM (300 spheres drawn
+from its feed, elastic contact so that the peak contact force is the equivalent force); the
+DEM's primary break count is compared with the selection's expectation, and its secondary
+breaks (fragments loaded again in the same impact, which the one-stage PBM leaves out) are
+counted.
+
     python studies/stuttgart_impact.py [--data FILE] [--out DIR] [--json]
 
 Writes ``DIR/stuttgart_impact.json`` and ``DIR/stuttgart_impact.png`` (default
@@ -63,13 +70,42 @@ def run(data: Path = DATA) -> dict:
             "predictions": predictions}
 
 
+def dem_side_by_side(data: Path = DATA, n_particles: int = 300, seed: int = 0) -> list[dict]:
+    """DEM, PBM and measurement of the normal test at each speed (parameters from all tests)."""
+    from multiscale.comminution.equivalence import ImpactSelection
+    from multiscale.folders import read_kind
+    from multiscale.impact import dem_impact, impact_tests, kolmogorov
+
+    fit = fit_impact_file(data)
+    pbm = {p["test"]: p for p in fit.predictions}
+    selection = ImpactSelection(fit.strength(), fit.equivalence)
+    out = []
+    for t in impact_tests(read_kind(data, "size_distribution")[0]):
+        if abs(t.angle - np.pi / 2) > 1e-9:
+            continue
+        q, ds = dem_impact(t, fit, n_particles=n_particles, seed=seed)
+        gen = ds["parent_generation"].values
+        d0 = ds["shot_diameter"].values
+        out.append({"test": t.label, "speed_m_s": t.speed,
+                    "dem_kolmogorov": kolmogorov(t.after, q),
+                    "pbm_kolmogorov": pbm[t.label]["kolmogorov"],
+                    "dem_vs_pbm": kolmogorov(q, pbm[t.label]["predicted"]),
+                    "primary_breaks": int(np.sum(gen == 0)),
+                    "primary_expected": float(selection.probability(d0, t.speed,
+                                                                    t.angle).sum()),
+                    "secondary_breaks": int(np.sum(gen > 0)), "shot": n_particles})
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=DATA)
     ap.add_argument("--out", type=Path, default=Path("results/stuttgart_impact"))
     ap.add_argument("--json", action="store_true", help="print the summary as JSON")
+    ap.add_argument("--no-dem", action="store_true", help="skip the DEM side-by-side runs")
     args = ap.parse_args(argv)
     result = run(args.data)
+    result["dem"] = [] if args.no_dem else dem_side_by_side(args.data)
     args.out.mkdir(parents=True, exist_ok=True)
     impact_figure(result["predictions"], args.out / "stuttgart_impact.png")
     summary = {k: v for k, v in result.items() if k != "predictions"}
@@ -78,7 +114,7 @@ def main(argv=None) -> int:
         print(json.dumps([{k: r[k] for k in ("variant", "held_out_speed_m_s", "kind",
                                               "kolmogorov_mean", "naive_kolmogorov_mean",
                                               "tests_better_than_naive")}
-                          for r in result["rows"]], indent=1))
+                          for r in result["rows"]] + result["dem"], indent=1))
         return 0
     print(f"basis: {result['basis']}")
     print(f"{'variant':<26}{'held out':>9}  {'kind':<14}{'D mean':>7}{'D max':>7}"
@@ -88,6 +124,14 @@ def main(argv=None) -> int:
               f"{r['kolmogorov_mean']:>7.3f}{r['kolmogorov_max']:>7.3f}"
               f"{r['naive_kolmogorov_mean']:>11.3f}{r['naive_kolmogorov_max']:>10.3f}"
               f"  {r['tests_better_than_naive']}/{r['tests']}")
+    if result["dem"]:
+        print("\nDEM beside PBM (normal tests, parameters from all tests, elastic contact):")
+        print(f"{'test':<14}{'D DEM':>7}{'D PBM':>7}{'DEM-PBM':>9}{'primary':>9}"
+              f"{'expected':>9}{'secondary':>10}")
+        for r in result["dem"]:
+            print(f"{r['test']:<14}{r['dem_kolmogorov']:>7.3f}{r['pbm_kolmogorov']:>7.3f}"
+                  f"{r['dem_vs_pbm']:>9.3f}{r['primary_breaks']:>9}"
+                  f"{r['primary_expected']:>9.1f}{r['secondary_breaks']:>10}")
     print(f"figure: {args.out / 'stuttgart_impact.png'}")
     return 0
 

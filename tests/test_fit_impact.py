@@ -130,3 +130,19 @@ def test_compression_predicts_impact_and_impact_predicts_compression():
     for q, f in quantiles["crushing_force_N"].items():
         expected = float(truth.ppf(float(q), diameter=quantiles["diameter_m"]))
         assert f == pytest.approx(expected, rel=0.03), q
+
+
+def test_dem_impact_beside_the_fit():
+    """The DEM run from a fit: cumulative fractions in [0, 1], non-decreasing, and the
+    primary breaks within 4 binomial sigma of the selection's expectation."""
+    from multiscale.impact import dem_impact
+
+    tests = _synthetic_tests()
+    fit = fit_impact(tests)
+    t = tests[-1]  # 220 m/s, normal
+    q, ds = dem_impact(t, fit, n_particles=80, seed=5)
+    assert np.all((q >= 0) & (q <= 1)) and np.all(np.diff(q) >= -1e-12)
+    d0 = ds["shot_diameter"].values
+    p = ImpactSelection(fit.strength(), fit.equivalence).probability(d0, t.speed, t.angle)
+    primary = int(np.sum(ds["parent_generation"].values == 0))
+    assert abs(primary - p.sum()) < 4 * math.sqrt(np.sum(p * (1 - p))) + 1
