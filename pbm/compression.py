@@ -46,10 +46,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pbm._kernels import staged
 from pbm.errors import PBMError
 from pbm.grid import SizeGrid
 from pbm.matrix import breakage_matrix
-from pbm.protocols import CumulativeBreakage, SelectionFunction
+from pbm.protocols import CumulativeBreakage, SelectionFunction, satisfies
 from pbm.stress import StressPath
 
 #: Tolerance on the selection table: values outside [0, 1] or decreasing with stress by
@@ -75,7 +76,7 @@ def selection_table(
     ndarray, shape (k, n + 1)
         In [0, 1], non-decreasing in stress, 0 at zero stress; last column (pan) 0.
     """
-    if not isinstance(selection, SelectionFunction):
+    if not satisfies(selection, SelectionFunction):
         raise PBMError("selection must have probability(diameter, stress) (SelectionFunction)")
     d = np.asarray(diameters, dtype=float)
     sig = np.asarray(stress, dtype=float)
@@ -108,7 +109,31 @@ def _stage_selection(t_now: np.ndarray, t_prev: np.ndarray) -> np.ndarray:
 def _solve(
     feed: np.ndarray, b: np.ndarray, table: np.ndarray, stress: np.ndarray, memory: bool
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Staged solver over plain arrays (see the module docstring for the scheme).
+    """Staged solver over plain arrays: the compiled :func:`pbm._kernels.staged`.
+
+    The same scheme, arguments and returns as :func:`_solve_reference`, to rounding: only
+    the mat-vec ``B @ broken`` sums in another order (see :mod:`pbm._kernels`).
+    """
+    n_stages, n1 = table.shape
+    mass = np.empty((n_stages, n1))
+    broken = np.empty((n_stages, n1))
+    b_t = np.ascontiguousarray(b.T)
+    # rows above first[j] of B[:, j] are zeros: the first non-zero row of each column, made
+    # non-decreasing (a suffix minimum) so that it bounds every later column too
+    first = np.minimum.accumulate(np.argmax(b_t != 0.0, axis=1)[::-1])[::-1]
+    staged(np.ascontiguousarray(feed, dtype=float), b_t, first.astype(np.int64),
+           np.ascontiguousarray(table, dtype=float), np.ascontiguousarray(stress, dtype=float),
+           bool(memory), mass, broken)
+    return mass, broken
+
+
+def _solve_reference(
+    feed: np.ndarray, b: np.ndarray, table: np.ndarray, stress: np.ndarray, memory: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Staged solver in NumPy, one stage at a time (the scheme of the module docstring).
+
+    The readable reference of :func:`_solve` (tests compare the two; the benchmark
+    ``studies/benchmarks/pbm_speed.py`` times both).
 
     Parameters
     ----------
@@ -229,7 +254,7 @@ class CompressionModel:
     ) -> None:
         if not isinstance(grid, SizeGrid):
             raise PBMError("grid must be a pbm.grid.SizeGrid")
-        if not isinstance(selection, SelectionFunction):
+        if not satisfies(selection, SelectionFunction):
             raise PBMError("selection must have probability(diameter, stress)")
         self.grid = grid
         self.selection = selection

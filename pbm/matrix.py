@@ -25,7 +25,7 @@ import numpy as np
 
 from pbm.errors import PBMError
 from pbm.grid import SizeGrid
-from pbm.protocols import CumulativeBreakage
+from pbm.protocols import CumulativeBreakage, satisfies
 
 #: Tolerance on a decrease of B between class edges before it counts as non-monotone.
 MONOTONE_TOL = 1e-12
@@ -66,7 +66,7 @@ def breakage_matrix(
         ``b[i, j]``: mass fraction of the fragments of class ``j`` landing in class ``i``
         (pan last).  Lower triangular, non-negative, ``b.sum(axis=0) == 1`` to rounding.
     """
-    if not isinstance(breakage, CumulativeBreakage):
+    if not satisfies(breakage, CumulativeBreakage):
         raise PBMError("breakage must have cumulative(x) and dmax_ratio (CumulativeBreakage)")
     r = float(breakage.dmax_ratio)
     if not (np.isfinite(r) and 0 < r <= 1):
@@ -81,7 +81,8 @@ def breakage_matrix(
     dp = hi * (lo / hi) ** t[None, :]  # (n, q)
     dmax = r * dp
     # cumulative B at every edge for every parent point: (n_parent, q, n + 1)
-    x = np.clip(edges[None, None, :] / dmax[:, :, None], 0.0, 1.0)
+    x = np.divide(edges[None, None, :], dmax[:, :, None])  # > 0: clip to 1 only
+    np.minimum(x, 1.0, out=x)
     cum = np.asarray(breakage.cumulative(x), dtype=float)
     if cum.shape != x.shape or not np.all(np.isfinite(cum)):
         raise PBMError("breakage.cumulative(x) must return finite values of the shape of x")
@@ -97,7 +98,7 @@ def breakage_matrix(
     b[:n, :n] = frac.T
     # residual to the pan, from the exactly rounded sum of the column: the column's exact sum
     # is one to half an ulp of each of the two roundings (a pairwise sum would leave a few ulps)
-    b[n, :n] = [1.0 - math.fsum(col) for col in b[:n, :n].T]
+    b[n, :n] = [1.0 - math.fsum(col) for col in frac.tolist()]  # frac[j] = column j
     if np.any(b[n, :n] < -MONOTONE_TOL):
         raise PBMError("breakage.cumulative must not exceed 1")
     b[n, :n] = np.maximum(b[n, :n], 0.0)

@@ -45,3 +45,21 @@ class BedCompressibility(Protocol):
     """A bed compressibility law: bed stress (Pa) as a function of platen displacement (m)."""
 
     def stress(self, displacement: np.ndarray) -> np.ndarray: ...
+
+
+#: The members of each protocol, as ``isinstance`` on a runtime-checkable protocol checks them.
+_MEMBERS: dict[type, tuple[str, ...]] = {
+    CumulativeBreakage: ("cumulative", "dmax_ratio"),
+    SelectionFunction: ("probability",),
+    BedCompressibility: ("stress",),
+}
+
+
+def satisfies(obj: object, protocol: type) -> bool:
+    """``isinstance(obj, protocol)`` for the protocols of this module, without its cost.
+
+    ``isinstance`` against a runtime-checkable :class:`~typing.Protocol` collects the
+    protocol's members on every call (about 40 us on Python 3.11, as long as a PBM stage
+    loop); this checks the same thing, that ``obj`` has every member, from a fixed list.
+    """
+    return all(hasattr(obj, name) for name in _MEMBERS[protocol])

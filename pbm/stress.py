@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pbm.errors import PBMError
-from pbm.protocols import BedCompressibility
+from pbm.protocols import BedCompressibility, satisfies
 
 
 def _vector(values, what: str) -> np.ndarray:
@@ -96,7 +96,7 @@ class StressPath:
     def from_law(cls, law: BedCompressibility, displacement) -> StressPath:
         """Stress from a bed compressibility law at the given displacements (m)."""
         s = _vector(displacement, "displacement")
-        if not isinstance(law, BedCompressibility):
+        if not satisfies(law, BedCompressibility):
             raise PBMError("law must have stress(displacement) (BedCompressibility)")
         return cls(s, np.asarray(law.stress(s), dtype=float))
 
