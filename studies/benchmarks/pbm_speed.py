@@ -1,12 +1,17 @@
-"""Speed of the PBM: a prediction for 100 classes and 200 load steps (target < 10 ms).
+"""Speed of the PBM: a prediction for 100 classes and 200 load steps (target <= 1 ms).
 
-Prints the PBM time (full prediction: selection table + staged solve; and the solve alone),
-the DEM time for the same bed (the ``dem.scenarios.bed`` scenario: ~300 peppercorns,
-3.34-5.15 mm, 40 mm die, 5 mm compression) and their ratio.  ``--json`` prints
-``{"pbm_s", "dem_s", "ratio", ...}``; ``dem_s`` is null (with a message on stderr) when the
-DEM scenario is unavailable or skipped with ``--no-dem``, never a made-up number.
+Prints the PBM time (full prediction: selection table + staged solve, ``pbm_s``), its parts
+(the selection table alone, ``pbm_table_s``, most of it in the selection object's own
+``probability``; the compiled solve, ``pbm_solve_s``), the same prediction through the NumPy
+reference solver the kernel replaced (``pbm_reference_s``, ``pbm_solve_reference_s``: the
+old path, timed in the same loop), a warm breakage-matrix build (``pbm_matrix_s``, what a
+diagnosis fit pays per new breakage parameter set), the DEM time for the same bed (the
+``dem.scenarios.bed`` scenario: ~300 peppercorns, 3.34-5.15 mm, 40 mm die, 5 mm
+compression) and the ratio ``pbm_s / dem_s`` (target <= 3e-4).  ``--json`` prints one
+object with those keys; ``dem_s`` is null (with a message on stderr) when the DEM scenario
+is unavailable or skipped with ``--no-dem``, never a made-up number.
 
-    python studies/benchmarks/pbm_speed.py [--json] [--no-dem] [--repeat 20]
+    python studies/benchmarks/pbm_speed.py [--json] [--no-dem] [--repeat 50]
 """
 
 from __future__ import annotations
@@ -22,9 +27,11 @@ import numpy as np
 from multiscale.comminution.breakage import BreakageFunction
 from multiscale.comminution.selection import Selection
 from multiscale.comminution.strength import Logistic
-from pbm import CompressionModel, PowerLawBed, SizeGrid, StressPath
+from pbm import CompressionModel, PowerLawBed, SizeGrid, StressPath, breakage_matrix
+from pbm.compression import _solve_reference
 
 N_CLASSES, N_STEPS = 100, 200
+TARGET_PBM_S, TARGET_RATIO = 1e-3, 3e-4
 
 
 def pbm_case():
@@ -40,22 +47,33 @@ def pbm_case():
 
 
 def time_pbm(repeat: int) -> dict:
+    """Best of ``repeat`` of each figure, the fast and the reference path in the same loop."""
     grid, feed, path, selection, breakage = pbm_case()
     t0 = time.perf_counter()
     model = CompressionModel(grid, selection, breakage)
     setup = time.perf_counter() - t0
-    full, solve = [], []
+    t0 = time.perf_counter()
+    model.predict(feed, path)  # the kernel's first call: compiles or loads numba's cache
+    first = time.perf_counter() - t0
+    keys = ("pbm_s", "pbm_table_s", "pbm_solve_s", "pbm_solve_reference_s", "pbm_matrix_s")
+    best = dict.fromkeys(keys, float("inf"))
     for _ in range(repeat):
         t0 = time.perf_counter()
         table = model.table(path)
         t1 = time.perf_counter()
         res = model.predict(feed, path, table)
         t2 = time.perf_counter()
-        full.append(t2 - t0)
-        solve.append(t2 - t1)
+        ref_mass, _ = _solve_reference(feed, model.matrix, table, path.stress, model.memory)
+        t3 = time.perf_counter()
+        breakage_matrix(grid, breakage, model.parent_points)
+        t4 = time.perf_counter()
+        for key, value in zip(keys, (t2 - t0, t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
+            best[key] = min(best[key], value)
+    best["pbm_reference_s"] = best["pbm_table_s"] + best["pbm_solve_reference_s"]
     mass_error = float(np.max(np.abs(res.mass.sum(axis=1) / feed.sum() - 1.0)))
-    return {"pbm_s": min(full), "pbm_solve_s": min(solve), "pbm_setup_s": setup,
-            "mass_error": mass_error}
+    vs_reference = float(np.max(np.abs(res.mass - ref_mass)) / np.max(np.abs(ref_mass)))
+    return {**best, "pbm_setup_s": setup, "pbm_first_call_s": first, "mass_error": mass_error,
+            "solve_vs_reference_rel": vs_reference}
 
 
 def time_dem() -> float | None:
@@ -87,9 +105,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--no-dem", action="store_true", help="skip the DEM run (dem_s null)")
-    ap.add_argument("--repeat", type=int, default=20)
+    ap.add_argument("--repeat", type=int, default=50)
     args = ap.parse_args(argv)
-    out = {"n_classes": N_CLASSES, "n_steps": N_STEPS, **time_pbm(args.repeat)}
+    out = {"n_classes": N_CLASSES, "n_steps": N_STEPS, **time_pbm(args.repeat),
+           "target_pbm_s": TARGET_PBM_S, "target_ratio": TARGET_RATIO}
     if args.no_dem:
         print("dem_s: null (DEM run skipped with --no-dem)", file=sys.stderr)
         dem_s = None
@@ -100,14 +119,24 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"PBM prediction, {N_CLASSES} classes x {N_STEPS} steps: "
-              f"{out['pbm_s'] * 1e3:.2f} ms (solve {out['pbm_solve_s'] * 1e3:.2f} ms, "
-              f"matrix setup {out['pbm_setup_s'] * 1e3:.2f} ms; target < 10 ms)")
+        ms = {k: out[k] * 1e3 for k in out if k.startswith("pbm_")}
+        print(f"PBM prediction, {N_CLASSES} classes x {N_STEPS} steps: {ms['pbm_s']:.3f} ms "
+              f"(target <= {TARGET_PBM_S * 1e3:g} ms): selection table {ms['pbm_table_s']:.3f} "
+              f"ms + solve {ms['pbm_solve_s']:.3f} ms")
+        print(f"NumPy reference solver: {ms['pbm_reference_s']:.3f} ms (solve "
+              f"{ms['pbm_solve_reference_s']:.3f} ms), "
+              f"{out['pbm_reference_s'] / out['pbm_s']:.2f}x the prediction's time, "
+              f"{out['pbm_solve_reference_s'] / out['pbm_solve_s']:.1f}x the solve's; results "
+              f"apart by {out['solve_vs_reference_rel']:.1e} relative")
+        print(f"breakage matrix (warm) {ms['pbm_matrix_s']:.3f} ms; model setup "
+              f"{ms['pbm_setup_s']:.3f} ms; first prediction {ms['pbm_first_call_s']:.1f} ms "
+              "(numba compile or cache load)")
         print(f"relative mass error: {out['mass_error']:.2e}")
         if dem_s is None:
             print("DEM time: null")
         else:
-            print(f"DEM bed: {dem_s:.1f} s;  PBM/DEM ratio: {out['ratio']:.2e}")
+            print(f"DEM bed: {dem_s:.1f} s;  PBM/DEM ratio: {out['ratio']:.2e} "
+                  f"(target <= {TARGET_RATIO:g})")
     return 0
 
 
