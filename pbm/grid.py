@@ -53,6 +53,10 @@ class SizeGrid:
         e = _as_descending_edges(self.edges, "SizeGrid")
         e.setflags(write=False)
         object.__setattr__(self, "edges", e)
+        # the class diameters, computed once (the diagnosis reads them in every likelihood)
+        d = np.concatenate([np.sqrt(e[:-1] * e[1:]), [0.5 * e[-1]]])
+        d.setflags(write=False)
+        object.__setattr__(self, "_diameters", d)
 
     # -- constructors ---------------------------------------------------------------
     @classmethod
@@ -120,8 +124,7 @@ class SizeGrid:
         Geometric mean of the class edges; for the pan, half the finest aperture (the pan
         never breaks, this value only labels it).
         """
-        d = np.sqrt(self.edges[:-1] * self.edges[1:])
-        return np.concatenate([d, [0.5 * self.edges[-1]]])
+        return self._diameters.copy()
 
     def mean_inverse_volume(self) -> np.ndarray:
         """Mass-weighted mean of ``1 / (pi d^3 / 6)`` in every class (m^-3), shape (n + 1,).
