@@ -34,6 +34,9 @@ with ``T[k, i] = P(d_i, sigma_k)`` tabulated once (one vectorised call of the se
 and ``B`` the class-integrated breakage matrix (columns sum to one, so the total mass is
 kept to rounding).  A monotone path keeps a single pool: a loop of ``k`` stages with a
 handful of length-``n`` vector operations and one ``(n+1) x (n+1)`` mat-vec each.
+The loop runs compiled (:func:`pbm._kernels.staged`, numba options in :mod:`pbm._jit`);
+``_solve_reference`` is the same scheme in NumPy, kept as the readable reference that the
+tests and ``studies/benchmarks/pbm_speed.py`` compare it with.
 
 Without memory (``memory=False``, the crude fatigue option) every stage is an independent
 load application: all mass, survivors included, breaks with ``s_n = T[n]``.  The result
