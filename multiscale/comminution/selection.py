@@ -45,7 +45,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import signal, special
+from scipy import fft as sp_fft
+from scipy import special
 
 from multiscale.errors import MultiscaleError
 
@@ -257,6 +258,9 @@ class Selection:
     force: ContactForceModel = field(default_factory=ContactForceModel)
     method: str = "auto"
     log_step: float = 0.005
+    #: Per-instance memo (the fields are frozen, so these never go stale): the force-shape
+    #: weights, their Fourier transforms by length, and the scale-family verdict.
+    _memo: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not callable(getattr(self.strength, "cdf", None)):
@@ -279,13 +283,21 @@ class Selection:
         scale = np.broadcast_to(np.asarray(scale_fn(d), dtype=float), d.shape)
         d0 = float(d.flat[0])
         s0 = float(np.asarray(scale_fn(d0)))
-        probe_d = np.array([d.min(), d.max(), d0])
+        d_lo, d_hi = float(d.min()), float(d.max())
+        checked = self._memo.get("family_range")  # diameters already shown to scale
+        if checked is not None and checked[0] <= d_lo and d_hi <= checked[1] \
+                and checked[0] <= d0 <= checked[1]:
+            return scale, d0, s0
+        probe_d = np.array([d_lo, d_hi, d0])
         probe_z = np.array([0.3, 1.0, 2.5])
         sc = np.asarray(scale_fn(probe_d), dtype=float)
         lhs = np.asarray(self.strength.cdf(probe_z * sc, probe_d), dtype=float)
         rhs = np.asarray(self.strength.cdf(probe_z * s0, np.full(3, d0)), dtype=float)
         if not np.allclose(lhs, rhs, rtol=1e-10, atol=1e-13):
             return None
+        if checked is not None:
+            d_lo, d_hi = min(d_lo, checked[0]), max(d_hi, checked[1])
+        self._memo["family_range"] = (d_lo, d_hi)
         return scale, d0, s0
 
     def _convolution(self, d, f_mean, family) -> np.ndarray:
@@ -304,16 +316,32 @@ class Selection:
         if not np.any(pos):
             return out
         lt = np.log(f_mean[pos] / scale[pos])
-        v0, w = self.force.shape.log_weights(h)
+        if "weights" not in self._memo:
+            self._memo["weights"] = self.force.shape.log_weights(h)
+        v0, w = self._memo["weights"]
         u0 = lt.min() - h
         n_u = int(np.ceil((lt.max() - u0) / h)) + 2
         y = u0 + v0 + h * np.arange(n_u + w.size - 1)
         with np.errstate(over="ignore", under="ignore"):  # far tails of the grid: 0 or 1
             g = np.asarray(self.strength.cdf(s0 * np.exp(y), np.full(y.shape, d0)), dtype=float)
-        big_h = signal.fftconvolve(g, w[::-1], mode="valid")  # H_j = sum_k w_k g[j + k]
+        big_h = self._correlate(g, w, n_u)  # H_j = sum_k w_k g[j + k], j < n_u
         big_h = np.clip(big_h, 0.0, 1.0)
-        out[pos] = np.interp(lt, u0 + h * np.arange(n_u), big_h)
+        # linear interpolation on the uniform grid u_j = u0 + j h: the index is computed,
+        # not searched (np.interp's binary search was a fifth of a PBM prediction)
+        j = (lt - u0) * (1.0 / h)  # >= 1 by the choice of u0, so truncation is the floor
+        i = np.minimum(j.astype(np.int64), n_u - 2)
+        out[pos] = big_h[i] + (j - i) * np.diff(big_h)[i]
         return out
+
+    def _correlate(self, g: np.ndarray, w: np.ndarray, n_out: int) -> np.ndarray:
+        """``sum_k w_k g[j + k]`` for ``j < n_out`` (``n_out = g.size - w.size + 1``), by a
+        circular FFT correlation of length ``L >= g.size`` (no wrap-around reaches the
+        outputs kept); the transform of ``w`` is memoised per ``L``."""
+        n = sp_fft.next_fast_len(g.size, real=True)
+        key = ("w_hat", n)
+        if key not in self._memo:
+            self._memo[key] = np.conj(sp_fft.rfft(w, n))
+        return sp_fft.irfft(sp_fft.rfft(g, n) * self._memo[key], n)[:n_out]
 
     def probability(self, diameter, stress) -> np.ndarray:
         """Probability that an untested particle has broken at bed stress ``stress``.

@@ -214,13 +214,32 @@ class StrengthDistribution:
         return stats.fisk(c=self.b, scale=s)
 
     # --- the public functions -------------------------------------------------------
+    def _z(self, force, diameter) -> tuple[np.ndarray, np.ndarray]:
+        """``z = (ln F - mu(d)) / sigma`` and the mask of ``F > 0`` (``z = -inf`` elsewhere)."""
+        f = np.asarray(force, dtype=float)
+        mu, sigma = self._mu_sigma()
+        pos = f > 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = (np.log(np.where(pos, f, 1.0)) - mu - self._size_shift(diameter)) / sigma
+        return np.where(pos, z, -np.inf), pos
+
     def cdf(self, force, diameter=None) -> np.ndarray:
-        """``P(F)``: probability of breaking at or below ``force`` (N), Eqs (1)-(3)."""
-        return self.scipy(diameter).cdf(np.asarray(force, dtype=float))
+        """``P(F)``: probability of breaking at or below ``force`` (N), Eqs (1)-(3).
+
+        Evaluated in ``z = (ln F - mu) / sigma`` with :mod:`scipy.special` (the same values
+        as :meth:`scipy` ``.cdf`` to a few ulp, without building a frozen distribution per
+        call: the PBM and the diagnosis call it thousands of times); 0 for ``F <= 0``.
+        """
+        z, _ = self._z(force, diameter)
+        with np.errstate(over="ignore", under="ignore"):
+            return _z_cdf(self.form, z)
 
     def sf(self, force, diameter=None) -> np.ndarray:
-        """``1 - P(F)``: probability of surviving ``force`` (N)."""
-        return self.scipy(diameter).sf(np.asarray(force, dtype=float))
+        """``1 - P(F)``: probability of surviving ``force`` (N), from the log survival
+        function (accurate in the upper tail); 1 for ``F <= 0``."""
+        z, _ = self._z(force, diameter)
+        with np.errstate(over="ignore", under="ignore"):
+            return np.exp(_z_logsf(self.form, z))
 
     def pdf(self, force, diameter=None) -> np.ndarray:
         """``dP/dF`` (1/N)."""
