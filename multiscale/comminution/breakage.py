@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize
 
-from dem._jit import njit
+from multiscale._jit import njit
 from multiscale.errors import MultiscaleError
 
 __all__ = [

@@ -1,0 +1,27 @@
+"""The science layer's numba settings: every kernel of :mod:`multiscale` compiles with them.
+
+:mod:`multiscale` (the comminution functions) knows nothing of the engines it drives, so it
+does not take its compiler options from :mod:`dem._jit`; importing
+:mod:`multiscale.comminution` must not import :mod:`dem` (``tests/test_layers.py``). The options
+are the engine's, written a second time here on purpose (four keys; the test checks that the
+two dictionaries stay equal): ``cache=True`` keeps compiled code on disk, ``nogil=True``
+releases the GIL, ``error_model='numpy'`` avoids per-division checks and ``fastmath=False``
+keeps results bit-reproducible.
+
+No stale-cache invalidation is needed here, unlike :mod:`dem._jit`: numba's on-disk cache is
+keyed by the source file of each compiled function, and it goes stale only for a kernel that
+calls compiled functions of *another* file. The one kernel of this layer,
+``multiscale.comminution.breakage._tile_kernel``, calls none, so numba's own check of its
+file's modification time and size is enough. A kernel added here that calls compiled code of
+another module must bring that invalidation with it.
+"""
+
+from __future__ import annotations
+
+import numba
+
+#: Options of every compiled kernel of :mod:`multiscale` (equal to ``dem._jit.JIT_OPTIONS``).
+JIT_OPTIONS: dict = {"cache": True, "nogil": True, "error_model": "numpy", "fastmath": False}
+
+njit = numba.njit(**JIT_OPTIONS)
+"""Decorator: ``@njit`` compiles a function with :data:`JIT_OPTIONS`."""
