@@ -56,21 +56,19 @@ Conservation
     spin and the orbital part of its rigid rotation, but their moment of inertia differs from
     the parent's; the change is logged per event (``angular_momentum_change``).
 
-Energy
-    The kinetic energy of the whole system just before and just after each event is logged
-    (equal for a non-spinning parent, the fines' share counted; a spinning parent changes it
-    by ``1/2 w (I_fragments - I_parent) w``), together with the Hertz elastic energy
-    ``2/5 k delta^2.5`` (``k = 4/3 E* sqrt(R*)``) stored in the contacts of the parent before
-    and of its fragments after (sibling pairs excluded, as in the engine). A fragment placed
-    inside the parent overlaps a neighbour or a wall at most as much as the parent did, but a
-    small fragment holding a large part of that overlap would be shot out (a 0.5 mm cane-sugar
-    fragment at ~100 m/s). Each fragment is therefore moved towards the parent centre until its
-    own contact energy is at most ``1/2 m_k release_speed^2`` (default 0.5 m/s): the energy an
-    event can put into its fragments is bounded by ``1/2 m_p release_speed^2`` plus the spin
-    term. The parent's own contact energy is not passed on (it is the fracture loss: the
-    platen force drops at the break, as in the paper's Fig 3 curves). Neighbours that leaned on
-    the parent keep the strain energy of their other contacts and may spring into the gap;
-    that energy comes from the platen's work, not from the event.
+Energy (:mod:`dem.energy`)
+    The kinetic energy of the whole system and the Hertz energy of the parent's and the
+    fragments' contacts are logged per event; each fragment is moved towards the parent centre
+    until its own contact energy is at most ``1/2 m_k release_speed^2`` (default 0.5 m/s), so
+    that an event cannot shoot fragments out (:func:`dem.energy.limit_release`).
+
+Cost per event (``handler.phase_seconds``, wall seconds per phase; ``event_seconds`` the total)
+    ``sampling`` (the fragment sampler), ``placement`` (:func:`dem.fragmentation.place_fragments`),
+    ``release`` (the release bound), ``energy`` (kinetic and elastic energy, momentum),
+    ``insertion`` (strengths, removal of the parent and insertion of the fragments, with their
+    pair histories); the rest of ``event_seconds`` is Python overhead (checks, the log). The
+    engine rebuilds its pair list at the next kernel call (:mod:`dem.kernel`), outside the
+    handler. ``phase_seconds`` covers this process only (a checkpoint does not keep it).
 
 Fatigue (optional, off by default)
     The kernel does not accumulate damage. With ``fatigue`` set (any object with
@@ -92,13 +90,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from dem import kernel as K
+from dem.energy import contact_energy, fragments_kinetic_energy, limit_release
 from dem.errors import DemInputError
 from dem.events import CONTROL
 from dem.fragmentation import place_fragments
-from dem.material import effective_modulus, rayleigh_time
+from dem.material import rayleigh_time
 from dem.protocols import FragmentSampler, StrengthSampler
 from dem.simulation import BREAK_CRITERIA, MAX_RAYLEIGH_FRACTION
-from dem.walls import CYLINDER, PLANE
 
 __all__ = ["CRITERIA", "BreakageHandler", "BreakageModel", "contact_energy"]
 
@@ -206,92 +204,24 @@ class BreakageModel:
                 "breakage_seed": self.seed if isinstance(self.seed, int) else repr(self.seed)}
 
 
-# ------------------------------------------------------------------------------ energy
-def _sphere_energy(sim, xk, rk: float, others: np.ndarray) -> float:
-    """Hertz energy (J) of a sphere at ``xk`` (3,) of radius ``rk`` in contact with the
-    particles selected by the boolean mask ``others`` (n,) and with the walls."""
-    p = sim.particles
-    n = p.n
-    e_pp = effective_modulus(sim.contact.particle, sim.contact.particle)
-    e_pw = effective_modulus(sim.contact.particle, sim.contact.wall)
-    energy = 0.0
-    j = np.flatnonzero(others)
-    if j.size:
-        rj = p.radius[:n][j]
-        delta = rk + rj - np.linalg.norm(p.x[:n][j] - xk, axis=1)
-        hit = delta > 0
-        if np.any(hit):
-            rs = rk * rj[hit] / (rk + rj[hit])
-            energy += float(np.sum(0.4 * 4.0 / 3.0 * e_pp * np.sqrt(rs) * delta[hit] ** 2.5))
-    for k in range(len(sim.walls)):
-        g = sim.wall_geom[k]
-        if sim.wall_kind[k] == PLANE:
-            dw = rk - float((xk - g[0:3]) @ g[3:6])
-        elif sim.wall_kind[k] == CYLINDER:
-            dw = rk - (g[6] - math.hypot(xk[0] - g[0], xk[1] - g[1]))
-        else:  # pragma: no cover - no other wall kinds
-            continue
-        if dw > 0:
-            energy += 0.4 * 4.0 / 3.0 * e_pw * math.sqrt(rk) * dw**2.5
-    return energy
+#: Phases of a break event timed in ``BreakageHandler.phase_seconds`` ("other": the rest of
+#: ``_break_one``; the time outside ``_break_one`` is in ``event_seconds`` only).
+PHASES = ("sampling", "placement", "release", "energy", "insertion", "other")
 
 
-def contact_energy(sim, indices, exclude_family: bool = True) -> float:
-    """Hertz elastic energy (J) stored in the contacts of particles ``indices`` (array indices).
+class _Laps:
+    """Adds the wall time since the previous lap (or creation) to ``seconds[phase]``."""
 
-    Sum over their contacts with every other particle (each pair once, pairs inside the set
-    included once) and with the walls of ``2/5 k delta^2.5``, ``k = 4/3 E* sqrt(R*)``
-    (paper Eqs 8-9). Overlapping siblings (same family >= 0) exert no force and store nothing.
-    Brute force over all particles: meant for a handful of indices per event.
-    """
-    p = sim.particles
-    n = p.n
-    idx = np.asarray(indices, dtype=np.int64)
-    fam = p.family[:n]
-    in_set = np.zeros(n, dtype=bool)
-    in_set[idx] = True
-    energy = 0.0
-    for i in idx:
-        others = np.ones(n, dtype=bool)
-        others[i] = False
-        others &= ~(in_set & (np.arange(n) < i))  # pairs inside the set: once
-        if exclude_family and fam[i] >= 0:
-            others &= fam != fam[i]
-        energy += _sphere_energy(sim, p.x[i], float(p.radius[i]), others)
-    return energy
+    __slots__ = ("seconds", "last")
 
+    def __init__(self, seconds: dict[str, float]):
+        self.seconds = seconds
+        self.last = time.perf_counter()
 
-def _limit_release(sim, parent: int, family: int, centre, positions, radii, masses,
-                   speed: float) -> int:
-    """Move fragments towards the parent centre until each one's contact energy with
-    non-siblings and walls is at most ``1/2 m_k speed^2`` (bisection on the fraction of the
-    way). Containment in the parent is kept. Returns the number of fragments moved."""
-    p = sim.particles
-    n = p.n
-    others = np.ones(n, dtype=bool)
-    others[parent] = False
-    if family >= 0:
-        others &= p.family[:n] != family
-    # only particles that overlap the parent sphere can touch a fragment inside it
-    reach = np.linalg.norm(p.x[:n] - centre, axis=1) < p.radius[:n] + p.radius[parent]
-    others &= reach
-    moved = 0
-    for k in range(positions.shape[0]):
-        cap = 0.5 * masses[k] * speed**2
-        rk = float(radii[k])
-        start = positions[k].copy()
-        if _sphere_energy(sim, start, rk, others) <= cap:
-            continue
-        lo, hi = 0.0, 1.0  # fraction of the way from the centre to the placed position
-        for _ in range(40):
-            mid = 0.5 * (lo + hi)
-            if _sphere_energy(sim, centre + mid * (start - centre), rk, others) <= cap:
-                lo = mid
-            else:
-                hi = mid
-        positions[k] = centre + lo * (start - centre)
-        moved += 1
-    return moved
+    def __call__(self, phase: str) -> None:
+        now = time.perf_counter()
+        self.seconds[phase] += now - self.last
+        self.last = now
 
 
 def _momentum(p) -> np.ndarray:
@@ -336,6 +266,8 @@ class BreakageHandler:
         self.dt_changes: list[tuple[float, float, float]] = []
         self.series: dict[str, list] = {"time": [], "n_broken": [], "fines_mass": []}
         self.event_seconds = 0.0  # wall time spent handling break events
+        #: Wall seconds of :attr:`event_seconds` per phase (module docstring), this process.
+        self.phase_seconds: dict[str, float] = dict.fromkeys(PHASES, 0.0)
         self.sim = None
 
     # ---------------------------------------------------------------- set-up
@@ -454,26 +386,31 @@ class BreakageHandler:
         generation = int(p.generation[i])
         strength = float(p.strength[i])
         damage = float(p.damage[i])
+        lap = _Laps(self.phase_seconds)
         ke_before = sim.kinetic_energy()
         elastic_before = contact_energy(sim, [i])
         momentum_before = self.total_momentum(sim)
+        lap("energy")
 
         diameters, fines_volume = model.fragments.fragments(self.rng, 2.0 * radius, model.d_min)
         diameters = np.asarray(diameters, dtype=float).ravel()
         if diameters.size and diameters.min() < model.d_min * (1.0 - 1e-12):
             raise DemInputError(f"fragment sampler returned a fragment of {diameters.min():.4g} "
                                 f"m < d_min = {model.d_min:.4g} m")
+        lap("sampling")
         density = mass / (4.0 / 3.0 * math.pi * radius**3)
         placed = place_fragments(self.rng, xp, radius, vp, wp, density, diameters,
                                  float(fines_volume), iterations=model.placement_iterations)
+        lap("placement")
         k = placed.n_fragments
         frag_mass = np.array(placed.masses)
         new_family = family if family >= 0 else pid
         positions = np.array(placed.positions)
         n_moved = 0
         if k and math.isfinite(model.release_speed):
-            n_moved = _limit_release(sim, i, family, xp, positions, np.asarray(placed.radii),
-                                     frag_mass, model.release_speed)
+            n_moved = limit_release(sim, i, family, xp, positions, np.asarray(placed.radii),
+                                    frag_mass, model.release_speed)
+        lap("release")
         fines_mass = mass - float(frag_mass.sum())
         if fines_mass < 0.0:  # rounding only (volume balance checked by place_fragments)
             frag_mass *= mass / float(frag_mass.sum())
@@ -492,6 +429,7 @@ class BreakageHandler:
                 self.dt_changes.append((t, sim.dt, new_dt))
                 sim.set_dt(new_dt)
 
+        lap("other")
         d_frag = np.asarray(placed.radii) * 2.0
         strengths = (self.draw_strengths(d_frag) if model.secondary else np.full(k, np.inf))
         if model.secondary and model.fragment_size_exponent:
@@ -504,9 +442,10 @@ class BreakageHandler:
                                     generation=generation + 1,
                                     family=np.full(k, new_family, dtype=np.int64))
             new_ids = p.id[idx].copy()
+        lap("insertion")
+        if k:
             elastic_after = contact_energy(sim, idx)
-            ke_frag = 0.5 * float(frag_mass @ np.sum(vel**2, axis=1)) + 0.2 * float(
-                np.sum(frag_mass * placed.radii**2)) * float(wp @ wp)
+            ke_frag = fragments_kinetic_energy(frag_mass, vel, placed.radii, wp)
         else:
             elastic_after = 0.0
             ke_frag = 0.0
@@ -519,6 +458,7 @@ class BreakageHandler:
         if np.linalg.norm(momentum_after - momentum_before) > 1e-9 * max(
                 scale, float(np.linalg.norm(momentum_before))):  # pragma: no cover - guard
             raise DemInputError(f"break of particle {pid}: momentum not conserved")
+        lap("energy")
 
         ev = self.events
         for name, value in (("time", t), ("parent_id", pid), ("parent_generation", generation),
@@ -540,6 +480,7 @@ class BreakageHandler:
         ev["angular_momentum_change"].append(np.array(placed.angular_momentum_change))
         self.fragment_diameters.append(2.0 * np.asarray(placed.radii))
         self.fragment_ids.append(new_ids)
+        lap("other")
 
     # ---------------------------------------------------------------- output
     def all_fragment_diameters(self) -> tuple[np.ndarray, np.ndarray]:
