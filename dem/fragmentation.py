@@ -152,7 +152,7 @@ class FragmentPlacement:
 
 
 @njit
-def _relax(positions, radii, masses, limits, iterations, step_tolerance):
+def _relax(positions, radii, masses, limits, iterations, step_tolerance, push, count):
     """Projected repulsion of spheres inside a sphere centred at the origin (in place).
 
     Jacobi sweeps of projected gradient descent on ``1/2 sum overlap_ij^2``: every overlapping
@@ -169,6 +169,8 @@ def _relax(positions, radii, masses, limits, iterations, step_tolerance):
     limits : float64 (k,)        admissible distance of each centre from the origin
     iterations : int             maximum number of sweeps
     step_tolerance : float       stop when no centre moved farther than this in a sweep
+    push : float64 (k, 3)        scratch, and count : float64 (k,) scratch (allocated by the
+                                 caller: kernels without array allocations compile faster)
 
     Returns
     -------
@@ -178,8 +180,6 @@ def _relax(positions, radii, masses, limits, iterations, step_tolerance):
     total_mass = 0.0
     for i in range(k):
         total_mass += masses[i]
-    push = np.zeros((k, 3))
-    count = np.zeros(k)
     sweeps = 0
     for _ in range(iterations):
         sweeps += 1
@@ -222,7 +222,8 @@ def _relax(positions, radii, masses, limits, iterations, step_tolerance):
             centroid /= total_mass
             for i in range(k):
                 positions[i, a] -= centroid
-                push[i, a] = positions[i, a] - push[i, a] / max(count[i], 1.0) + centroid
+                n_push = count[i] if count[i] > 1.0 else 1.0  # max(count, 1), no builtin
+                push[i, a] = positions[i, a] - push[i, a] / n_push + centroid
         # project back into the admissible balls and measure the largest move
         largest = 0.0
         for i in range(k):
@@ -242,7 +243,7 @@ def _relax(positions, radii, masses, limits, iterations, step_tolerance):
 
 
 @njit
-def _recentre(positions, masses, limits, slack, iterations):
+def _recentre(positions, masses, limits, slack, iterations, centroid):
     """Move the mass-weighted centroid onto the origin while keeping every centre admissible.
 
     Alternating projections (in the mass-weighted metric) onto the affine set ``sum m x = 0``
@@ -250,12 +251,12 @@ def _recentre(positions, masses, limits, slack, iterations):
     meet at the origin, so the iteration converges. It stops as soon as the exact shift to the
     centroid keeps every centre within ``limits_k + slack``, applies it and returns the number of
     iterations; returns -1 (positions left admissible, centroid off) if none was found.
+    ``centroid`` (3,) is scratch.
     """
     k = positions.shape[0]
     total_mass = 0.0
     for i in range(k):
         total_mass += masses[i]
-    centroid = np.zeros(3)
     for it in range(iterations):
         for a in range(3):
             c = 0.0
@@ -295,7 +296,8 @@ def _max_overlap_ratio(positions, radii):
             d2 = 0.0
             for a in range(3):
                 d2 += (positions[j, a] - positions[i, a]) ** 2
-            ratio = (radii[i] + radii[j] - np.sqrt(d2)) / min(radii[i], radii[j])
+            smaller = radii[i] if radii[i] < radii[j] else radii[j]
+            ratio = (radii[i] + radii[j] - np.sqrt(d2)) / smaller
             if ratio > worst:
                 worst = ratio
     return worst
@@ -310,6 +312,16 @@ def _vector(value, name: str) -> np.ndarray:
     if array.shape != (3,) or not np.all(np.isfinite(array)):
         raise FragmentationError(f"{name} must be 3 finite numbers, got {value!r}")
     return array
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of (..., 3) arrays (broadcast), with its arithmetic (``a1 b2 - a2 b1``, ...)
+    but without its per-call overhead (about 80 us, twice per break event)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
 
 
 def _positive(value, name: str) -> float:
@@ -420,8 +432,9 @@ def place_fragments(
         norms = np.linalg.norm(directions, axis=1)
         norms[norms == 0.0] = 1.0
         relative = directions / norms[:, None] * (limits * rng.random(k) ** (1.0 / 3.0))[:, None]
-        sweeps = int(_relax(relative, radii, masses, limits, iterations, tolerance * radius))
-        _recentre(relative, masses, limits, _CONTAINMENT_SLACK * radius, 10_000)
+        sweeps = int(_relax(relative, radii, masses, limits, iterations, tolerance * radius,
+                            np.empty((k, 3)), np.empty(k)))
+        _recentre(relative, masses, limits, _CONTAINMENT_SLACK * radius, 10_000, np.empty(3))
     max_overlap = float(_max_overlap_ratio(relative, radii)) if k > 1 else 0.0
     positions = centre + relative
 
@@ -430,18 +443,19 @@ def place_fragments(
     if k:
         centroid = masses @ relative / fragment_mass
         lever = relative - centroid
-        velocities = velocity + np.cross(omega, lever)
+        velocities = velocity + _cross(omega, lever)
         residual = masses @ velocities - fragment_mass * velocity
         velocities = velocities - residual / fragment_mass
     else:
         centroid = np.zeros(3)
         velocities = np.zeros((0, 3))
-    spins = np.tile(omega, (k, 1))
+    spins = np.empty((k, 3))
+    spins[:] = omega
 
     # bookkeeping
     parent_inertia = 0.4 * parent_mass * radius**2
     momentum_after = (
-        np.sum(masses[:, None] * np.cross(relative, velocities), axis=0)
+        np.sum(masses[:, None] * _cross(relative, velocities), axis=0)
         + 0.4 * np.sum(masses * radii**2) * omega
     )
     angular_momentum_change = momentum_after - parent_inertia * omega
