@@ -1,13 +1,18 @@
-"""All numba options in one place.
+"""All numba options of the engine in one place.
 
-Every kernel in :mod:`dem` (and the fragment sampler of :mod:`multiscale`) is compiled with
-:data:`njit` from this module, so that the cache, the error model and fastmath are set once.
+Every kernel in :mod:`dem` is compiled with :data:`njit` from this module, so that the cache,
+the error model and fastmath are set once (:mod:`multiscale` and :mod:`pbm` have their own
+``_jit`` modules with the same options: the layers import nothing of each other).
 
 numba's on-disk cache is keyed by each function's own source file only: a kernel that calls
 njit functions of *another* module keeps its stale machine code when only that module changes
-(an edit, or an upgrade that rewrites the files). At import this module therefore compares a
-hash of the engine's sources with the stamp stored beside the cache and, when they differ,
-drops the engine's cached kernels so that they recompile once.
+(an edit, or an upgrade that rewrites the files). The modules whose kernels call (and inline)
+other files' kernels are :data:`LINKED_SOURCES`; when the hash of those sources differs from
+the stamp stored beside the cache, their cached kernels are dropped so that they recompile
+once. The check runs for each cache directory the first time a kernel is decorated there
+(before any is loaded), so it also covers ``NUMBA_CACHE_DIR`` and numba's user-wide fallback
+for read-only installs. Kernels in self-contained files (``fragmentation.py``) are left to
+numba's own per-file check, and edits to files without kernels invalidate nothing.
 """
 
 from __future__ import annotations
@@ -24,31 +29,51 @@ from dem.results import atomic_write  # numpy-only module: no import cycle with 
 #: ``fastmath`` stays off so that results are bit-reproducible across runs.
 JIT_OPTIONS: dict = {"cache": True, "nogil": True, "error_model": "numpy", "fastmath": False}
 
+#: Sources whose kernels inline kernels of other files (and this file, which sets options).
+LINKED_SOURCES = ("_jit.py", "contact.py", "grid.py", "kernel.py", "walls.py")
 
-def _invalidate_stale_cache() -> None:
-    """Remove cached kernels of ``dem/`` when any of its sources changed since they compiled."""
-    here = Path(__file__).resolve().parent
+_HERE = Path(__file__).resolve().parent
+_checked: set[str] = set()
+
+
+def _stamp_text() -> str:
     digest = hashlib.sha256(numba.__version__.encode())
-    for source in sorted(here.glob("*.py")):
-        digest.update(source.name.encode())
-        digest.update(source.read_bytes())
-    stamp_text = digest.hexdigest()
-    cache = here / "__pycache__"
+    for name in LINKED_SOURCES:
+        digest.update(name.encode())
+        digest.update((_HERE / name).read_bytes())
+    return digest.hexdigest()
+
+
+def _invalidate_stale_cache(cache: Path) -> None:
+    """Remove the cached kernels of :data:`LINKED_SOURCES` in ``cache`` when those sources
+    changed since they compiled (their files are named ``<module>.<function>-<line>...``)."""
+    stamp_text = _stamp_text()
     stamp = cache / "numba_sources.sha256"
     try:
         if stamp.is_file() and stamp.read_text() == stamp_text:
             return
+        stems = tuple(Path(name).stem + "." for name in LINKED_SOURCES)
         for pattern in ("*.nbi", "*.nbc"):
             for f in cache.glob(pattern):
-                f.unlink()
-        cache.mkdir(exist_ok=True)
+                if f.name.startswith(stems):
+                    f.unlink()
+        cache.mkdir(parents=True, exist_ok=True)
         # atomic (temporary name, then rename): concurrent imports never read half a stamp
         atomic_write(stamp, lambda tmp: tmp.write_text(stamp_text, encoding="ascii"))
-    except OSError:  # read-only install: numba falls back to its user cache directory
+    except OSError:  # a cache directory we cannot write: numba copes on its own
         pass
 
 
-_invalidate_stale_cache()
+_numba_njit = numba.njit(**JIT_OPTIONS)
 
-njit = numba.njit(**JIT_OPTIONS)
-"""Decorator: ``@njit`` compiles a function with :data:`JIT_OPTIONS`."""
+
+def njit(function):
+    """Decorator: compile ``function`` with :data:`JIT_OPTIONS`, after the stale-cache check
+    of the directory numba caches it in (module docstring)."""
+    dispatcher = _numba_njit(function)
+    cache = getattr(getattr(dispatcher, "_cache", None), "_cache_path", None)
+    cache = str(cache) if cache else str(_HERE / "__pycache__")
+    if cache not in _checked:
+        _checked.add(cache)
+        _invalidate_stale_cache(Path(cache))
+    return dispatcher

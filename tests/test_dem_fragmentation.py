@@ -106,7 +106,10 @@ def test_conservation_and_containment(event):
     # linear momentum: fragments + fines reservoir equal the parent's
     momentum = p.masses @ p.velocities + p.fines_momentum if p.n_fragments else p.fines_momentum
     scale = parent_mass * (np.linalg.norm(velocity) + np.linalg.norm(omega) * radius)
-    np.testing.assert_allclose(momentum, parent_mass * velocity, rtol=0, atol=1e-12 * scale)
+    # + 1e-300: a scale below the subnormal range rounds the tolerance to 0 while the
+    # momentum keeps a subnormal rounding (spin 1.6e-302 rad/s gave 1e-323 kg m/s)
+    np.testing.assert_allclose(momentum, parent_mass * velocity, rtol=0,
+                               atol=1e-12 * scale + 1e-300)
     np.testing.assert_allclose(p.fines_momentum, p.fines_mass * velocity, rtol=1e-15)
     # mass-weighted centroid at the parent centre
     if p.n_fragments:
