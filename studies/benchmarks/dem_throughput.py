@@ -52,9 +52,16 @@ def compile_seconds() -> float:
 
 
 def warm_up() -> None:
+    """Compile (or load) the engine's kernels and the break-event path (fragment sampling and
+    placement) before anything is timed: ``--breakage`` then measures break events, not the
+    compilation of their kernels."""
+    from dem.breakage import BreakageModel, crush_until_break
     from dem.scenarios import single_particle
+    from multiscale.materials import get_material
 
     single_particle(travel=2e-6, gap=0.0, output_every=1)
+    mat = get_material("peppercorn")
+    crush_until_break(BreakageModel(mat.strength(), mat.breakage(), d_min=1e-3, seed=0), 4.3e-3)
 
 
 def run_bed() -> dict:
