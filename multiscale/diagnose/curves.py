@@ -62,55 +62,98 @@ def contact_force(delta, diameter, e_star, yield_pressure=np.inf):
     return f
 
 
-def _contact_jacobian(delta, diameter, log_k, yield_pressure):
-    """Force and its derivatives in ``(contact shift, log E*)``, shapes (n,), (n, 2)."""
-    k = np.exp(log_k)
-    f = contact_force(delta, diameter, k, yield_pressure)
-    r = diameter / 2.0
+def _yield_point(k, r, yield_pressure) -> tuple[float, float]:
+    """``(alpha_y, F_y)`` of a Thornton contact of modulus ``k`` and radius ``r`` (scalars).
+
+    Computed with scalar arithmetic, as :func:`contact_force` does for one curve: numpy's
+    vectorised ``**`` can round differently from the scalar one in the last bit.
+    """
+    alpha_y = (np.pi * yield_pressure / (2.0 * k)) ** 2 * r
+    return alpha_y, 4.0 / 3.0 * k * np.sqrt(r) * alpha_y**1.5
+
+
+def _batch_force(delta, diameter, log_k, yield_pressure):
+    """:func:`contact_force` of a batch of curves, each bit for bit as for it alone.
+
+    ``delta`` (c, n) displacements after contact of ``c`` curves of ``n`` samples each;
+    ``diameter``, ``log_k`` (c,) per curve (``E* = exp(log_k)``). Returns ``alpha`` (c, n),
+    ``f`` (c, n), ``k``, ``r`` (c, 1) and the yield point ``(alpha_y, F_y)`` (c, 1) or None.
+    """
+    k = np.exp(log_k)[:, None]
+    r = (diameter / 2.0)[:, None]
     alpha = np.clip(delta, 0.0, None) / 2.0
-    jac = np.empty((delta.size, 2))
-    jac[:, 0] = -k * np.sqrt(r) * np.sqrt(alpha)  # d/d shift = -(1/2) dF/dalpha
-    jac[:, 1] = f
-    if np.isfinite(yield_pressure):
-        alpha_y = (np.pi * yield_pressure / (2.0 * k)) ** 2 * r
-        f_y = 4.0 / 3.0 * k * np.sqrt(r) * alpha_y**1.5
-        plastic = alpha > alpha_y
-        jac[plastic, 0] = -0.5 * np.pi * yield_pressure * r
-        jac[plastic, 1] = -2.0 * f_y + 2.0 * np.pi * yield_pressure * r * alpha_y
+    f = 4.0 / 3.0 * k * np.sqrt(r) * alpha**1.5
+    if not np.isfinite(yield_pressure):
+        return alpha, f, k, r, None
+    ay, fy = np.array([_yield_point(kk, rr, yield_pressure)
+                       for kk, rr in zip(k[:, 0], r[:, 0], strict=True)]).T
+    ay, fy = ay[:, None], fy[:, None]
+    f = np.where(alpha <= ay, f, fy + np.pi * yield_pressure * r * (alpha - ay))
+    return alpha, f, k, r, (ay, fy)
+
+
+def _contact_jacobian(delta, diameter, log_k, yield_pressure):
+    """Force and its derivatives in ``(contact shift, log E*)`` of a batch of curves
+    (:func:`_batch_force`): ``f`` (c, n) and ``jac`` (c, n, 2)."""
+    alpha, f, k, r, yp = _batch_force(delta, diameter, log_k, yield_pressure)
+    jac = np.empty(delta.shape + (2,))
+    jac[..., 0] = -k * np.sqrt(r) * np.sqrt(alpha)  # d/d shift = -(1/2) dF/dalpha
+    jac[..., 1] = f
+    if yp is not None:
+        ay, fy = yp
+        plastic = alpha > ay
+        jac[..., 0] = np.where(plastic, -0.5 * np.pi * yield_pressure * r, jac[..., 0])
+        jac[..., 1] = np.where(plastic, -2.0 * fy + 2.0 * np.pi * yield_pressure * r * ay,
+                               jac[..., 1])
     return f, jac
 
 
 def _fit_contact(delta, force, diameter, log_k, yield_pressure, reach, max_iter=60):
-    """Least-squares ``(shift, log E*)`` of ``force ~ F(delta - shift)``, |shift| <= reach.
+    """Least-squares ``(shift, log E*)`` of ``force ~ F(delta - shift)``, |shift| <= reach,
+    of a batch of curves of equal length.
 
-    Levenberg-Marquardt with the analytic Jacobian; returns ``(shift, log E*)``.
+    Levenberg-Marquardt with the analytic Jacobian, each curve on its own (its own damping,
+    acceptance and stop, exactly as one curve alone would run), the curves' linear algebra
+    stacked. ``delta``, ``force`` (c, n); ``diameter``, ``log_k``, ``reach`` (c,). Returns
+    ``(shift, log E*)``, each shape (c,).
     """
-    u = np.array([0.0, log_k])
-    f, jac = _contact_jacobian(delta, diameter, u[1], yield_pressure)
+    n_c = delta.shape[0]
+    u = np.zeros((n_c, 2))
+    u[:, 1] = log_k
+    lo = np.stack([-reach, log_k - 2.5], axis=1)
+    hi = np.stack([reach, log_k + 2.5], axis=1)
+    f, jac = _contact_jacobian(delta, diameter, u[:, 1], yield_pressure)
     res = f - force
-    rss = float(res @ res)
-    lam = 1e-3
+    rss = np.matmul(res[:, None, :], res[:, :, None])[:, 0, 0]
+    lam = np.full(n_c, 1e-3)
+    active = np.ones(n_c, dtype=bool)
     for _ in range(max_iter):
-        jtj = jac.T @ jac
-        g = jac.T @ res
-        step = np.linalg.solve(jtj + lam * np.diag(np.diag(jtj) + 1e-300), -g)
-        trial = u + step
-        trial[0] = np.clip(trial[0], -reach, reach)
-        trial[1] = np.clip(trial[1], log_k - 2.5, log_k + 2.5)
-        f_t, jac_t = _contact_jacobian(delta - trial[0], diameter, trial[1], yield_pressure)
-        res_t = f_t - force
-        rss_t = float(res_t @ res_t)
-        if rss_t <= rss:
-            done = rss - rss_t <= 1e-12 * rss and np.all(np.abs(trial - u) < [1e-12, 1e-9])
-            u, res, jac, rss = trial, res_t, jac_t, rss_t
-            lam = max(lam / 10.0, 1e-12)
-            if done:
-                break
-        else:
-            lam *= 10.0
-            if lam > 1e12:
-                break
-    return float(u[0]), float(u[1])
+        a = np.flatnonzero(active)
+        if a.size == 0:
+            break
+        ja, ra = jac[a], res[a]
+        jtj = np.matmul(ja.transpose(0, 2, 1), ja)
+        g = np.matmul(ja.transpose(0, 2, 1), ra[:, :, None])
+        damp = np.zeros_like(jtj)
+        damp[:, [0, 1], [0, 1]] = np.diagonal(jtj, axis1=1, axis2=2) + 1e-300
+        step = np.linalg.solve(jtj + lam[a, None, None] * damp, -g)[:, :, 0]
+        trial = np.clip(u[a] + step, lo[a], hi[a])
+        f_t, jac_t = _contact_jacobian(delta[a] - trial[:, :1], diameter[a], trial[:, 1],
+                                       yield_pressure)
+        res_t = f_t - force[a]
+        rss_t = np.matmul(res_t[:, None, :], res_t[:, :, None])[:, 0, 0]
+        better = rss_t <= rss[a]
+        done = better & (rss[a] - rss_t <= 1e-12 * rss[a]) & np.all(
+            np.abs(trial - u[a]) < [1e-12, 1e-9], axis=1)
+        take = a[better]
+        u[take], res[take], jac[take], rss[take] = (trial[better], res_t[better],
+                                                     jac_t[better], rss_t[better])
+        lam[take] = np.maximum(lam[take] / 10.0, 1e-12)
+        worse = a[~better]
+        lam[worse] *= 10.0
+        active[a[done]] = False
+        active[worse[lam[worse] > 1e12]] = False
+    return u[:, 0], u[:, 1]
 
 
 class CurvesComponent:
@@ -186,31 +229,64 @@ class CurvesComponent:
         return {"elastoplastic_contact": None if ok else
                 "fewer than two curves with a break and a diameter"}
 
-    def _fit_curve(self, c: dict, p_y: float) -> tuple[float, float, np.ndarray]:
-        """Profile the contact point ``delta0`` and ``E`` of one curve (least squares).
+    def _batches(self) -> list[tuple]:
+        """The curves grouped by sample count for :func:`_fit_contact`: per group the curve
+        indices, displacements after the Hertz contact (c, n), forces (c, n), diameters,
+        log E* of the Hertz analysis and the contact point's reach (c,). Rebuilt when
+        ``curves`` is another list (a simulation or subset copies the attributes)."""
+        source = (self.curves, len(self.curves))
+        if getattr(self, "_batch_source", (None, 0))[0] is not source[0] or \
+                self._batch_source[1] != source[1]:
+            groups: dict[int, list[int]] = {}
+            for i, c in enumerate(self.curves):
+                groups.setdefault(c["x"].size, []).append(i)
+            out = []
+            for idx in groups.values():
+                cs = [self.curves[i] for i in idx]
+                e_star = [effective_modulus(c["E"], self.poisson, self.wall_modulus,
+                                            self.wall_poisson) for c in cs]
+                out.append((np.array(idx), np.stack([c["x"] for c in cs]),
+                            np.stack([c["x"] - c["x0"] for c in cs]),
+                            np.stack([c["f"] for c in cs]), np.array([c["d"] for c in cs]),
+                            np.array([c["x0"] for c in cs]), np.log(e_star),
+                            np.array([_CONTACT_RANGE * max(c["x_break"] - c["x0"], 1e-9)
+                                      for c in cs])))
+            self._batch_fits = {}
+            self._batch_out = out
+            self._batch_source = source
+        return self._batch_out
+
+    def _fit_curves(self, p_y: float) -> list[tuple[float, float, np.ndarray]]:
+        """Profile the contact point ``delta0`` and ``E`` of every curve (least squares).
 
         The contact point is profiled per curve under the model being scored (started at the
         Hertz analysis' point): held at the Hertz point it biased ``p_y`` by ~1 % (the Hertz
         fit of a Thornton curve puts the contact late) while the likelihood of many samples
         per curve claims a few 0.1 %.  Levenberg-Marquardt in ``(delta0, log E*)`` with the
-        analytic Jacobian (:func:`_contact_jacobian`).  Returns ``(delta0, E, residuals)``;
-        residuals = model - recorded (N).
+        analytic Jacobian (:func:`_contact_jacobian`), curves of equal length stacked (each
+        fitted as it would be alone, bit for bit).  Returns ``(delta0, E, residuals)`` per
+        curve, in order; residuals = model - recorded (N). The last ``p_y``'s result is kept.
         """
-        e_star = effective_modulus(c["E"], self.poisson, self.wall_modulus, self.wall_poisson)
-        reach = _CONTACT_RANGE * max(c["x_break"] - c["x0"], 1e-9)
-        shift, log_k = _fit_contact(c["x"] - c["x0"], c["f"], c["d"], np.log(e_star), p_y, reach)
-        k = np.exp(log_k)
-        # invert paper Eq 9 for the particle modulus
-        inv = 1.0 / k - (1.0 - self.wall_poisson**2) / self.wall_modulus
-        e = (1.0 - self.poisson**2) / inv if inv > 0 else np.inf
-        x0 = c["x0"] + shift
-        return x0, float(e), contact_force(c["x"] - x0, c["d"], k, p_y) - c["f"]
+        batches = self._batches()
+        if p_y in self._batch_fits:
+            return self._batch_fits[p_y]
+        out: list = [None] * self.n_units
+        for idx, x, delta, force, d, x0_hertz, log_k0, reach in batches:
+            shift, log_k = _fit_contact(delta, force, d, log_k0, p_y, reach)
+            x0 = x0_hertz + shift
+            resid = _batch_force(x - x0[:, None], d, log_k, p_y)[1] - force
+            for j, (i, k) in enumerate(zip(idx, np.exp(log_k), strict=True)):
+                # invert paper Eq 9 for the particle modulus
+                inv = 1.0 / k - (1.0 - self.wall_poisson**2) / self.wall_modulus
+                e = (1.0 - self.poisson**2) / inv if inv > 0 else np.inf
+                out[i] = (float(x0[j]), float(e), resid[j])
+        self._batch_fits = {p_y: out}
+        return out
 
     def loglik(self, base, ext, mechanism) -> np.ndarray:
         p_y = float(ext[0]) if mechanism == "elastoplastic_contact" else np.inf
         out = np.empty(self.n_units)
-        for i, c in enumerate(self.curves):
-            r = self._fit_curve(c, p_y)[2]
+        for i, (_, _, r) in enumerate(self._fit_curves(p_y)):
             n = r.size
             out[i] = -0.5 * n * (np.log(2 * np.pi * max(np.mean(r**2), 1e-300)) + 1.0)
         return out
@@ -222,8 +298,7 @@ class CurvesComponent:
         sim = object.__new__(CurvesComponent)
         sim.__dict__.update(self.__dict__)
         sim.curves = []
-        for c in self.curves:
-            x0, e, r = self._fit_curve(c, p_y)
+        for c, (x0, e, r) in zip(self.curves, self._fit_curves(p_y), strict=True):
             e_star = effective_modulus(e, self.poisson, self.wall_modulus, self.wall_poisson)
             sigma = np.sqrt(np.mean(r**2))
             f = contact_force(c["x"] - x0, c["d"], e_star, p_y) + rng.normal(0, sigma,
@@ -234,8 +309,7 @@ class CurvesComponent:
     def comparisons(self, base, ext, mechanism, rng) -> list[Comparison]:
         p_y = float(ext[0]) if mechanism == "elastoplastic_contact" else np.inf
         early, late, region_a = [], [], []
-        for c in self.curves:
-            x0, _, r = self._fit_curve(c, p_y)
+        for c, (x0, _, r) in zip(self.curves, self._fit_curves(p_y), strict=True):
             sigma = max(np.sqrt(np.mean(r**2)), 1e-12)
             # residual as recordings - model, standardized per curve
             z = -r / sigma
@@ -257,7 +331,7 @@ class CurvesComponent:
         return out
 
     def describe(self, base, ext, mechanism) -> dict:
-        moduli = [self._fit_curve(c, np.inf)[1] for c in self.curves]
+        moduli = [e for _, e, _ in self._fit_curves(np.inf)]
         return {"model": "Hertz, two platens", "n_curves": self.n_units,
                 "E_median_Pa": float(np.median(moduli)) if moduli else None}
 
@@ -267,7 +341,7 @@ class CurvesComponent:
         p_y = float(after.ext[0]) if after is not None else np.inf
 
         def model(py):
-            x0, e, _ = self._fit_curve(c, py)
+            x0, e, _ = self._fit_curves(py)[0]
             e_star = effective_modulus(e, self.poisson, self.wall_modulus, self.wall_poisson)
             return contact_force(c["x"] - x0, c["d"], e_star, py)
 

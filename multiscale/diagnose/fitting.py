@@ -19,6 +19,7 @@ that are the same for all of them:
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -36,6 +37,7 @@ __all__ = [
     "bootstrap_max_score",
     "fit",
     "held_out_gain",
+    "loglik",
     "profile_interval",
     "score",
     "unit_bootstrap_interval",
@@ -89,6 +91,44 @@ class Fit:
     @property
     def bic(self) -> float:
         return self.n_parameters * np.log(max(self.n_units, 1)) - 2 * self.loglik
+
+
+#: per component: (base, ext, mechanism) -> its unit log-likelihoods (see :func:`loglik`)
+_LOGLIK_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+#: entries kept per component (the newest; a fit revisits recent points)
+_LOGLIK_CACHE_SIZE = 512
+
+
+def loglik(comp: Component, base: np.ndarray, ext: np.ndarray, mechanism: str | None
+           ) -> np.ndarray:
+    """``comp.loglik(base, ext, mechanism)``, remembered per component.
+
+    A fit evaluates the same point more than once (a grid point that is also a local start,
+    the quick screen's null, a fold's start); a component's log-likelihood is a pure function
+    of its arguments, so a repeated point is answered from memory - the same array, bit for
+    bit. Components are keys by identity and dropped with them; one that cannot be a weak
+    key is evaluated every time. Do not modify the returned array.
+
+    Returns
+    -------
+    ndarray, shape (n_units,)
+    """
+    b = np.asarray(base, dtype=float)
+    e = np.asarray(ext, dtype=float)
+    key = (b.tobytes(), e.tobytes(), mechanism)
+    try:
+        memo = _LOGLIK_CACHE.get(comp)
+        if memo is None:
+            memo = _LOGLIK_CACHE[comp] = {}
+    except TypeError:  # unhashable or not weak-referenceable
+        return comp.loglik(b, e, mechanism)
+    out = memo.get(key)
+    if out is None:
+        out = np.asarray(comp.loglik(b, e, mechanism))
+        if len(memo) >= _LOGLIK_CACHE_SIZE:
+            memo.pop(next(iter(memo)))
+        memo[key] = out
+    return out
 
 
 def _is_log(p: Parameter) -> bool:
@@ -180,18 +220,23 @@ def fit(
     nb = len(bparams)
     free_idx = [i for i in range(len(allp)) if (i - nb) not in fixed]
     bounds_all = _free_bounds(allp)
+    # the free -> natural map of _from_free, vectorised (np.exp of an array equals np.exp of
+    # each element: the same bits), and the fixed parameters' free values computed once
+    log_idx = np.flatnonzero([_is_log(p) for p in allp])
+    fixed_idx = np.array([nb + j for j in fixed], dtype=int)
+    fixed_u = np.array([_to_free(np.array([val]), (eparams[j],))[0]
+                        for j, val in fixed.items()])
 
     def unpack(u_free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        u = np.empty(len(allp))
-        u[free_idx] = u_free
-        for j, val in fixed.items():
-            u[nb + j] = _to_free(np.array([val]), (eparams[j],))[0]
-        x = _from_free(u, allp)
+        x = np.empty(len(allp))
+        x[free_idx] = u_free
+        x[fixed_idx] = fixed_u
+        x[log_idx] = np.exp(x[log_idx])
         return x[:nb], x[nb:]
 
     def nll(u_free: np.ndarray) -> float:
         b, e = unpack(u_free)
-        ll = comp.loglik(b, e, mechanism)[m]
+        ll = loglik(comp, b, e, mechanism)[m]
         val = -float(np.sum(ll))
         return val if np.isfinite(val) else 1e300
 
@@ -248,13 +293,13 @@ def quick_gain(comp: Component, current: Fit, mechanism: str, n_points: int = 8)
     the same way, so the calibration stays that of the whole procedure)."""
     (p,) = resolve(mechanism).parameters
     combined = combine(current.mechanism, mechanism)
-    l0 = float(np.sum(comp.loglik(current.base, current.ext, current.mechanism)))
+    l0 = float(np.sum(loglik(comp, current.base, current.ext, current.mechanism)))
     best = l0
     steps = np.geomspace(1e-3, 1.0, n_points)
     grid = np.concatenate([p.null + steps * (p.upper - p.null), p.null - steps * (p.null -
                                                                                  p.lower)])
     for k in grid:
-        ll = float(np.sum(comp.loglik(current.base, np.append(current.ext, k), combined)))
+        ll = float(np.sum(loglik(comp, current.base, np.append(current.ext, k), combined)))
         if np.isfinite(ll):
             best = max(best, ll)
     return 2.0 * (best - l0)
@@ -294,8 +339,8 @@ def held_out_gain(
         train[test] = False
         f0 = fit(comp, base_mechanism, train, start, start_ext=start_ext)
         f1 = fit(comp, mechanism, train, f0.base, start_ext=f0.ext)
-        l0 = comp.loglik(f0.base, f0.ext, base_mechanism)[test].sum()
-        l1 = comp.loglik(f1.base, f1.ext, mechanism)[test].sum()
+        l0 = loglik(comp, f0.base, f0.ext, base_mechanism)[test].sum()
+        l1 = loglik(comp, f1.base, f1.ext, mechanism)[test].sum()
         total += float(l1 - l0)
     return total
 
