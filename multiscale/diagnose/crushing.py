@@ -39,6 +39,23 @@ __all__ = ["CrushingComponent"]
 _RESERVED = {"diameter", "crushing_force", "broken", "particle_id"}
 
 
+def _standard_logpdf_logsf(unit, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``unit.logpdf(t)``, ``unit.logsf(t)`` of a frozen standard (loc 0, scale 1) scipy
+    distribution on ``(0, inf)``.
+
+    With every ``t`` inside the open support this is the distribution's own ``_logpdf`` and
+    ``_logsf`` - what the public methods compute there (``(t - 0) / 1`` is ``t``, and they
+    subtract ``log 1 = 0``), bit for bit, without their argument checks, which cost more
+    than the evaluation. Any ``t`` at or beyond the support's ends (or nan) goes through the
+    public methods.
+    """
+    t = np.asarray(t, dtype=float)
+    if not np.all((t > 0.0) & (t < np.inf)):
+        return unit.logpdf(t), unit.logsf(t)
+    shapes = unit.dist._parse_args(*unit.args, **unit.kwds)[0]
+    return unit.dist._logpdf(t, *shapes), unit.dist._logsf(t, *shapes)
+
+
 class CrushingComponent:
     """Strength model of crushing tests; units are tests.
 
@@ -171,8 +188,9 @@ class CrushingComponent:
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
             log_ratio = np.log(y / a)
             t = np.exp(b * log_ratio)
-            logpdf = self._unit.logpdf(t) + np.log(b) + (b - 1.0) * log_ratio - np.log(a)
-            return logpdf, self._unit.logsf(t)
+            logpdf, logsf = _standard_logpdf_logsf(self._unit, t)
+            logpdf = logpdf + np.log(b) + (b - 1.0) * log_ratio - np.log(a)
+            return logpdf, logsf
 
     def loglik(self, base, ext, mechanism) -> np.ndarray:
         s = np.maximum(self._scale(float(base[0]), ext, mechanism), 1e-300)

@@ -108,14 +108,26 @@ def _contact_jacobian(delta, diameter, log_k, yield_pressure):
     return f, jac
 
 
-def _fit_contact(delta, force, diameter, log_k, yield_pressure, reach, max_iter=60):
+def _elastic_below(delta, diameter, log_k) -> np.ndarray:
+    """Per curve, the yield pressure below which some sample of ``delta`` (c, n) would be
+    plastic at modulus ``exp(log_k)`` (c,): ``alpha <= alpha_y`` everywhere above it, where
+    ``alpha_y = (pi p_y / (2 E*))^2 R`` (:func:`contact_force`). Shape (c,)."""
+    alpha = np.clip(delta.max(axis=1), 0.0, None) / 2.0
+    return 2.0 * np.exp(log_k) / np.pi * np.sqrt(alpha / (diameter / 2.0))
+
+
+def _fit_contact(delta, force, diameter, log_k, yield_pressure, reach, max_iter=60,
+                 track: bool = False):
     """Least-squares ``(shift, log E*)`` of ``force ~ F(delta - shift)``, |shift| <= reach,
     of a batch of curves of equal length.
 
     Levenberg-Marquardt with the analytic Jacobian, each curve on its own (its own damping,
     acceptance and stop, exactly as one curve alone would run), the curves' linear algebra
     stacked. ``delta``, ``force`` (c, n); ``diameter``, ``log_k``, ``reach`` (c,). Returns
-    ``(shift, log E*)``, each shape (c,).
+    ``(shift, log E*)``, each shape (c,), and with ``track`` the largest
+    :func:`_elastic_below` over every point the fit evaluated, per curve (else None): a
+    Thornton fit with a yield pressure above it evaluates the same elastic forces at every
+    step, so it takes the same steps to the same result, bit for bit.
     """
     n_c = delta.shape[0]
     u = np.zeros((n_c, 2))
@@ -123,6 +135,7 @@ def _fit_contact(delta, force, diameter, log_k, yield_pressure, reach, max_iter=
     lo = np.stack([-reach, log_k - 2.5], axis=1)
     hi = np.stack([reach, log_k + 2.5], axis=1)
     f, jac = _contact_jacobian(delta, diameter, u[:, 1], yield_pressure)
+    bound = _elastic_below(delta, diameter, u[:, 1]) if track else None
     res = f - force
     rss = np.matmul(res[:, None, :], res[:, :, None])[:, 0, 0]
     lam = np.full(n_c, 1e-3)
@@ -132,19 +145,24 @@ def _fit_contact(delta, force, diameter, log_k, yield_pressure, reach, max_iter=
         if a.size == 0:
             break
         ja, ra = jac[a], res[a]
-        jtj = np.matmul(ja.transpose(0, 2, 1), ja)
-        g = np.matmul(ja.transpose(0, 2, 1), ra[:, :, None])
+        jt = ja.transpose(0, 2, 1)
+        jtj = np.matmul(jt, ja)
+        g = np.matmul(jt, ra[:, :, None])
         damp = np.zeros_like(jtj)
         damp[:, [0, 1], [0, 1]] = np.diagonal(jtj, axis1=1, axis2=2) + 1e-300
         step = np.linalg.solve(jtj + lam[a, None, None] * damp, -g)[:, :, 0]
-        trial = np.clip(u[a] + step, lo[a], hi[a])
-        f_t, jac_t = _contact_jacobian(delta[a] - trial[:, :1], diameter[a], trial[:, 1],
-                                       yield_pressure)
+        ua = u[a]
+        trial = np.clip(ua + step, lo[a], hi[a])
+        delta_t = delta[a] - trial[:, :1]
+        f_t, jac_t = _contact_jacobian(delta_t, diameter[a], trial[:, 1], yield_pressure)
+        if track:
+            bound[a] = np.maximum(bound[a], _elastic_below(delta_t, diameter[a], trial[:, 1]))
         res_t = f_t - force[a]
         rss_t = np.matmul(res_t[:, None, :], res_t[:, :, None])[:, 0, 0]
-        better = rss_t <= rss[a]
-        done = better & (rss[a] - rss_t <= 1e-12 * rss[a]) & np.all(
-            np.abs(trial - u[a]) < [1e-12, 1e-9], axis=1)
+        rss_a = rss[a]
+        better = rss_t <= rss_a
+        done = better & (rss_a - rss_t <= 1e-12 * rss_a) & np.all(
+            np.abs(trial - ua) < [1e-12, 1e-9], axis=1)
         take = a[better]
         u[take], res[take], jac[take], rss[take] = (trial[better], res_t[better],
                                                      jac_t[better], rss_t[better])
@@ -153,7 +171,7 @@ def _fit_contact(delta, force, diameter, log_k, yield_pressure, reach, max_iter=
         lam[worse] *= 10.0
         active[a[done]] = False
         active[worse[lam[worse] > 1e12]] = False
-    return u[:, 0], u[:, 1]
+    return u[:, 0], u[:, 1], bound
 
 
 class CurvesComponent:
@@ -229,14 +247,16 @@ class CurvesComponent:
         return {"elastoplastic_contact": None if ok else
                 "fewer than two curves with a break and a diameter"}
 
-    def _batches(self) -> list[tuple]:
+    def _batches(self) -> list[dict]:
         """The curves grouped by sample count for :func:`_fit_contact`: per group the curve
-        indices, displacements after the Hertz contact (c, n), forces (c, n), diameters,
-        log E* of the Hertz analysis and the contact point's reach (c,). Rebuilt when
-        ``curves`` is another list (a simulation or subset copies the attributes)."""
+        indices ``idx``, samples ``x`` (c, n), displacements after the Hertz contact
+        ``delta`` (c, n), forces ``f`` (c, n), diameters ``d``, the Hertz contact points
+        ``x0``, log E* of the Hertz analysis ``log_k`` and the contact point's ``reach``
+        (c,). Rebuilt when ``curves`` is another list (a simulation or a subset copies the
+        attributes), and with it the fits kept."""
         source = (self.curves, len(self.curves))
-        if getattr(self, "_batch_source", (None, 0))[0] is not source[0] or \
-                self._batch_source[1] != source[1]:
+        kept = getattr(self, "_batch_source", (None, 0))
+        if kept[0] is not source[0] or kept[1] != source[1]:
             groups: dict[int, list[int]] = {}
             for i, c in enumerate(self.curves):
                 groups.setdefault(c["x"].size, []).append(i)
@@ -245,16 +265,36 @@ class CurvesComponent:
                 cs = [self.curves[i] for i in idx]
                 e_star = [effective_modulus(c["E"], self.poisson, self.wall_modulus,
                                             self.wall_poisson) for c in cs]
-                out.append((np.array(idx), np.stack([c["x"] for c in cs]),
-                            np.stack([c["x"] - c["x0"] for c in cs]),
-                            np.stack([c["f"] for c in cs]), np.array([c["d"] for c in cs]),
-                            np.array([c["x0"] for c in cs]), np.log(e_star),
-                            np.array([_CONTACT_RANGE * max(c["x_break"] - c["x0"], 1e-9)
-                                      for c in cs])))
-            self._batch_fits = {}
+                out.append({
+                    "idx": np.array(idx), "x": np.stack([c["x"] for c in cs]),
+                    "delta": np.stack([c["x"] - c["x0"] for c in cs]),
+                    "f": np.stack([c["f"] for c in cs]), "d": np.array([c["d"] for c in cs]),
+                    "x0": np.array([c["x0"] for c in cs]), "log_k": np.log(e_star),
+                    "reach": np.array([_CONTACT_RANGE * max(c["x_break"] - c["x0"], 1e-9)
+                                       for c in cs])})
             self._batch_out = out
+            self._batch_fits = {}
+            self._hertz = None
             self._batch_source = source
         return self._batch_out
+
+    def _fit_batch(self, b: dict, p_y: float, track: bool = False):
+        """Contact point, modulus and residuals of the curves of one batch (``_batches``)
+        at yield pressure ``p_y``: ``x0``, ``e`` (c,), residuals (c, n), the elastic bound
+        of :func:`_fit_contact` (with ``track``)."""
+        shift, log_k, bound = _fit_contact(b["delta"], b["f"], b["d"], b["log_k"], p_y,
+                                           b["reach"], track=track)
+        x0 = b["x0"] + shift
+        alpha_x = b["x"] - x0[:, None]
+        resid = _batch_force(alpha_x, b["d"], log_k, p_y)[1] - b["f"]
+        if track:  # the residuals' own displacements, as computed here
+            bound = np.maximum(bound, _elastic_below(alpha_x, b["d"], log_k))
+        e = np.empty(x0.size)
+        for j, k in enumerate(np.exp(log_k)):
+            # invert paper Eq 9 for the particle modulus
+            inv = 1.0 / k - (1.0 - self.wall_poisson**2) / self.wall_modulus
+            e[j] = (1.0 - self.poisson**2) / inv if inv > 0 else np.inf
+        return x0, e, resid, bound
 
     def _fit_curves(self, p_y: float) -> list[tuple[float, float, np.ndarray]]:
         """Profile the contact point ``delta0`` and ``E`` of every curve (least squares).
@@ -265,21 +305,29 @@ class CurvesComponent:
         per curve claims a few 0.1 %.  Levenberg-Marquardt in ``(delta0, log E*)`` with the
         analytic Jacobian (:func:`_contact_jacobian`), curves of equal length stacked (each
         fitted as it would be alone, bit for bit).  Returns ``(delta0, E, residuals)`` per
-        curve, in order; residuals = model - recorded (N). The last ``p_y``'s result is kept.
+        curve, in order; residuals = model - recorded (N).
+
+        Shortcut: the Hertz fit of each curve is kept with the yield pressure below which
+        any point it evaluated would have yielded; a curve whose ``p_y`` lies above that
+        (with a 1e-9 margin for rounding) gets the Hertz result, which the Thornton fit
+        reproduces step for step. The last ``p_y``'s result is kept too.
         """
         batches = self._batches()
         if p_y in self._batch_fits:
             return self._batch_fits[p_y]
+        if self._hertz is None:
+            self._hertz = [self._fit_batch(b, np.inf, track=True) for b in batches]
         out: list = [None] * self.n_units
-        for idx, x, delta, force, d, x0_hertz, log_k0, reach in batches:
-            shift, log_k = _fit_contact(delta, force, d, log_k0, p_y, reach)
-            x0 = x0_hertz + shift
-            resid = _batch_force(x - x0[:, None], d, log_k, p_y)[1] - force
-            for j, (i, k) in enumerate(zip(idx, np.exp(log_k), strict=True)):
-                # invert paper Eq 9 for the particle modulus
-                inv = 1.0 / k - (1.0 - self.wall_poisson**2) / self.wall_modulus
-                e = (1.0 - self.poisson**2) / inv if inv > 0 else np.inf
-                out[i] = (float(x0[j]), float(e), resid[j])
+        for b, hertz in zip(batches, self._hertz, strict=True):
+            x0, e, resid, bound = hertz
+            if np.isfinite(p_y):
+                run = np.flatnonzero(~(p_y > bound * (1.0 + 1e-9)))
+                if run.size:
+                    x0, e, resid = x0.copy(), e.copy(), resid.copy()
+                    sub = {k: v[run] for k, v in b.items()}
+                    x0[run], e[run], resid[run], _ = self._fit_batch(sub, p_y)
+            for j, i in enumerate(b["idx"]):
+                out[i] = (float(x0[j]), float(e[j]), resid[j])
         self._batch_fits = {p_y: out}
         return out
 

@@ -154,11 +154,22 @@ def _all(comp: Component, f: Fit, seed: int) -> list:
     return comp.comparisons(f.base, f.ext, f.mechanism, rng)
 
 
-def _fit_candidate(comp: Component, current: Fit, mech: str, dense: bool = False) -> Fit:
-    """``mech`` fitted on top of the ``current`` model, from its parameters."""
+def _fit_candidate(comp: Component, current: Fit, mech: str, dense: bool = False,
+                   memo: dict | None = None) -> Fit:
+    """``mech`` fitted on top of the ``current`` model, from its parameters.
+
+    ``memo``: fits already made in this selection, by (component, current fit, mechanism,
+    dense); a component whose model did not change since the last round has the same
+    candidates to fit again (a fit is deterministic: the same fit)."""
+    key = (id(comp), id(current), mech, dense)
+    if memo is not None and key in memo:
+        return memo[key][2]
     combined = combine(current.mechanism, mech)
     start_ext = None if current.mechanism is None else current.ext
-    return fitting.fit(comp, combined, start=current.base, start_ext=start_ext, dense=dense)
+    out = fitting.fit(comp, combined, start=current.base, start_ext=start_ext, dense=dense)
+    if memo is not None:  # the objects are kept with it, so their ids stay theirs
+        memo[key] = (comp, current, out)
+    return out
 
 
 def run_catalogue(
@@ -179,6 +190,7 @@ def run_catalogue(
     selected: list[Candidate] = []
     thresholds: list[float] = []
     first_boot, first_threshold, family_p = np.zeros(0), float("inf"), 1.0
+    fits_made: dict = {}
     for rnd in range(1, max_mechanisms + 1):
         round_candidates: list[Candidate] = []
         located_of: dict[str, list] = {}  # each component's located parts, current model
@@ -202,13 +214,13 @@ def run_catalogue(
                         verdict=f"screened out in round {rnd}: quick gain {quick[mech]:.2f} "
                                 f"below the {SCREEN} best of the covariate family"))
                     continue
-                f1 = _fit_candidate(comp, f0, mech)
+                f1 = _fit_candidate(comp, f0, mech, memo=fits_made)
                 g, t = fitting.score(f0, f1)
                 cand = Candidate(mech, comp.kind, True, fit=f1, gain=g, score=t,
                                  delta_aic=f1.aic - f0.aic, delta_bic=f1.bic - f0.bic,
                                  round=rnd, located_before=_mismatch(before_located))
                 if g < _NO_GAIN and _signature_located(mech, before_located):
-                    dense = _fit_candidate(comp, f0, mech, dense=True)
+                    dense = _fit_candidate(comp, f0, mech, dense=True, memo=fits_made)
                     cand.refitted = True
                     if dense.loglik > f1.loglik:
                         cand.fit = dense

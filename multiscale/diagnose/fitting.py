@@ -107,7 +107,8 @@ def loglik(comp: Component, base: np.ndarray, ext: np.ndarray, mechanism: str | 
     the quick screen's null, a fold's start); a component's log-likelihood is a pure function
     of its arguments, so a repeated point is answered from memory - the same array, bit for
     bit. Components are keys by identity and dropped with them; one that cannot be a weak
-    key is evaluated every time. Do not modify the returned array.
+    key, or that says its log-likelihood also depends on what it evaluated before
+    (``pure_loglik = False``), is evaluated every time. Do not modify the returned array.
 
     Returns
     -------
@@ -115,6 +116,8 @@ def loglik(comp: Component, base: np.ndarray, ext: np.ndarray, mechanism: str | 
     """
     b = np.asarray(base, dtype=float)
     e = np.asarray(ext, dtype=float)
+    if not getattr(comp, "pure_loglik", True):
+        return comp.loglik(b, e, mechanism)
     key = (b.tobytes(), e.tobytes(), mechanism)
     try:
         memo = _LOGLIK_CACHE.get(comp)

@@ -57,6 +57,18 @@ def _power_integral(p: float, lo: np.ndarray) -> np.ndarray:
     return (1.0 - lo ** (p + 1.0)) / (p + 1.0)
 
 
+def _poisson_logpmf(k: np.ndarray, mu: np.ndarray) -> np.ndarray:
+    """``scipy.stats.poisson.logpmf(k, mu)`` for counts ``k >= 0`` (integers) and finite
+    ``mu > 0``: the distribution's own ``_logpmf``, which the public method evaluates there,
+    bit for bit, without its argument checks (they cost more than the evaluation). Other
+    arguments go through the public method."""
+    if not (np.all(np.isfinite(mu) & (mu > 0)) and np.issubdtype(np.asarray(k).dtype,
+                                                                  np.integer)
+            and np.all(np.asarray(k) >= 0)):
+        return stats.poisson.logpmf(k, mu)
+    return stats.poisson._logpmf(k, mu)
+
+
 class FragmentsComponent:
     """Breakage model of fragment sizes; units are broken particles.
 
@@ -148,7 +160,7 @@ class FragmentsComponent:
         if not self.use_counts:
             return sizes
         mu = np.maximum(self.expected_count(base, ext, mechanism), 1e-12)
-        return sizes + stats.poisson.logpmf(self.n_small, mu)
+        return sizes + _poisson_logpmf(self.n_small, mu)
 
     def _cdf(self, base, ext, mechanism, x, x_det_unit) -> np.ndarray:
         """Number fraction of the small fragments below ``x`` (same shapes)."""

@@ -34,6 +34,7 @@ __all__ = [
     "benjamini_hochberg",
     "class_residuals",
     "control_false_discoveries",
+    "dirichlet_counts_term",
     "dirichlet_multinomial_loglik",
     "fit_concentration",
     "pit_normal_scores",
@@ -128,8 +129,17 @@ def control_false_discoveries(
 
 
 # ---------------------------------------------------------------- compositional data
+def dirichlet_counts_term(counts: np.ndarray) -> np.ndarray:
+    """The part of :func:`dirichlet_multinomial_loglik` that depends on the counts only,
+    ``log Gamma(n + 1) - sum_k log Gamma(x_k + 1)`` per unit, shape (n,): a likelihood
+    evaluated many times on the same counts computes it once."""
+    x = np.atleast_2d(np.asarray(counts, dtype=float))
+    return special.gammaln(x.sum(axis=1) + 1.0) - np.sum(special.gammaln(x + 1.0), axis=1)
+
+
 def dirichlet_multinomial_loglik(
-    counts: np.ndarray, probs: np.ndarray, concentration: float
+    counts: np.ndarray, probs: np.ndarray, concentration: float,
+    counts_term: np.ndarray | None = None,
 ) -> np.ndarray:
     """Dirichlet-multinomial log-likelihood of each unit (Mosimann 1962).
 
@@ -141,6 +151,8 @@ def dirichlet_multinomial_loglik(
         Model class probabilities; each row sums to 1.
     concentration : float
         Dirichlet concentration ``A > 0`` (large: multinomial; small: overdispersed).
+    counts_term : ndarray, shape (n,), optional
+        :func:`dirichlet_counts_term` of ``counts``, when already computed (the same bits).
 
     Returns
     -------
@@ -153,7 +165,7 @@ def dirichlet_multinomial_loglik(
     n = x.sum(axis=1)
     out = special.gammaln(a.sum(axis=1)) - special.gammaln(n + a.sum(axis=1))
     out += np.sum(special.gammaln(x + a) - special.gammaln(a), axis=1)
-    out += special.gammaln(n + 1.0) - np.sum(special.gammaln(x + 1.0), axis=1)
+    out += dirichlet_counts_term(x) if counts_term is None else counts_term
     return out
 
 

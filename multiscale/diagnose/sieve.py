@@ -42,6 +42,7 @@ from multiscale.diagnose.covariates import split as split_mechanism
 from multiscale.diagnose.locate import (
     Comparison,
     class_residuals,
+    dirichlet_counts_term,
     dirichlet_multinomial_loglik,
     trend_comparison,
 )
@@ -80,20 +81,46 @@ class _GridSelection:
                                          dtype=float)
         return self._tables[j]
 
+    def _at(self, b: float) -> np.ndarray:
+        """The selection against ``log_s`` at shape ``b`` (interpolated in log b; the last
+        few kept: a fit moves ``b`` in one of its parameters only)."""
+        b = float(b)
+        memo = self.__dict__.setdefault("_at_b", {})
+        p = memo.get(b)
+        if p is None:
+            # scalar clips (np.clip of a scalar costs more than the rest of the lookup)
+            lb = np.log(min(max(b, self.B_GRID[0]), self.B_GRID[-1]))
+            g = self.__dict__.setdefault("_log_b_grid", np.log(self.B_GRID))
+            j = min(max(int(np.searchsorted(g, lb)) - 1, 0), g.size - 2)
+            t = (lb - g[j]) / (g[j + 1] - g[j])
+            p = (1 - t) * self._table(j) + t * self._table(j + 1)
+            if len(memo) >= 8:
+                memo.pop(next(iter(memo)))
+            memo[b] = p
+        return p
+
     def probability(self, arg: np.ndarray, b: float) -> np.ndarray:
-        lb = np.log(np.clip(b, self.B_GRID[0], self.B_GRID[-1]))
-        g = np.log(self.B_GRID)
-        j = int(np.clip(np.searchsorted(g, lb) - 1, 0, g.size - 2))
-        t = (lb - g[j]) / (g[j + 1] - g[j])
-        p = (1 - t) * self._table(j) + t * self._table(j + 1)
+        p = self._at(b)
         return np.interp(arg, self.log_s, p, left=0.0, right=p[-1])
 
     def table(self, diameters: np.ndarray, stress: np.ndarray, b: float) -> np.ndarray:
-        """``(k, n + 1)`` table, pan column 0, for stresses ``(k,)`` (Pa per N of scale)."""
-        arg = np.log(np.maximum(stress[:, None] * (diameters[None, :] / self.d_ref) ** 2,
-                                1e-30))
-        out = np.zeros((stress.size, diameters.size + 1))
-        out[:, :-1] = self.probability(arg, b)
+        """``(k, n + 1)`` table, pan column 0, for stresses ``(k,)`` (Pa per N of scale).
+
+        The last few tables are kept (a fit's steps in the other parameters, and the grid of
+        an extension that does not act on the stress, ask for the same one again); do not
+        modify the returned array.
+        """
+        key = (diameters.tobytes(), stress.tobytes(), float(b))
+        memo = self.__dict__.setdefault("_tables_at", {})
+        out = memo.get(key)
+        if out is None:
+            arg = np.log(np.maximum(stress[:, None] * (diameters[None, :] / self.d_ref) ** 2,
+                                    1e-30))
+            out = np.zeros((stress.size, diameters.size + 1))
+            out[:, :-1] = self.probability(arg, b)
+            if len(memo) >= 8:
+                memo.pop(next(iter(memo)))
+            memo[key] = out
         return out
 
 
@@ -102,6 +129,12 @@ class SieveComponent:
 
     kind = "sieve"
     n_nuisance = 0
+    #: the PBM of a cut ``d_cut`` is kept by ``d_cut`` rounded to 1 nm and built at the first
+    #: ``d_cut`` asked for (:meth:`_model`): a likelihood at a cut depends on the cuts asked
+    #: for before it (by < 1e-6 relative), so :func:`multiscale.diagnose.fitting.loglik`
+    #: must not answer a repeated point from memory (the result would differ from the
+    #: evaluation it replaces)
+    pure_loglik = False
 
     def __init__(self, apertures, before, after, covariates=None, setup=None, strength=None,
                  sigma0: float = 1e6, dmax_ratio: float = 1.0, c0: float = 3.0,
@@ -290,7 +323,8 @@ class SieveComponent:
         out.update(family(self.kind, self.family_covariates, params))
         return out
 
-    def _model(self, c: float, r: float, d_cut: float) -> tuple[CompressionModel, SizeGrid, bool]:
+    def _model(self, c: float, r: float, d_cut: float
+               ) -> tuple[CompressionModel, SizeGrid, bool, np.ndarray]:
         cut = 1e-7 < d_cut < self.apertures[-2]
         key = (c, r, round(d_cut, 9) if cut else 0.0)
         if key not in self._models:
@@ -298,42 +332,56 @@ class SieveComponent:
             if len(self._models) > 64:
                 self._models.clear()
             self._models[key] = (CompressionModel(grid, _SelectionProtocol(self._selection),
-                                                  BreakageFunction(c, r)), grid, cut)
+                                                  BreakageFunction(c, r)), grid, cut,
+                                 grid.diameters[:-1])
         return self._models[key]
+
+    def _parts(self, mechanism: str | None) -> list[tuple[str, int, int, tuple | None]]:
+        """``(part, first, last ext index, parse(part) or None)`` of each part of a
+        (combined) mechanism, kept per mechanism (the likelihood asks for them every call)."""
+        memo = self.__dict__.setdefault("_parts_of", {})
+        out = memo.get(mechanism)
+        if out is None:
+            out, i = [], 0
+            for part in split_mechanism(mechanism):
+                n = resolve(part).n_parameters
+                out.append((part, i, i + n, parse(part) if is_covariate(part) else None))
+                i += n
+            memo[mechanism] = out
+        return out
 
     def predict(self, base, ext, mechanism) -> np.ndarray:
         """Predicted after-fractions per sample and the unaccounted mass, shape (t, a + 1)."""
         c, r, lam, _, b = self._unpack(base)
-        parts, i = [], 0
-        for part in split_mechanism(mechanism):
-            n = resolve(part).n_parameters
-            parts.append((part, ext[i:i + n]))
-            i += n
-        named = dict(parts)
+        parts = self._parts(mechanism)
+        named = {part: ext[i:j] for part, i, j, _ in parts}
         d_cut = float(named["fines_truncation"][0]) if "fines_truncation" in named \
             else self.d_cut0
         # a cut above the finest sieve loses the whole pan (and the sieve data cannot say
         # more): clamp just below it
         d_cut = min(d_cut, 0.999 * self.apertures[-2])
-        model, grid, cut = self._model(c, r, d_cut)
+        model, grid, cut, diameters = self._model(c, r, d_cut)
         stress = lam * self.sigma0
         if "wall_friction" in named:
             stress = stress * np.exp(-4.0 * float(named["wall_friction"][0]) * self.depth /
                                      self.die)
-        c_t = np.full(self.n_units, c)
-        r_t = np.full(self.n_units, r)
-        for part, e in parts:
-            if is_covariate(part):  # a base parameter depends on a covariate of the test
-                _, parameter, name, form = parse(part)
-                f = factor(form, self.family_covariates[name], float(e[0]))
+        per_test = False
+        if any(pp is not None and pp[1] != "bed_stress" for *_, pp in parts):
+            c_t = np.full(self.n_units, c)
+            r_t = np.full(self.n_units, r)
+        for _part, i, _, pp in parts:
+            if pp is not None:  # a base parameter depends on a covariate of the test
+                _, parameter, name, form = pp
+                f = factor(form, self.family_covariates[name], float(ext[i]))
                 if parameter == "bed_stress":
                     stress = stress * f
                 elif parameter == "c":
                     c_t = c_t * f
                 else:
                     r_t = np.clip(r_t * f, 0.05, 1.0)
-        per_test = np.ptp(c_t) > 0 or np.ptp(r_t) > 0
-        table = self._selection.table(grid.diameters[:-1], stress, b)
+                per_test = per_test or parameter != "bed_stress"
+        per_test = per_test and (np.ptp(c_t) > 0 or np.ptp(r_t) > 0)
+        table = self._selection.table(diameters, stress, b)
         feed = np.concatenate([self.before, np.zeros((self.n_units, 1))], axis=1) if cut \
             else self.before
         if per_test:  # one breakage matrix per test (breakage varying with a covariate)
@@ -359,8 +407,11 @@ class SieveComponent:
         return out / out.sum(axis=1, keepdims=True)
 
     def loglik(self, base, ext, mechanism) -> np.ndarray:
+        if getattr(self, "_counts_term_of", None) is not self.counts:
+            self._counts_term = dirichlet_counts_term(self.counts)
+            self._counts_term_of = self.counts
         return dirichlet_multinomial_loglik(self.counts, self.predict(base, ext, mechanism),
-                                            self._unpack(base)[3])
+                                            self._unpack(base)[3], self._counts_term)
 
     def simulate(self, base, rng: np.random.Generator, ext=None, mechanism=None
                  ) -> SieveComponent:
@@ -535,7 +586,7 @@ class _SelectionProtocol:
     def probability(self, diameter, stress):
         d = np.atleast_1d(np.asarray(diameter, dtype=float)).ravel()
         s = np.atleast_1d(np.asarray(stress, dtype=float)).ravel()
-        return self._g.table(d, s, self._b)[:, :-1]
+        return self._g.table(d, s, self._b)[:, :-1].copy()
 
 
 def _simulated_fractions(simulation: dict, apertures: np.ndarray):
