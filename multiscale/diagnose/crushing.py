@@ -50,9 +50,12 @@ def _standard_logpdf_logsf(unit, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     public methods.
     """
     t = np.asarray(t, dtype=float)
-    if not np.all((t > 0.0) & (t < np.inf)):
+    if t.ndim != 1 or not np.all((t > 0.0) & (t < np.inf)):
         return unit.logpdf(t), unit.logsf(t)
-    shapes = unit.dist._parse_args(*unit.args, **unit.kwds)[0]
+    # the shapes broadcast to the arguments' shape, as scipy's argsreduce passes them (a
+    # scalar exponent would take numpy's scalar-power path: other last bits)
+    shapes = [np.broadcast_to(np.asarray(v, dtype=float), t.shape).ravel()
+              for v in unit.dist._parse_args(*unit.args, **unit.kwds)[0]]
     return unit.dist._logpdf(t, *shapes), unit.dist._logsf(t, *shapes)
 
 

@@ -62,9 +62,9 @@ def _poisson_logpmf(k: np.ndarray, mu: np.ndarray) -> np.ndarray:
     ``mu > 0``: the distribution's own ``_logpmf``, which the public method evaluates there,
     bit for bit, without its argument checks (they cost more than the evaluation). Other
     arguments go through the public method."""
-    if not (np.all(np.isfinite(mu) & (mu > 0)) and np.issubdtype(np.asarray(k).dtype,
-                                                                  np.integer)
-            and np.all(np.asarray(k) >= 0)):
+    k, mu = np.asarray(k), np.asarray(mu, dtype=float)
+    if not (k.ndim == 1 and k.shape == mu.shape and np.issubdtype(k.dtype, np.integer)
+            and np.all(k >= 0) and np.all(np.isfinite(mu) & (mu > 0))):
         return stats.poisson.logpmf(k, mu)
     return stats.poisson._logpmf(k, mu)
 
