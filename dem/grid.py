@@ -65,9 +65,12 @@ def _build_pairs(n, x, radius, mass, x_ref, box, cell_size, skin, consts, dt, ov
         fill[cell[i]] += 1
     empty_i = np.zeros(1, dtype=np.int64)
     empty_h = np.zeros((1, 3))
-    count = _traverse(False, n, x, radius, mass, cell, start, order, nx, ny, nz, skin, consts,
-                      dt, overlap_frac, pair_i, pair_j, pair_c, pair_h, pair_start,
-                      empty_i, empty_i, empty_h, 0)
+    # runtime values, not literals: numba compiles a call with a literal argument once per
+    # literal value, so False/True and 0 made two specialisations of _traverse and _set_pair
+    count_only, write, none_built = n < 0, n >= 0, n - n
+    count = _traverse(count_only, n, x, radius, mass, cell, start, order, nx, ny, nz, skin,
+                      consts, dt, overlap_frac, pair_i, pair_j, pair_c, pair_h, pair_start,
+                      empty_i, empty_i, empty_h, none_built)
     if count > pair_i.shape[0]:
         err[1] = count
         return -1
@@ -75,9 +78,9 @@ def _build_pairs(n, x, radius, mass, x_ref, box, cell_size, skin, consts, dt, ov
     old_start = pair_start[: nb + 1].copy()
     old_j = pair_j[:n_old].copy()
     old_h = pair_h[:n_old].copy()
-    count = _traverse(True, n, x, radius, mass, cell, start, order, nx, ny, nz, skin, consts,
+    count = _traverse(write, n, x, radius, mass, cell, start, order, nx, ny, nz, skin, consts,
                       dt, overlap_frac, pair_i, pair_j, pair_c, pair_h, pair_start,
-                      old_start, old_j, old_h, nb if n_old > 0 else 0)
+                      old_start, old_j, old_h, nb if n_old > 0 else none_built)
     for i in range(n):
         x_ref[i, 0] = x[i, 0]
         x_ref[i, 1] = x[i, 1]
@@ -90,7 +93,7 @@ def _traverse(write, n, x, radius, mass, cell, start, order, nx, ny, nz, skin, c
               overlap_frac, pair_i, pair_j, pair_c, pair_h, pair_start, old_start, old_j, old_h,
               n_built):
     """Visit every pair closer than r_i + r_j + skin (j > i, 27 cells); count or write them."""
-    count = 0
+    count = n - n  # not the literal 0: _set_pair(count, ...) would compile for Literal[int](0)
     for i in range(n):
         if write:
             pair_start[i] = count

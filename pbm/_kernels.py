@@ -10,8 +10,6 @@ per stage), not bit for bit.
 
 from __future__ import annotations
 
-import numpy as np
-
 from pbm._jit import njit
 
 
@@ -27,7 +25,8 @@ def _fragments(b_t, first, broken, out):
     The loops index slices from 0 so that LLVM vectorises them.
     """
     n1 = broken.size
-    out[:] = 0.0
+    for i in range(n1):  # loops, not slice assignment: it compiles numpy's broadcasting
+        out[i] = 0.0     # setitem with its error-message string code (~1 s cold)
     j = 0
     while j + 4 <= n1:
         s = first[j]
@@ -48,7 +47,8 @@ def _fragments(b_t, first, broken, out):
 
 
 @njit
-def staged(feed, b_t, first, table, stress, memory, mass, broken):
+def staged(feed, b_t, first, table, stress, memory, mass, broken, total, fresh, br, frag,
+           merged, pools, active, order):
     """Staged compression over plain arrays; fills ``mass`` and ``broken`` in place.
 
     Parameters
@@ -57,25 +57,23 @@ def staged(feed, b_t, first, table, stress, memory, mass, broken):
     first : (n1,) int64, non-decreasing; rows above ``first[j]`` of column ``j`` of ``B`` are 0;
     table : (k, n1) cumulative selection;  stress : (k,) bed stress;  memory : bool;
     mass, broken : (k, n1) outputs (mass after each stage, mass broken in each stage).
+    total, fresh : (n1,) copies of ``feed``; br, frag, merged : (n1,) scratch;
+    pools : (k, n1) scratch (``(0, n1)`` without memory); active : (k,) bool, False;
+    order : (k,) int64 scratch. The caller allocates them: allocating inside the kernel
+    compiles numpy's allocation overloads and their error-message string code (~1.5 s of
+    the kernel's ~2.7 s cold compile).
 
     Pools by running maximum are kept in ``pools[k]`` with their keys in ``order`` in the
     order they were created (the iteration order of the reference's dict), so that the
     broken masses are summed in the same order.
     """
     n_stages, n1 = table.shape
-    total = feed.copy()
-    fresh = feed.copy()
-    br = np.empty(n1)
-    frag = np.empty(n1)
-    merged = np.empty(n1)
-    pools = np.empty((n_stages, n1)) if memory else np.empty((0, n1))
-    active = np.zeros(n_stages, dtype=np.bool_)
-    order = np.empty(n_stages, dtype=np.int64)
     n_active = 0
     for n in range(n_stages):
         if memory:
             sig = stress[n]
-            br[:] = 0.0
+            for i in range(n1):
+                br[i] = 0.0
             have_merged = False
             kept = 0
             for a in range(n_active):
@@ -106,7 +104,8 @@ def staged(feed, b_t, first, table, stress, memory, mass, broken):
             n_active = kept
             key = n if (n == 0 or sig > stress[n - 1]) else n - 1
             if have_merged:
-                pools[n, :] = merged
+                for i in range(n1):
+                    pools[n, i] = merged[i]
                 active[n] = True
                 order[n_active] = n
                 n_active += 1

@@ -124,9 +124,12 @@ def _solve(
     # rows above first[j] of B[:, j] are zeros: the first non-zero row of each column, made
     # non-decreasing (a suffix minimum) so that it bounds every later column too
     first = np.minimum.accumulate(np.argmax(b_t != 0.0, axis=1)[::-1])[::-1]
-    staged(np.ascontiguousarray(feed, dtype=float), b_t, first.astype(np.int64),
-           np.ascontiguousarray(table, dtype=float), np.ascontiguousarray(stress, dtype=float),
-           bool(memory), mass, broken)
+    feed = np.ascontiguousarray(feed, dtype=float)
+    staged(feed, b_t, first.astype(np.int64), np.ascontiguousarray(table, dtype=float),
+           np.ascontiguousarray(stress, dtype=float), bool(memory), mass, broken,
+           feed.copy(), feed.copy(), np.empty(n1), np.empty(n1), np.empty(n1),
+           np.empty((n_stages if memory else 0, n1)), np.zeros(n_stages, dtype=np.bool_),
+           np.empty(n_stages, dtype=np.int64))
     return mass, broken
 
 
