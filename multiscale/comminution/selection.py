@@ -42,6 +42,7 @@ piecewise-linear quantile function.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -315,6 +316,8 @@ class Selection:
         pos = f_mean > 0
         if not np.any(pos):
             return out
+        if pos.all():  # the usual case: a view instead of three masked copies
+            pos = slice(None)
         lt = np.log(f_mean[pos] / scale[pos])
         if "weights" not in self._memo:
             self._memo["weights"] = self.force.shape.log_weights(h)
@@ -323,14 +326,16 @@ class Selection:
         n_u = int(np.ceil((lt.max() - u0) / h)) + 2
         y = u0 + v0 + h * np.arange(n_u + w.size - 1)
         with np.errstate(over="ignore", under="ignore"):  # far tails of the grid: 0 or 1
-            g = np.asarray(self.strength.cdf(s0 * np.exp(y), np.full(y.shape, d0)), dtype=float)
+            cdf_log = getattr(self.strength, "cdf_log", None)  # P on the ln F grid directly
+            g = np.asarray(cdf_log(math.log(s0) + y, d0) if cdf_log is not None else
+                           self.strength.cdf(s0 * np.exp(y), np.full(y.shape, d0)), dtype=float)
         big_h = self._correlate(g, w, n_u)  # H_j = sum_k w_k g[j + k], j < n_u
         big_h = np.clip(big_h, 0.0, 1.0)
         # linear interpolation on the uniform grid u_j = u0 + j h: the index is computed,
         # not searched (np.interp's binary search was a fifth of a PBM prediction)
         j = (lt - u0) * (1.0 / h)  # >= 1 by the choice of u0, so truncation is the floor
         i = np.minimum(j.astype(np.int64), n_u - 2)
-        out[pos] = big_h[i] + (j - i) * np.diff(big_h)[i]
+        out[pos] = np.take(big_h, i) + (j - i) * np.take(np.diff(big_h), i)
         return out
 
     def _correlate(self, g: np.ndarray, w: np.ndarray, n_out: int) -> np.ndarray:

@@ -234,6 +234,14 @@ class StrengthDistribution:
         with np.errstate(over="ignore", under="ignore"):
             return _z_cdf(self.form, z)
 
+    def cdf_log(self, log_force, diameter=None) -> np.ndarray:
+        """``P(F)`` at ``F = exp(log_force)`` (``log_force`` = ln(F / 1 N)), without forming
+        ``F``: the bed selection tabulates ``P`` on a uniform grid in ``ln F``."""
+        mu, sigma = self._mu_sigma()
+        z = (np.asarray(log_force, dtype=float) - mu - self._size_shift(diameter)) / sigma
+        with np.errstate(over="ignore", under="ignore"):
+            return _z_cdf(self.form, z)
+
     def sf(self, force, diameter=None) -> np.ndarray:
         """``1 - P(F)``: probability of surviving ``force`` (N), from the log survival
         function (accurate in the upper tail); 1 for ``F <= 0``."""
