@@ -317,7 +317,7 @@ class Selection:
         if not np.any(pos):
             return out
         if pos.all():  # the usual case: a view instead of three masked copies
-            pos = slice(None)
+            pos = ...  # (Ellipsis: also right for 0-d arrays)
         lt = np.log(f_mean[pos] / scale[pos])
         if "weights" not in self._memo:
             self._memo["weights"] = self.force.shape.log_weights(h)
