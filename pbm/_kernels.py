@@ -18,7 +18,8 @@ def _fragments(b_t, first, broken, out):
     """``out = B @ broken``, each entry summed over parents ``j`` in ascending order.
 
     ``out[i] = (...((0 + B[i, 0] broken[0]) + B[i, 1] broken[1]) + ...)``, exactly (products
-    with the zeros of ``B`` add nothing, so skipping them does not change a bit).  Four
+    with the zeros of ``B`` add nothing, so skipping them does not change a bit; nor do parents
+    that broke no mass, which are skipped too).  Four
     parents per pass over the rows keep that order while loading and storing ``out`` a
     quarter as often; rows above ``first[j]`` (exact zeros of column ``j`` of the
     lower-triangular ``B``; ``first`` non-decreasing) are skipped.  ``b_t = B.T`` in C order.
@@ -31,6 +32,9 @@ def _fragments(b_t, first, broken, out):
     while j + 4 <= n1:
         s = first[j]
         v0, v1, v2, v3 = broken[j], broken[j + 1], broken[j + 2], broken[j + 3]
+        if v0 == 0.0 and v1 == 0.0 and v2 == 0.0 and v3 == 0.0:
+            j += 4  # adding finite B x (+-0) changes no bit: empty or unloaded classes
+            continue
         r0, r1, r2, r3 = b_t[j, s:], b_t[j + 1, s:], b_t[j + 2, s:], b_t[j + 3, s:]
         o = out[s:]
         for i in range(o.size):
@@ -39,6 +43,9 @@ def _fragments(b_t, first, broken, out):
     while j < n1:
         s = first[j]
         v = broken[j]
+        if v == 0.0:
+            j += 1
+            continue
         r = b_t[j, s:]
         o = out[s:]
         for i in range(o.size):

@@ -45,6 +45,7 @@ then depends on the number of stages (each stage is one load cycle).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,18 +87,19 @@ def selection_table(
     p = np.asarray(selection.probability(d[None, :], sig[:, None]), dtype=float)
     if p.shape != (sig.size, d.size):
         p = np.broadcast_to(p, (sig.size, d.size))
-    if not np.all(np.isfinite(p)):
+    lo, hi = (float(p.min()), float(p.max())) if p.size else (0.0, 0.0)
+    if not (math.isfinite(lo) and math.isfinite(hi)):  # min/max carry any NaN or inf
         raise PBMError("selection.probability returned non-finite values")
-    if np.any(p < -TABLE_TOL) or np.any(p > 1 + TABLE_TOL):
+    if lo < -TABLE_TOL or hi > 1 + TABLE_TOL:
         raise PBMError("selection.probability must lie in [0, 1]")
-    p = np.clip(p, 0.0, 1.0)
+    out = np.zeros((sig.size, d.size + 1))
+    p = np.clip(p, 0.0, 1.0, out=out[:, :-1])
     if np.any(p[sig == 0] > TABLE_TOL):
         raise PBMError("selection.probability must be 0 at zero bed stress")
-    order = np.argsort(sig, kind="stable")
-    if np.any(np.diff(p[order], axis=0) < -TABLE_TOL):
+    rising = sig.size < 2 or bool(np.all(sig[1:] >= sig[:-1]))
+    q = p if rising else p[np.argsort(sig, kind="stable")]  # a rising path is its own order
+    if np.any(np.diff(q, axis=0) < -TABLE_TOL):
         raise PBMError("selection.probability must be non-decreasing in stress")
-    out = np.zeros((sig.size, d.size + 1))
-    out[:, :-1] = p
     return out
 
 

@@ -234,6 +234,14 @@ class ContactForceModel:
         s = np.asarray(stress, dtype=float)
         return self.alpha * s * d**2
 
+    def log_mean_force(self, diameter, stress) -> np.ndarray:
+        """``ln`` of :meth:`mean_force` as ``ln alpha + ln sigma + 2 ln d`` (one log per input
+        value, not per broadcast pair; -inf at zero stress)."""
+        d = np.asarray(diameter, dtype=float)
+        s = np.asarray(stress, dtype=float)
+        with np.errstate(divide="ignore"):
+            return (math.log(self.alpha) + np.log(s)) + 2.0 * np.log(d)
+
 
 @dataclass(frozen=True)
 class Selection:
@@ -271,8 +279,10 @@ class Selection:
         if not (0 < self.log_step <= 0.1):
             raise MultiscaleError(f"log_step must be in (0, 0.1], got {self.log_step}")
 
-    def _scale_family(self, d: np.ndarray) -> tuple[np.ndarray, float, float] | None:
-        """``scale(d)`` and a reference ``(d0, s0)`` when ``cdf(F, d) = G(F / scale(d))``.
+    def _scale_family(self, d: np.ndarray, d_in: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, float, float] | None:
+        """``scale(d_in)`` and a reference ``(d0, s0)`` when ``cdf(F, d) = G(F / scale(d))``
+        (``d`` is ``d_in`` broadcast against the stresses).
 
         The strength forms of Table 1 (with the size law ``a(d)``) are scale families in
         ``F``; this is checked on a few points and ``None`` returned when it fails or the
@@ -281,10 +291,11 @@ class Selection:
         scale_fn = getattr(self.strength, "scale", None)
         if not callable(scale_fn):
             return None
-        scale = np.broadcast_to(np.asarray(scale_fn(d), dtype=float), d.shape)
+        d_in = d if d_in is None else d_in  # ``d`` broadcast from ``d_in``
+        scale = np.asarray(scale_fn(d_in), dtype=float)  # on d_in's shape
         d0 = float(d.flat[0])
         s0 = float(np.asarray(scale_fn(d0)))
-        d_lo, d_hi = float(d.min()), float(d.max())
+        d_lo, d_hi = float(d_in.min()), float(d_in.max())
         checked = self._memo.get("family_range")  # diameters already shown to scale
         if checked is not None and checked[0] <= d_lo and d_hi <= checked[1] \
                 and checked[0] <= d0 <= checked[1]:
@@ -301,28 +312,24 @@ class Selection:
         self._memo["family_range"] = (d_lo, d_hi)
         return scale, d0, s0
 
-    def _convolution(self, d, f_mean, family) -> np.ndarray:
+    def _convolution(self, lt, pos, d0, s0) -> np.ndarray:
         """``(*)`` as a discrete convolution on a uniform grid of ``ln(F / scale(d))``.
 
         ``P = H(ln t)``, ``t = f_mean / scale(d)``, ``H(u) = sum_k w_k G(u + v_k)``: with the
         force-shape weights on the grid ``v_k = v0 + k h`` and ``H`` tabulated on
         ``u_j = u0 + j h``, ``G`` is needed only at ``u0 + v0 + m h`` (one strength
         evaluation per grid point), the sum is an FFT correlation, and ``H`` is linearly
-        interpolated in ``ln t`` (error ~ h^2/8 |H''|, about 1e-6 at h = 0.005).
+        interpolated in ``ln t`` (error ~ h^2/8 |H''|, about 1e-6 at h = 0.005). ``lt`` is
+        ``ln t`` (-inf at zero force), ``pos`` where the force is positive, ``(d0, s0)`` the
+        reference diameter and scale.
         """
-        scale, d0, s0 = family
         h = self.log_step
-        out = np.zeros(f_mean.shape)
-        pos = f_mean > 0
         if not np.any(pos):
-            return out
-        if pos.all():  # the usual case: a view instead of three masked copies
-            pos = ...  # (Ellipsis: also right for 0-d arrays)
-        lt = np.log(f_mean[pos] / scale[pos])
+            return np.zeros(lt.shape)
         if "weights" not in self._memo:
             self._memo["weights"] = self.force.shape.log_weights(h)
         v0, w = self._memo["weights"]
-        u0 = lt.min() - h
+        u0 = float(np.min(lt, where=pos, initial=np.inf)) - h
         n_u = int(np.ceil((lt.max() - u0) / h)) + 2
         y = u0 + v0 + h * np.arange(n_u + w.size - 1)
         with np.errstate(over="ignore", under="ignore"):  # far tails of the grid: 0 or 1
@@ -332,10 +339,13 @@ class Selection:
         big_h = self._correlate(g, w, n_u)  # H_j = sum_k w_k g[j + k], j < n_u
         big_h = np.clip(big_h, 0.0, 1.0)
         # linear interpolation on the uniform grid u_j = u0 + j h: the index is computed,
-        # not searched (np.interp's binary search was a fifth of a PBM prediction)
-        j = (lt - u0) * (1.0 / h)  # >= 1 by the choice of u0, so truncation is the floor
+        # not searched (np.interp's binary search was a fifth of a PBM prediction); j >= 1
+        # for every positive force by the choice of u0, so truncation is the floor
+        j = np.maximum((lt - u0) * (1.0 / h), 0.0)
         i = np.minimum(j.astype(np.int64), n_u - 2)
-        out[pos] = np.take(big_h, i) + (j - i) * np.take(np.diff(big_h), i)
+        out = np.take(big_h, i) + (j - i) * np.take(np.diff(big_h), i)
+        if not pos.all():
+            out[~pos] = 0.0
         return out
 
     def _correlate(self, g: np.ndarray, w: np.ndarray, n_out: int) -> np.ndarray:
@@ -362,20 +372,25 @@ class Selection:
         -------
         ndarray, the broadcast shape of ``diameter`` and ``stress``.
         """
-        d, s = np.broadcast_arrays(
-            np.asarray(diameter, dtype=float), np.asarray(stress, dtype=float)
-        )
-        if not (np.all(np.isfinite(d)) and np.all(d > 0)):
+        d_in = np.asarray(diameter, dtype=float)
+        s_in = np.asarray(stress, dtype=float)
+        # checks and the element-wise laws on the inputs as given (e.g. (1, n) and (k, 1) for
+        # a PBM table): the same values as on the broadcast arrays, k + n operations, not k n
+        if not (np.all(np.isfinite(d_in)) and np.all(d_in > 0)):
             raise MultiscaleError("diameters must be finite and > 0 m")
-        if not (np.all(np.isfinite(s)) and np.all(s >= 0)):
+        if not (np.all(np.isfinite(s_in)) and np.all(s_in >= 0)):
             raise MultiscaleError("bed stress must be finite and >= 0 Pa")
-        f_mean = self.force.mean_force(d, s)
+        d, _ = np.broadcast_arrays(d_in, s_in)
         if self.method != "direct" and d.size:
-            family = self._scale_family(d)
+            family = self._scale_family(d, d_in)
             if family is not None:
-                return self._convolution(d, f_mean, family)
+                scale_in, d0, s0 = family
+                lt = np.broadcast_to(self.force.log_mean_force(d_in, s_in) - np.log(scale_in),
+                                     d.shape)
+                return self._convolution(lt, np.broadcast_to(s_in > 0, d.shape), d0, s0)
             if self.method == "convolution":
                 raise MultiscaleError("method='convolution' needs a scale-family strength")
+        f_mean = np.broadcast_to(self.force.mean_force(d_in, s_in), d.shape)
         x, w = self.force.shape.quadrature()
         forces = f_mean[..., None] * x  # (..., K)
         p = np.asarray(
