@@ -136,6 +136,14 @@ def _z_pdf(form: str, z: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------
 # distributions
 # --------------------------------------------------------------------------------------
+def _log_force(force) -> np.ndarray:
+    """``ln F`` of forces (N); -inf where ``F <= 0`` (no log of a non-positive force)."""
+    f = np.asarray(force, dtype=float)
+    pos = f > 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(pos, np.log(np.where(pos, f, 1.0)), -np.inf)
+
+
 @dataclass(frozen=True)
 class StrengthDistribution:
     """Base of the three strength distributions (paper Table 1, Eqs 1-3).
@@ -214,14 +222,10 @@ class StrengthDistribution:
         return stats.fisk(c=self.b, scale=s)
 
     # --- the public functions -------------------------------------------------------
-    def _z(self, force, diameter) -> tuple[np.ndarray, np.ndarray]:
-        """``z = (ln F - mu(d)) / sigma`` and the mask of ``F > 0`` (``z = -inf`` elsewhere)."""
-        f = np.asarray(force, dtype=float)
+    def _z(self, log_force, diameter) -> np.ndarray:
+        """``z = (ln F - mu(d)) / sigma`` from ``ln F`` (-inf gives -inf)."""
         mu, sigma = self._mu_sigma()
-        pos = f > 0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            z = (np.log(np.where(pos, f, 1.0)) - mu - self._size_shift(diameter)) / sigma
-        return np.where(pos, z, -np.inf), pos
+        return (np.asarray(log_force, dtype=float) - mu - self._size_shift(diameter)) / sigma
 
     def cdf(self, force, diameter=None) -> np.ndarray:
         """``P(F)``: probability of breaking at or below ``force`` (N), Eqs (1)-(3).
@@ -230,22 +234,19 @@ class StrengthDistribution:
         as :meth:`scipy` ``.cdf`` to a few ulp, without building a frozen distribution per
         call: the PBM and the diagnosis call it thousands of times); 0 for ``F <= 0``.
         """
-        z, _ = self._z(force, diameter)
-        with np.errstate(over="ignore", under="ignore"):
-            return _z_cdf(self.form, z)
+        return self.cdf_log(_log_force(force), diameter)
 
     def cdf_log(self, log_force, diameter=None) -> np.ndarray:
         """``P(F)`` at ``F = exp(log_force)`` (``log_force`` = ln(F / 1 N)), without forming
         ``F``: the bed selection tabulates ``P`` on a uniform grid in ``ln F``."""
-        mu, sigma = self._mu_sigma()
-        z = (np.asarray(log_force, dtype=float) - mu - self._size_shift(diameter)) / sigma
+        z = self._z(log_force, diameter)
         with np.errstate(over="ignore", under="ignore"):
             return _z_cdf(self.form, z)
 
     def sf(self, force, diameter=None) -> np.ndarray:
         """``1 - P(F)``: probability of surviving ``force`` (N), from the log survival
         function (accurate in the upper tail); 1 for ``F <= 0``."""
-        z, _ = self._z(force, diameter)
+        z = self._z(_log_force(force), diameter)
         with np.errstate(over="ignore", under="ignore"):
             return np.exp(_z_logsf(self.form, z))
 
