@@ -41,6 +41,7 @@ from dem.breakage import BreakageHandler, BreakageModel
 from dem.contact import ContactModel
 from dem.errors import DemInputError
 from dem.events import CONTROL
+from dem.material import rayleigh_time
 from dem.particles import Particles
 from dem.simulation import Simulation
 from dem.walls import floor
@@ -161,8 +162,6 @@ def impact(diameters, speed: float, angle: float = math.pi / 2, *,
     p = Particles(max(16, 4 * d.size))
     p.add(_layout(d, spacing, gap), 0.5 * d, density=contact.particle.density,
           v=np.tile(velocity, (d.size, 1)), strength=strength)
-    from dem.material import rayleigh_time
-
     if dt is None:
         dt = IMPACT_RAYLEIGH_FRACTION * rayleigh_time(0.5 * float(d.min()), contact.particle)
     span = np.array([[-20.0, -20.0, -2.0], [20.0, 20.0, 20.0]]) * float(d.max())

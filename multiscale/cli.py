@@ -198,8 +198,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("file", type=Path, help="a curves file (any name) or a folder")
     common(p)
     p.set_defaults(handler=_fit_curve)
-    from multiscale.comminution.equivalence import TARGETS
-    from multiscale.impact import DEFAULT_PARTICLE
+    # the equivalence module is numpy-only: building the parser stays light
+    from multiscale.comminution.equivalence import DEFAULT_PARTICLE, TARGETS
 
     p = fit_sub.add_parser("impact", help="strength and breakage from impact tests through the "
                            "equivalence function")

@@ -305,6 +305,9 @@ def impact_figure(predictions: list[dict], path: str | os.PathLike) -> Path:
     speeds = sorted({p["speed_m_s"] for p in predictions})
     colours = dict(zip(speeds, plt.cm.viridis(np.linspace(0.0, 0.85, len(speeds))),
                        strict=True))
+    lo = min(min(q["size"]) for q in predictions) * 1e6
+    hi = max(max(q["size"]) for q in predictions) * 1e6
+    ticks = [t for t in (10, 20, 50, 100, 200, 500) if 0.8 * lo <= t <= 1.25 * hi]
     cols = min(4, len(angles))
     rows = -(-len(angles) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(3.0 * cols, 2.6 * rows), sharex=True,
@@ -322,9 +325,7 @@ def impact_figure(predictions: list[dict], path: str | os.PathLike) -> Path:
         ax.set_xscale("log")
         ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.xaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
-        ax.set_xticks([t for t in (10, 20, 50, 100, 200, 500) if t * 1e-6 >= 0.8 * min(
-            min(q["size"]) for q in predictions) and t * 1e-6 <= 1.25 * max(
-            max(q["size"]) for q in predictions)])
+        ax.set_xticks(ticks)
         ax.legend(frameon=False, fontsize=6, loc="lower right")
     for ax in axes.flat[len(angles):]:
         ax.set_visible(False)

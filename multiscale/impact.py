@@ -39,7 +39,7 @@ import xarray as xr
 from scipy import optimize, stats
 
 from multiscale.comminution.breakage import BreakageFunction
-from multiscale.comminution.equivalence import Equivalence, ImpactSelection
+from multiscale.comminution.equivalence import DEFAULT_PARTICLE, Equivalence, ImpactSelection
 from multiscale.comminution.strength import make_strength
 from multiscale.errors import MultiscaleError
 from pbm.grid import SizeGrid
@@ -48,8 +48,6 @@ from pbm.impact import ImpactModel, cumulative_passing
 __all__ = ["ImpactFit", "ImpactTest", "fit_impact", "fit_impact_file", "impact_tests",
            "kolmogorov", "predict_from_compression", "predict_impact"]
 
-#: Assumed particle when the recordings do not give one: soda-lime glass (E Pa, nu, rho).
-DEFAULT_PARTICLE = (63.0e9, 0.23, 2500.0)
 _PARAMS = ("a", "b", "k", "c", "dmax_ratio", "kappa")
 
 
@@ -99,12 +97,21 @@ def _grid(tests: list[ImpactTest], n_classes: int = 48) -> SizeGrid:
     return SizeGrid.geometric(1.25 * sizes.max(), 0.25 * sizes.min(), n_classes)
 
 
-def _feed(grid: SizeGrid, sizes: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Class masses of a cumulative distribution: linear in log d between the points, to 0 at
-    half the smallest size and to 1 at 1.1 x the largest (stated tails); pan last."""
+def _log_cumulative(sizes: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(ln d, Q)`` of a measured cumulative distribution with its stated tails: to 0 at half
+    the smallest size and to 1 at 1.1 x the largest, non-decreasing; linear in ln d between."""
     x = np.log(np.r_[0.5 * sizes[0], sizes, 1.1 * sizes[-1]])
-    y = np.r_[0.0, np.clip(q, 0.0, 1.0), 1.0]
-    y = np.maximum.accumulate(y)
+    return x, np.maximum.accumulate(np.r_[0.0, np.clip(q, 0.0, 1.0), 1.0])
+
+
+def _median_feed_size(tests: list[ImpactTest]) -> float:
+    """Median over tests of each feed's median size (m): the strength's reference diameter."""
+    return float(np.median([np.interp(0.5, t.before, t.before_size) for t in tests]))
+
+
+def _feed(grid: SizeGrid, sizes: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Class masses of a cumulative distribution (:func:`_log_cumulative`); pan last."""
+    x, y = _log_cumulative(sizes, q)
     below = np.interp(np.log(grid.edges), x, y)  # below each edge (descending)
     m = np.empty(grid.n_classes + 1)
     m[:-1] = below[:-1] - below[1:]
@@ -264,7 +271,7 @@ def fit_impact(tests: list[ImpactTest], *, form: str = "logistic",
     if not calib:
         raise MultiscaleError("holding out that speed leaves no test to calibrate on")
     grid = _grid(tests)
-    d_ref = float(np.median([np.interp(0.5, t.before, t.before_size) for t in calib]))
+    d_ref = _median_feed_size(calib)
     # start: the median strength at the median equivalent force of the calibration tests
     f_mid = float(np.median([eq.force(d_ref, t.speed, t.angle) for t in calib]))
     theta0 = np.array([math.log(f_mid), math.log(3.0), 0.0, math.log(1.5), 1.0, -1.0])
@@ -343,7 +350,7 @@ def predict_from_compression(tests: list[ImpactTest], strength, breakage: Breaka
     breakage function calibrated elsewhere (e.g. single-particle compression tests): the
     equivalence function carries them from force to impact."""
     grid = _grid(tests)
-    d_ref = float(np.median([np.interp(0.5, t.before, t.before_size) for t in tests]))
+    d_ref = _median_feed_size(tests)
     sel = ImpactSelection(strength, equivalence)
     model = ImpactModel(grid, sel, breakage)
     scores = _score(tests, None, model)
@@ -448,8 +455,7 @@ def dem_impact(test: ImpactTest, fit: ImpactFit, *, n_particles: int = 300, seed
     from dem.material import ElasticMaterial
 
     rng = np.random.default_rng(seed)
-    x = np.log(np.r_[0.5 * test.before_size[0], test.before_size, 1.1 * test.before_size[-1]])
-    q = np.maximum.accumulate(np.r_[0.0, np.clip(test.before, 0, 1), 1.0])
+    x, q = _log_cumulative(test.before_size, test.before)
     d_lo = float(np.exp(x[0]))
     sizes: list[float] = []
     while len(sizes) < n_particles:

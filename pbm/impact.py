@@ -119,11 +119,6 @@ def cumulative_passing(grid: SizeGrid, mass: np.ndarray, sizes) -> np.ndarray:
     return q / m.sum()
 
 
-def _class_average(values_at_nodes: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Average (…, n, q) over the q Gauss nodes of each class."""
-    return values_at_nodes @ w
-
-
 class ImpactModel:
     """A PBM of repeated impacts on one grid, one selection and one breakage function.
 
@@ -167,7 +162,8 @@ class ImpactModel:
                 raise PBMError("selection.cumulative must return finite values, shape (k, n)")
             if np.any(c < -1e-12) or np.any(c > 1 + 1e-12) or np.any(np.diff(c, axis=0) < -1e-12):
                 raise PBMError("selection.cumulative must lie in [0, 1], non-decreasing in k")
-            out[b, b:, :n] = _class_average(np.clip(c, 0.0, 1.0).reshape(k - b, n, -1), self._w)
+            # averaged over the Gauss nodes of each class: (k - b, n, q) @ (q,)
+            out[b, b:, :n] = np.clip(c, 0.0, 1.0).reshape(k - b, n, -1) @ self._w
         return out
 
     def predict(self, feed, speeds, angles=np.pi / 2) -> Impact:

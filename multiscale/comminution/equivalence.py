@@ -53,7 +53,7 @@ import numpy as np
 
 from multiscale.errors import MultiscaleError
 
-__all__ = ["Equivalence", "ImpactSelection", "TARGETS"]
+__all__ = ["DEFAULT_PARTICLE", "Equivalence", "ImpactSelection", "TARGETS"]
 
 #: Hertz's constant of the contact duration, t_c = HERTZ_DURATION delta_max / v_n.
 HERTZ_DURATION = 2.9432
@@ -61,6 +61,9 @@ HERTZ_DURATION = 2.9432
 #: Elastic constants (E Pa, nu) of common targets. Stainless steel: AISI 304, 193 GPa, 0.29.
 TARGETS = {"stainless_steel": (193.0e9, 0.29), "steel": (200.0e9, 0.30),
            "alumina": (370.0e9, 0.22), "glass": (63.0e9, 0.23)}
+
+#: Assumed particle when the recordings do not give one: soda-lime glass (E Pa, nu, rho).
+DEFAULT_PARTICLE = (63.0e9, 0.23, 2500.0)
 
 
 def _positive(name: str, value: float) -> float:

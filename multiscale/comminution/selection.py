@@ -279,10 +279,9 @@ class Selection:
         if not (0 < self.log_step <= 0.1):
             raise MultiscaleError(f"log_step must be in (0, 0.1], got {self.log_step}")
 
-    def _scale_family(self, d: np.ndarray, d_in: np.ndarray | None = None
-                      ) -> tuple[np.ndarray, float, float] | None:
-        """``scale(d_in)`` and a reference ``(d0, s0)`` when ``cdf(F, d) = G(F / scale(d))``
-        (``d`` is ``d_in`` broadcast against the stresses).
+    def _scale_family(self, d: np.ndarray) -> tuple[np.ndarray, float, float] | None:
+        """``scale(d)`` (on ``d``'s own shape) and a reference ``(d0, s0)`` when
+        ``cdf(F, d) = G(F / scale(d))``.
 
         The strength forms of Table 1 (with the size law ``a(d)``) are scale families in
         ``F``; this is checked on a few points and ``None`` returned when it fails or the
@@ -291,11 +290,10 @@ class Selection:
         scale_fn = getattr(self.strength, "scale", None)
         if not callable(scale_fn):
             return None
-        d_in = d if d_in is None else d_in  # ``d`` broadcast from ``d_in``
-        scale = np.asarray(scale_fn(d_in), dtype=float)  # on d_in's shape
+        scale = np.asarray(scale_fn(d), dtype=float)
         d0 = float(d.flat[0])
         s0 = float(np.asarray(scale_fn(d0)))
-        d_lo, d_hi = float(d_in.min()), float(d_in.max())
+        d_lo, d_hi = float(d.min()), float(d.max())
         checked = self._memo.get("family_range")  # diameters already shown to scale
         if checked is not None and checked[0] <= d_lo and d_hi <= checked[1] \
                 and checked[0] <= d0 <= checked[1]:
@@ -382,7 +380,7 @@ class Selection:
             raise MultiscaleError("bed stress must be finite and >= 0 Pa")
         d, _ = np.broadcast_arrays(d_in, s_in)
         if self.method != "direct" and d.size:
-            family = self._scale_family(d, d_in)
+            family = self._scale_family(d_in)  # d_in.flat[0] is d.flat[0]
             if family is not None:
                 scale_in, d0, s0 = family
                 lt = np.broadcast_to(self.force.log_mean_force(d_in, s_in) - np.log(scale_in),
