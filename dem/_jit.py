@@ -18,6 +18,7 @@ numba's own per-file check, and edits to files without kernels invalidate nothin
 from __future__ import annotations
 
 import hashlib
+import os
 from pathlib import Path
 
 import numba
@@ -30,7 +31,8 @@ from dem.results import atomic_write  # numpy-only module: no import cycle with 
 JIT_OPTIONS: dict = {"cache": True, "nogil": True, "error_model": "numpy", "fastmath": False}
 
 #: Sources whose kernels inline kernels of other files (and this file, which sets options).
-LINKED_SOURCES = ("_jit.py", "contact.py", "grid.py", "kernel.py", "walls.py")
+LINKED_SOURCES = ("_jit.py", "contact.py", "forces.py", "grid.py", "kernel.py",
+                  "parallel.py", "walls.py")
 
 _HERE = Path(__file__).resolve().parent
 _checked: set[str] = set()
@@ -64,13 +66,56 @@ def _invalidate_stale_cache(cache: Path) -> None:
         pass
 
 
+#: Parallel options of :func:`njit_threads`: only explicit ``prange`` loops run in threads
+#: (no implicit parallel NumPy expressions, no loop fusion), so every floating-point operation
+#: is the one written in the source and the serial parts stay serial.
+PARALLEL_OPTIONS: dict = {"prange": True, "comprehension": False, "setitem": False,
+                          "reduction": False, "numpy": False, "stencil": False, "fusion": False}
+
 _numba_njit = numba.njit(**JIT_OPTIONS)
+_numba_njit_inline = numba.njit(inline="always", **JIT_OPTIONS)
+_numba_njit_threads = numba.njit(parallel=PARALLEL_OPTIONS, **JIT_OPTIONS)
+
+# OpenMP first unless the user chose: its spinning workers start a parallel loop in a few
+# microseconds, where TBB took 0.05-0.4 ms per loop on a 2-core host (a time step of a
+# 30 000-sphere bed is ~2 ms and has three parallel loops).
+if "NUMBA_THREADING_LAYER" not in os.environ and \
+        "NUMBA_THREADING_LAYER_PRIORITY" not in os.environ:
+    numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
 
 
 def njit(function):
     """Decorator: compile ``function`` with :data:`JIT_OPTIONS`, after the stale-cache check
     of the directory numba caches it in (module docstring)."""
-    dispatcher = _numba_njit(function)
+    return _with_cache_check(_numba_njit(function))
+
+
+def njit_inline(function):
+    """As :func:`njit`, and inlined by numba into every caller (``inline="always"``): for the
+    scalar contact law called once per contact (:func:`dem.contact._contact_force`), which
+    LLVM left as a call (~10 % of a 300-sphere step)."""
+    return _with_cache_check(_numba_njit_inline(function))
+
+
+def njit_threads(function):
+    """As :func:`njit`, with ``prange`` loops run in threads (:data:`PARALLEL_OPTIONS`). The
+    thread count is numba's, set per call with :func:`set_threads`."""
+    return _with_cache_check(_numba_njit_threads(function))
+
+
+def max_threads() -> int:
+    """Threads a parallel kernel may use: numba's ``NUMBA_NUM_THREADS`` (all cores unless the
+    environment limits it)."""
+    return int(numba.config.NUMBA_NUM_THREADS)
+
+
+def set_threads(threads: int) -> None:
+    """Thread count of the next parallel kernel call from this thread."""
+    numba.set_num_threads(int(threads))
+
+
+def _with_cache_check(dispatcher):
+    """``dispatcher`` after the stale-cache check of the directory numba caches it in."""
     cache = getattr(getattr(dispatcher, "_cache", None), "_cache_path", None)
     cache = str(cache) if cache else str(_HERE / "__pycache__")
     if cache not in _checked:

@@ -52,7 +52,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from dem._jit import njit
+from dem._jit import njit, njit_inline
 from dem.errors import DemInputError
 from dem.material import (
     PEPPERCORN,
@@ -235,16 +235,17 @@ def _normal_force(delta, vn, kn_c, cn_c):
 
 
 @njit
-def _tangential_force(hist, row, vt0, vt1, vt2, e0, e1, e2, sd, q, kt_c, ct_c, limit, dt):
-    """Mindlin tangential force with Coulomb limit; updates shear history ``hist[row]``.
+def _tangential_force(h0, h1, h2, vt0, vt1, vt2, e0, e1, e2, sd, q, kt_c, ct_c, limit, dt):
+    """Mindlin tangential force with Coulomb limit, from the shear history (h0, h1, h2).
 
     vt: tangential relative velocity at the contact point; e: unit normal; sd = sqrt(delta),
     q = delta^(1/4); kt = kt_c sd, gamma_t = ct_c q; limit = mu |F_n|.
-    Returns (F_t0, F_t1, F_t2), the force on i.
+    Returns (F_t0, F_t1, F_t2, s0, s1, s2): the force on i and the new shear history.
+    Scalars in and out: a call with array arguments costs reference counting per contact.
     """
-    s0 = hist[row, 0] + vt0 * dt
-    s1 = hist[row, 1] + vt1 * dt
-    s2 = hist[row, 2] + vt2 * dt
+    s0 = h0 + vt0 * dt
+    s1 = h1 + vt1 * dt
+    s2 = h2 + vt2 * dt
     rs = s0 * e0 + s1 * e1 + s2 * e2
     s0 -= rs * e0
     s1 -= rs * e1
@@ -268,10 +269,28 @@ def _tangential_force(hist, row, vt0, vt1, vt2, e0, e1, e2, sd, q, kt_c, ct_c, l
         f0 -= ct * vt0
         f1 -= ct * vt1
         f2 -= ct * vt2
-    hist[row, 0] = s0
-    hist[row, 1] = s1
-    hist[row, 2] = s2
-    return f0, f1, f2
+    return f0, f1, f2, s0, s1, s2
+
+
+@njit_inline
+def _contact_force(delta, e0, e1, e2, vr0, vr1, vr2, wx, wy, wz, kn_c, cn_c, kt_c, ct_c, mu,
+                   h0, h1, h2, dt):
+    """One contact (particle-particle or particle-wall): normal and tangential force.
+
+    delta > 0 overlap (m); e unit normal (towards i); vr relative velocity v_i - v_j;
+    (wx, wy, wz) = r_i w_i + r_j w_j (a wall: r_i w_i); constants of :mod:`dem.grid`;
+    (h0, h1, h2) shear history. Returns (F_n, F_t0, F_t1, F_t2, s0, s1, s2): the normal force,
+    the tangential force on i and the new shear history.
+    """
+    vn = vr0 * e0 + vr1 * e1 + vr2 * e2
+    fn, sd, q = _normal_force(delta, vn, kn_c, cn_c)
+    # tangential velocity at the contact point: vr - vn e - (r_i w_i + r_j w_j) x e
+    vt0 = vr0 - vn * e0 - (wy * e2 - wz * e1)
+    vt1 = vr1 - vn * e1 - (wz * e0 - wx * e2)
+    vt2 = vr2 - vn * e2 - (wx * e1 - wy * e0)
+    ft0, ft1, ft2, s0, s1, s2 = _tangential_force(h0, h1, h2, vt0, vt1, vt2, e0, e1, e2, sd, q,
+                                                  kt_c, ct_c, mu * abs(fn), dt)
+    return fn, ft0, ft1, ft2, s0, s1, s2
 
 
 @njit

@@ -7,6 +7,7 @@ Order of operations in one step (the only order; HOOMD-style pseudocode)::
     p_wall += dt v_wall                             # walls move (platen)
     if max |x - x_ref| > skin/2: rebuild pairs      # cell list, histories carried over
     F = m g ; T = 0 ; pair contacts ; wall contacts # forces at new x, half-step velocities
+                                                    # (dem.forces: one fixed summation order)
     v += dt/2 F/m ;  w += dt/2 T/I                 # second half kick
     step += 1 ; wall-force sums ; family reset      # bookkeeping
     checks: non-finite velocity (6), speed limit (2), break criterion (1)
@@ -30,14 +31,18 @@ after every step a particle with family >= 0 that overlaps none of its siblings 
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from dem._jit import njit
-from dem.contact import _normal_force, _rolling_torque, _tangential_force
+from dem.forces import (
+    _force_status,
+    _incidence,
+    _init_range,
+    _pair_range,
+    _scratch,
+    _wall_range,
+)
 from dem.grid import _build_pairs, _wall_constants
-from dem.walls import _wall_forces
 
 OK, BREAK, BLOWUP, ESCAPED, UNSTABLE, PAIR_OVERFLOW, NONFINITE = 0, 1, 2, 3, 4, 5, 6
 STATUS_NAMES = {0: "ok", 1: "break", 2: "energy blow-up", 3: "particle escaped",
@@ -49,102 +54,6 @@ N_FPARAMS = 8
 (I_N, I_NPAIRS, I_REBUILD, I_BREAK_MODE, I_STEP, I_NREBUILD, I_NBREAK, I_NAVG, I_NFAMILY,
  I_FORCES_VALID, I_NBUILT) = range(11)
 N_IPARAMS = 11
-
-
-@njit
-def _pair_forces(n, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, want_mean,
-                 pair_i, pair_j, pair_c, pair_h, n_pairs, mu_roll, use_family, hist_dt, err):
-    """Particle-particle contact forces over the flat pair list. Returns 0 or 4 (overlap).
-
-    Per particle: max_fn = largest compressive normal force; if ``want_mean`` also the sum
-    and count of compressive normal forces (for the mean-force break criterion).
-    """
-    status = 0
-    for k in range(n_pairs):
-        i = pair_i[k]
-        j = pair_j[k]
-        d0 = x[i, 0] - x[j, 0]
-        d1 = x[i, 1] - x[j, 1]
-        d2 = x[i, 2] - x[j, 2]
-        rsum = pair_c[k, 0]
-        dd = d0 * d0 + d1 * d1 + d2 * d2
-        if dd >= rsum * rsum:
-            pair_h[k, 0] = 0.0
-            pair_h[k, 1] = 0.0
-            pair_h[k, 2] = 0.0
-            continue
-        if use_family:
-            fi = family[i]
-            if fi >= 0 and fi == family[j]:
-                sib[i] = 1
-                sib[j] = 1
-                pair_h[k, 0] = 0.0
-                pair_h[k, 1] = 0.0
-                pair_h[k, 2] = 0.0
-                continue
-        d = math.sqrt(dd)
-        delta = rsum - d
-        if delta > pair_c[k, 6]:
-            err[0] = i
-            status = 4
-        inv = 1.0 / d
-        e0 = d0 * inv
-        e1 = d1 * inv
-        e2 = d2 * inv
-        vr0 = v[i, 0] - v[j, 0]
-        vr1 = v[i, 1] - v[j, 1]
-        vr2 = v[i, 2] - v[j, 2]
-        vn = vr0 * e0 + vr1 * e1 + vr2 * e2
-        fn, sd, q = _normal_force(delta, vn, pair_c[k, 1], pair_c[k, 2])
-        ri = radius[i]
-        rj = radius[j]
-        wx = ri * w[i, 0] + rj * w[j, 0]
-        wy = ri * w[i, 1] + rj * w[j, 1]
-        wz = ri * w[i, 2] + rj * w[j, 2]
-        vt0 = vr0 - vn * e0 - (wy * e2 - wz * e1)
-        vt1 = vr1 - vn * e1 - (wz * e0 - wx * e2)
-        vt2 = vr2 - vn * e2 - (wx * e1 - wy * e0)
-        ft0, ft1, ft2 = _tangential_force(pair_h, k, vt0, vt1, vt2, e0, e1, e2, sd, q,
-                                          pair_c[k, 3], pair_c[k, 4], pair_c[k, 5] * abs(fn),
-                                          hist_dt)
-        fx = fn * e0 + ft0
-        fy = fn * e1 + ft1
-        fz = fn * e2 + ft2
-        f[i, 0] += fx
-        f[i, 1] += fy
-        f[i, 2] += fz
-        f[j, 0] -= fx
-        f[j, 1] -= fy
-        f[j, 2] -= fz
-        t0 = e1 * ft2 - e2 * ft1
-        t1 = e2 * ft0 - e0 * ft2
-        t2 = e0 * ft1 - e1 * ft0
-        tq[i, 0] -= ri * t0
-        tq[i, 1] -= ri * t1
-        tq[i, 2] -= ri * t2
-        tq[j, 0] -= rj * t0
-        tq[j, 1] -= rj * t1
-        tq[j, 2] -= rj * t2
-        if mu_roll > 0.0:
-            m0, m1, m2 = _rolling_torque(w[i, 0] - w[j, 0], w[i, 1] - w[j, 1],
-                                         w[i, 2] - w[j, 2], fn, pair_c[k, 7], mu_roll)
-            tq[i, 0] += m0
-            tq[i, 1] += m1
-            tq[i, 2] += m2
-            tq[j, 0] -= m0
-            tq[j, 1] -= m1
-            tq[j, 2] -= m2
-        if fn > 0.0:
-            if fn > max_fn[i]:
-                max_fn[i] = fn
-            if fn > max_fn[j]:
-                max_fn[j] = fn
-            if want_mean:
-                sum_fn[i] += fn
-                sum_fn[j] += fn
-                n_fn[i] += 1
-                n_fn[j] += 1
-    return status
 
 
 @njit
@@ -166,52 +75,34 @@ def _coordination(n, x, pair_i, pair_j, pair_c, n_pairs, family, coord):
 
 @njit
 def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn,
-                    pw_c, pair_i, pair_j, pair_c, pair_h, n_pairs, wall_kind, wall_geom,
-                    wall_vel, wall_h, wall_force, consts, fparams, iparams, hist_dt, err):
-    """Gravity + all contact forces and torques at the current positions. Returns a status."""
-    gx = fparams[F_GX]
-    gy = fparams[F_GY]
-    gz = fparams[F_GZ]
-    for i in range(n):
-        m = mass[i]
-        f[i, 0] = m * gx
-        f[i, 1] = m * gy
-        f[i, 2] = m * gz
-        tq[i, 0] = 0.0
-        tq[i, 1] = 0.0
-        tq[i, 2] = 0.0
-        max_fn[i] = 0.0
-        sum_fn[i] = 0.0
-        n_fn[i] = 0
+                    pw_c, pair_i, pair_j, pair_c, pair_h, pair_start, n_pairs, wall_kind,
+                    wall_geom, wall_vel, wall_h, wall_force, consts, fparams, iparams, hist_dt,
+                    err, scratch):
+    """Gravity + all contact forces and torques at the current positions, one thread
+    (:mod:`dem.forces`; ``scratch`` from :func:`dem.forces._scratch`). Returns a status
+    (0, 3 or 4)."""
+    pcode, pbuf, proll, _rs, _rk, wbuf, wany = scratch
     use_family = iparams[I_NFAMILY] > 0
+    _init_range(0, n, f, tq, mass, sib, max_fn, sum_fn, n_fn, fparams[F_GX], fparams[F_GY],
+                fparams[F_GZ])
+    last_pair_over = _pair_range(0, n_pairs, True, x, v, w, f, tq, radius, family, sib, max_fn,
+                                 sum_fn, n_fn, iparams[I_BREAK_MODE] == 2, pair_i, pair_j,
+                                 pair_c, pair_h, use_family, consts[0, 5], hist_dt, pcode,
+                                 pbuf, proll)
+    escaped, wall_over, n_family = _wall_range(
+        0, n, True, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c, wall_kind,
+        wall_geom, wall_vel, wall_h, wall_force, consts[1, 4], consts[1, 5], hist_dt,
+        fparams[F_OVERLAP], use_family, wbuf, wany)
     if use_family:
-        for i in range(n):
-            sib[i] = 0
-    s1 = _pair_forces(n, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
-                      iparams[I_BREAK_MODE] == 2,
-                      pair_i, pair_j, pair_c, pair_h, n_pairs, consts[0, 5], use_family,
-                      hist_dt, err)
-    s2 = _wall_forces(n, x, v, w, f, tq, radius, pw_c, max_fn, sum_fn, n_fn, wall_kind,
-                      wall_geom, wall_vel, wall_h, wall_force, consts, hist_dt,
-                      fparams[F_OVERLAP], err)
-    if use_family:
-        nf = 0
-        for i in range(n):
-            if family[i] >= 0:
-                if sib[i] == 0:
-                    family[i] = -1
-                else:
-                    nf += 1
-        iparams[I_NFAMILY] = nf
-    if s2 != 0:
-        return s2
-    return s1
+        iparams[I_NFAMILY] = n_family
+    return _force_status(pair_i, last_pair_over, escaped, wall_over, err)
 
 
 @njit
 def _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h, pair_start,
-             box, consts, fparams, iparams, err):
-    """Rebuild the pair list and per-particle wall constants. Returns 0, 3 or 5."""
+             box, consts, fparams, iparams, err, scratch, threaded):
+    """Rebuild the pair list, the per-particle wall constants and, for threads, the incidence
+    list. Returns 0, 3 or 5."""
     np_new = _build_pairs(n, x, radius, mass, x_ref, box, fparams[F_CELL], fparams[F_SKIN],
                           consts, fparams[F_DT], fparams[F_OVERLAP], pair_i, pair_j, pair_c,
                           pair_h, pair_start, iparams[I_NPAIRS], iparams[I_NBUILT], err)
@@ -224,6 +115,141 @@ def _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h, pa
     iparams[I_NBUILT] = n
     iparams[I_NREBUILD] += 1
     iparams[I_REBUILD] = 0
+    if threaded:
+        _incidence(n, pair_j, np_new, scratch[3], scratch[4])
+    return 0
+
+
+@njit
+def _kick_drift(p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, dt):
+    """First half kick and drift of particles p0 <= i < p1; returns max |x - x_ref|^2."""
+    maxd2 = 0.0
+    for i in range(p0, p1):
+        im = inv_mass[i]
+        ii = inv_inertia[i]
+        for a in range(3):
+            v[i, a] += hdt * f[i, a] * im
+            w[i, a] += hdt * tq[i, a] * ii
+            x[i, a] += dt * v[i, a]
+        q0 = x[i, 0] - x_ref[i, 0]
+        q1 = x[i, 1] - x_ref[i, 1]
+        q2 = x[i, 2] - x_ref[i, 2]
+        dq = q0 * q0 + q1 * q1 + q2 * q2
+        if dq > maxd2:
+            maxd2 = dq
+    return maxd2
+
+
+@njit
+def _breaks(i, mode, strength, damage, max_fn, sum_fn, n_fn):
+    """Break criterion of particle i (module docstring)."""
+    if mode == 1:
+        crit = max_fn[i]
+    elif n_fn[i] > 0:
+        crit = sum_fn[i] / n_fn[i]
+    else:
+        crit = 0.0
+    return crit >= strength[i] * (1.0 - damage[i])
+
+
+@njit
+def _kick(p0, p1, v, w, f, tq, inv_mass, inv_inertia, hdt, mode, strength, damage, max_fn,
+          sum_fn, n_fn):
+    """Second half kick of particles p0 <= i < p1. Returns (largest speed^2, the first
+    particle with it, the first with a non-finite speed or -1, the number that break)."""
+    vmax2 = 0.0
+    imax = p0
+    bad = -1
+    n_break = 0
+    for i in range(p0, p1):
+        im = inv_mass[i]
+        ii = inv_inertia[i]
+        for a in range(3):
+            v[i, a] += hdt * f[i, a] * im
+            w[i, a] += hdt * tq[i, a] * ii
+        s = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
+        if s > vmax2:
+            vmax2 = s
+            imax = i
+        if bad < 0 and not (s - s == 0.0):  # NaN or Inf (inf - inf is NaN)
+            bad = i
+        if mode > 0 and _breaks(i, mode, strength, damage, max_fn, sum_fn, n_fn):
+            n_break += 1
+    return vmax2, imax, bad, n_break
+
+
+@njit
+def _move_walls(wall_geom, wall_vel, dt):
+    for k in range(wall_geom.shape[0]):
+        wall_geom[k, 0] += dt * wall_vel[k, 0]
+        wall_geom[k, 1] += dt * wall_vel[k, 1]
+        wall_geom[k, 2] += dt * wall_vel[k, 2]
+
+
+@njit
+def _undo_drift(n, x, v, w, f, tq, inv_mass, inv_inertia, wall_geom, wall_vel, dt, hdt):
+    """Undo this step's kick and drift, so that the state is that of the last full step."""
+    for i in range(n):
+        for a in range(3):
+            x[i, a] -= dt * v[i, a]
+            v[i, a] -= hdt * f[i, a] * inv_mass[i]
+            w[i, a] -= hdt * tq[i, a] * inv_inertia[i]
+    for k in range(wall_geom.shape[0]):
+        for a in range(3):
+            wall_geom[k, a] -= dt * wall_vel[k, a]
+
+
+@njit
+def _end_step(n, vmax2, imax, bad, n_break, force_status, strength, damage, max_fn, sum_fn,
+              n_fn, wall_force, wall_force_sum, fparams, iparams, break_idx, err):
+    """Bookkeeping after a step and its checks: the status to return, or -1 to go on."""
+    iparams[I_STEP] += 1
+    iparams[I_NAVG] += 1
+    for k in range(wall_force.shape[0]):
+        for a in range(3):
+            wall_force_sum[k, a] += wall_force[k, a]
+    if bad >= 0:
+        err[0] = bad
+        return NONFINITE
+    if force_status != 0:
+        return force_status
+    if vmax2 > fparams[F_VLIM] ** 2:
+        err[0] = imax
+        return BLOWUP
+    if n_break > 0:
+        mode = iparams[I_BREAK_MODE]
+        nb = 0
+        for i in range(n):
+            if _breaks(i, mode, strength, damage, max_fn, sum_fn, n_fn):
+                break_idx[nb] = i
+                nb += 1
+        iparams[I_NBREAK] = nb
+        return BREAK
+    return -1
+
+
+@njit
+def _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x_ref, pw_c,
+           pair_i, pair_j, pair_c, pair_h, pair_start, wall_kind, wall_geom, wall_vel, wall_h,
+           wall_force, box, consts, fparams, iparams, err, scratch, threaded):
+    """Start of a kernel call: a pending rebuild, for threads the incidence list of a list
+    Python may have compacted, and the forces if they are not valid (one thread: the same
+    bits). Returns a status (0 = go on)."""
+    iparams[I_NBREAK] = 0
+    if iparams[I_REBUILD] != 0:
+        st = _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h,
+                      pair_start, box, consts, fparams, iparams, err, scratch, threaded)
+        if st != 0:
+            return st
+    elif threaded:
+        _incidence(n, pair_j, iparams[I_NPAIRS], scratch[3], scratch[4])
+    if iparams[I_FORCES_VALID] == 0:
+        st = _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
+                             n_fn, pw_c, pair_i, pair_j, pair_c, pair_h, pair_start,
+                             iparams[I_NPAIRS], wall_kind, wall_geom, wall_vel, wall_h,
+                             wall_force, consts, fparams, iparams, 0.0, err, scratch)
+        iparams[I_FORCES_VALID] = 1
+        return st
     return 0
 
 
@@ -240,110 +266,41 @@ def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, stren
     pair_i, pair_j (P,) int64; pair_c (P, 8); pair_h (P, 3); pair_start (cap + 1,) int64;
     wall_kind (W,); wall_geom (W, 8); wall_vel, wall_force, wall_force_sum (W, 3);
     wall_h (cap * W, 3); box (2, 3); consts (2, 8); fparams (8,); iparams (11,); err (2,).
+    :func:`dem.parallel._advance_threads` is the same step in threads, with the same bits.
     """
     n = iparams[I_N]
-    nw = wall_kind.shape[0]
     dt = fparams[F_DT]
     hdt = 0.5 * dt
     half_skin2 = (0.5 * fparams[F_SKIN]) ** 2
-    vlim2 = fparams[F_VLIM] ** 2
     mode = iparams[I_BREAK_MODE]
-    iparams[I_NBREAK] = 0
-    if iparams[I_REBUILD] != 0:
-        st = _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h,
-                      pair_start, box, consts, fparams, iparams, err)
-        if st != 0:
-            return st
-    if iparams[I_FORCES_VALID] == 0:
-        st = _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
-                             n_fn, pw_c, pair_i, pair_j, pair_c, pair_h,
-                             iparams[I_NPAIRS], wall_kind, wall_geom, wall_vel, wall_h,
-                             wall_force, consts, fparams, iparams, 0.0, err)
-        iparams[I_FORCES_VALID] = 1
-        if st != 0:
-            return st
+    scratch = _scratch(n, 0, wall_kind.shape[0], False)
+    st = _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x_ref,
+                pw_c, pair_i, pair_j, pair_c, pair_h, pair_start, wall_kind, wall_geom,
+                wall_vel, wall_h, wall_force, box, consts, fparams, iparams, err, scratch, False)
+    if st != 0:
+        return st
     for _step in range(n_steps):
-        maxd2 = 0.0
-        for i in range(n):
-            im = inv_mass[i]
-            ii = inv_inertia[i]
-            for a in range(3):
-                v[i, a] += hdt * f[i, a] * im
-                w[i, a] += hdt * tq[i, a] * ii
-                x[i, a] += dt * v[i, a]
-            q0 = x[i, 0] - x_ref[i, 0]
-            q1 = x[i, 1] - x_ref[i, 1]
-            q2 = x[i, 2] - x_ref[i, 2]
-            dq = q0 * q0 + q1 * q1 + q2 * q2
-            if dq > maxd2:
-                maxd2 = dq
-        for k in range(nw):
-            wall_geom[k, 0] += dt * wall_vel[k, 0]
-            wall_geom[k, 1] += dt * wall_vel[k, 1]
-            wall_geom[k, 2] += dt * wall_vel[k, 2]
-        if maxd2 > half_skin2 or not (maxd2 == maxd2):
+        maxd2 = _kick_drift(0, n, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, dt)
+        _move_walls(wall_geom, wall_vel, dt)
+        if maxd2 > half_skin2:
             st = _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h,
-                          pair_start, box, consts, fparams, iparams, err)
+                          pair_start, box, consts, fparams, iparams, err, scratch, False)
             if st != 0:
-                # undo this step's drift so that the state is that of the last full step
-                for i in range(n):
-                    for a in range(3):
-                        x[i, a] -= dt * v[i, a]
-                        v[i, a] -= hdt * f[i, a] * inv_mass[i]
-                        w[i, a] -= hdt * tq[i, a] * inv_inertia[i]
-                for k in range(nw):
-                    for a in range(3):
-                        wall_geom[k, a] -= dt * wall_vel[k, a]
+                _undo_drift(n, x, v, w, f, tq, inv_mass, inv_inertia, wall_geom, wall_vel, dt,
+                            hdt)
                 if st == 5:
                     iparams[I_REBUILD] = 1
                 return st
         st = _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
-                             n_fn, pw_c, pair_i, pair_j, pair_c, pair_h,
+                             n_fn, pw_c, pair_i, pair_j, pair_c, pair_h, pair_start,
                              iparams[I_NPAIRS], wall_kind, wall_geom, wall_vel, wall_h,
-                             wall_force, consts, fparams, iparams, dt, err)
-        vmax2 = 0.0
-        imax = 0
-        bad = -1
-        for i in range(n):
-            im = inv_mass[i]
-            ii = inv_inertia[i]
-            for a in range(3):
-                v[i, a] += hdt * f[i, a] * im
-                w[i, a] += hdt * tq[i, a] * ii
-            s = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
-            if s > vmax2:
-                vmax2 = s
-                imax = i
-            if bad < 0 and not (s - s == 0.0):  # NaN or Inf (inf - inf is NaN)
-                bad = i
-        iparams[I_STEP] += 1
-        iparams[I_NAVG] += 1
-        for k in range(nw):
-            for a in range(3):
-                wall_force_sum[k, a] += wall_force[k, a]
-        if bad >= 0:
-            err[0] = bad
-            return 6
-        if st != 0:
+                             wall_force, consts, fparams, iparams, dt, err, scratch)
+        vmax2, imax, bad, n_break = _kick(0, n, v, w, f, tq, inv_mass, inv_inertia, hdt, mode,
+                                          strength, damage, max_fn, sum_fn, n_fn)
+        st = _end_step(n, vmax2, imax, bad, n_break, st, strength, damage, max_fn, sum_fn,
+                       n_fn, wall_force, wall_force_sum, fparams, iparams, break_idx, err)
+        if st >= 0:
             return st
-        if vmax2 > vlim2:
-            err[0] = imax
-            return 2
-        if mode > 0:
-            nb = 0
-            for i in range(n):
-                if mode == 1:
-                    crit = max_fn[i]
-                elif n_fn[i] > 0:
-                    crit = sum_fn[i] / n_fn[i]
-                else:
-                    crit = 0.0
-                if crit >= strength[i] * (1.0 - damage[i]):
-                    break_idx[nb] = i
-                    nb += 1
-            if nb > 0:
-                iparams[I_NBREAK] = nb
-                return 1
     return 0
 
 

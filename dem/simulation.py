@@ -21,6 +21,7 @@ from collections.abc import Callable
 import numpy as np
 
 from dem import kernel as K
+from dem._jit import max_threads, set_threads
 from dem.contact import ContactModel
 from dem.errors import DemError, DemInputError, EscapeError, InstabilityError, TimeStepError
 from dem.events import BREAK, CONTROL, OUTPUT, STOP, Event, Scheduler
@@ -32,6 +33,9 @@ BREAK_CRITERIA = {None: 0, "max": 1, "mean": 2}
 
 #: Largest accepted time step as a fraction of the Rayleigh time of the smallest particle.
 MAX_RAYLEIGH_FRACTION = 0.5
+#: Particles per thread below which a kernel call uses fewer threads (one below 2x this):
+#: a 300-sphere step is ~20 us, a few fork/joins of ~2-5 us each would eat the gain.
+PARTICLES_PER_THREAD = 4000
 #: Default time step fraction of that Rayleigh time when ``dt`` is not given.
 DEFAULT_RAYLEIGH_FRACTION = 0.2
 
@@ -67,13 +71,19 @@ class Simulation:
     kinetic_energy_limit : float
         J; total kinetic energy above it after a kernel call is a runaway
         (:class:`InstabilityError`). Default: no limit (the speed limit still applies).
+    threads : int, optional
+        Most threads a kernel call may use (default: all cores numba may use,
+        ``NUMBA_NUM_THREADS``). A call uses one thread per :data:`PARTICLES_PER_THREAD`
+        particles at most, so small beds run on one thread, where a thread fork/join per
+        loop would cost more than it saves. Results are the same bits for any thread count
+        (:mod:`dem.parallel`).
     """
 
     def __init__(self, particles: Particles, walls: list, contact: ContactModel | None = None,
                  dt: float | None = None, gravity=(0.0, 0.0, -9.81), skin: float | None = None,
                  box=None, break_criterion: str | None = None, speed_limit: float = 20.0,
                  overlap_fraction: float = 0.5, record_contacts: bool = False,
-                 kinetic_energy_limit: float = math.inf):
+                 kinetic_energy_limit: float = math.inf, threads: int | None = None):
         if particles.n == 0:
             raise DemInputError("a simulation needs at least one particle")
         self.particles = particles
@@ -148,8 +158,12 @@ class Simulation:
         #: Path and time of the newest checkpoint (named in error messages).
         self.last_checkpoint: tuple[str, float] | None = None
         self.kinetic_energy_limit = float(kinetic_energy_limit)
+        self.threads = max_threads() if threads is None else threads
         self._running = False
+        #: CPU seconds of this run's kernel calls (all threads; checkpointed) and their
+        #: wall-clock seconds in this process (what threads shorten).
         self.kernel_seconds = 0.0
+        self.kernel_wall_seconds = 0.0
         self.steps_run = 0
         self.particle_steps = 0
 
@@ -279,18 +293,48 @@ class Simulation:
         self.iparams[K.I_NFAMILY] = int(np.sum(self.particles.view("family") >= 0))
 
     # ------------------------------------------------------------------ kernel calls
+    @property
+    def threads(self) -> int:
+        """Most threads a kernel call may use (1..``NUMBA_NUM_THREADS``); settable."""
+        return self._threads
+
+    @threads.setter
+    def threads(self, threads: int) -> None:
+        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) \
+                or not 1 <= threads <= max_threads():
+            raise DemInputError(f"threads must be an integer in 1..{max_threads()} "
+                                f"(NUMBA_NUM_THREADS), got {threads!r}")
+        self._threads = int(threads)
+
+    @property
+    def kernel_threads(self) -> int:
+        """Threads the next kernel call uses: :attr:`threads`, at most one per
+        :data:`PARTICLES_PER_THREAD` particles."""
+        return max(1, min(self.threads, self.particles.n // PARTICLES_PER_THREAD))
+
     def _call_kernel(self, n_steps: int) -> int:
         p = self.particles
         n0 = int(self.iparams[K.I_STEP])
+        threads = self.kernel_threads
+        args = (n_steps, p.x, p.v, p.omega, p.f, p.torque, p.radius, p.mass, p.inv_mass,
+                p.inv_inertia, p.strength, p.damage, p.family, p.sibling_flag,
+                p.max_normal_force, p.sum_normal_force, p.n_normal, p.x_ref, self.pw_c,
+                self.pair_i, self.pair_j, self.pair_c, self.pair_h, self.pair_start,
+                self.wall_kind, self.wall_geom, self.wall_vel, self.wall_h, self.wall_force,
+                self.wall_force_sum, self.box, self.consts, self.fparams, self.iparams,
+                p.break_index, self.err)
         t0 = _time.process_time()
-        status = K._advance(
-            n_steps, p.x, p.v, p.omega, p.f, p.torque, p.radius, p.mass, p.inv_mass,
-            p.inv_inertia, p.strength, p.damage, p.family, p.sibling_flag, p.max_normal_force,
-            p.sum_normal_force, p.n_normal, p.x_ref, self.pw_c, self.pair_i,
-            self.pair_j, self.pair_c, self.pair_h, self.pair_start, self.wall_kind,
-            self.wall_geom, self.wall_vel, self.wall_h, self.wall_force, self.wall_force_sum,
-            self.box, self.consts, self.fparams, self.iparams, p.break_index, self.err)
+        w0 = _time.perf_counter()
+        if threads == 1:
+            status = K._advance(*args)
+        else:
+            from dem.parallel import _advance_threads  # compiled on first use only
+
+            set_threads(threads)
+            status = _advance_threads(*args, threads)
+        # CPU time (robust to busy hosts) on one thread; wall-clock time on several
         self.kernel_seconds += _time.process_time() - t0  # CPU time: robust to busy hosts
+        self.kernel_wall_seconds += _time.perf_counter() - w0
         done = int(self.iparams[K.I_STEP]) - n0
         self.steps_run += done
         self.particle_steps += done * p.n

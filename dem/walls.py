@@ -15,7 +15,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from dem._jit import njit
-from dem.contact import _normal_force, _rolling_torque, _tangential_force
 from dem.errors import DemInputError
 
 PLANE = 0
@@ -84,97 +83,22 @@ def pack_walls(walls) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 @njit
-def _wall_forces(n, x, v, w, f, tq, radius, pw_c, max_fn, sum_fn, n_fn,
-                 wall_kind, wall_geom, wall_vel, wall_h, wall_force, consts, hist_dt,
-                 overlap_frac, err):
-    """Add particle-wall contact forces to f, tq; set wall_force (W, 3) (force ON each wall).
-
-    pw_c (n, 4): per-particle wall constants kn_c, cn_c, kt_c, ct_c (R* = r, m* = m).
-    wall_h (n*W, 3): shear history, row i*W + k. Returns status 0, 3 (escaped), 4 (overlap).
+def _wall_gap(kind, g0, g1, g2, g3, g4, g5, g6, x0, x1, x2, ri):
+    """Overlap of a sphere (centre x, radius ri) with a wall, and the wall's unit normal
+    towards the sphere. ``g`` is the wall's geometry row (point, normal or axis, radius).
+    Returns (delta, e0, e1, e2); delta <= 0 when apart (e then unused). Scalars only: a
+    helper with array arguments in the contact loops costs reference counting per call.
     """
-    nw = wall_kind.shape[0]
-    mu = consts[1, 4]
-    for k in range(nw):
-        wall_force[k, 0] = 0.0
-        wall_force[k, 1] = 0.0
-        wall_force[k, 2] = 0.0
-    status = 0
-    for i in range(n):
-        ri = radius[i]
-        for k in range(nw):
-            row = i * nw + k
-            if wall_kind[k] == PLANE:
-                e0 = wall_geom[k, 3]
-                e1 = wall_geom[k, 4]
-                e2 = wall_geom[k, 5]
-                dist = ((x[i, 0] - wall_geom[k, 0]) * e0 + (x[i, 1] - wall_geom[k, 1]) * e1
-                        + (x[i, 2] - wall_geom[k, 2]) * e2)
-                delta = ri - dist
-            else:
-                px = x[i, 0] - wall_geom[k, 0]
-                py = x[i, 1] - wall_geom[k, 1]
-                rho2 = px * px + py * py
-                lim = wall_geom[k, 6] - ri
-                if lim > 0.0 and rho2 < lim * lim:  # cheap rejection without a square root
-                    delta = -1.0
-                    e0 = 0.0
-                    e1 = 0.0
-                    e2 = 0.0
-                else:
-                    rho = math.sqrt(rho2)
-                    delta = rho + ri - wall_geom[k, 6]
-                    if rho > 0.0:
-                        e0 = -px / rho
-                        e1 = -py / rho
-                    else:
-                        e0 = 1.0
-                        e1 = 0.0
-                    e2 = 0.0
-            if delta <= 0.0:
-                wall_h[row, 0] = 0.0
-                wall_h[row, 1] = 0.0
-                wall_h[row, 2] = 0.0
-                continue
-            if delta > ri:
-                err[0] = i
-                return 3
-            if delta > overlap_frac * ri:
-                err[0] = i
-                status = 4
-            vr0 = v[i, 0] - wall_vel[k, 0]
-            vr1 = v[i, 1] - wall_vel[k, 1]
-            vr2 = v[i, 2] - wall_vel[k, 2]
-            vn = vr0 * e0 + vr1 * e1 + vr2 * e2
-            fn, sd, q = _normal_force(delta, vn, pw_c[i, 0], pw_c[i, 1])
-            # tangential velocity at the contact point: vr - vn e - r w x e
-            wx = ri * w[i, 0]
-            wy = ri * w[i, 1]
-            wz = ri * w[i, 2]
-            vt0 = vr0 - vn * e0 - (wy * e2 - wz * e1)
-            vt1 = vr1 - vn * e1 - (wz * e0 - wx * e2)
-            vt2 = vr2 - vn * e2 - (wx * e1 - wy * e0)
-            ft0, ft1, ft2 = _tangential_force(wall_h, row, vt0, vt1, vt2, e0, e1, e2, sd, q,
-                                              pw_c[i, 2], pw_c[i, 3], mu * abs(fn), hist_dt)
-            fx = fn * e0 + ft0
-            fy = fn * e1 + ft1
-            fz = fn * e2 + ft2
-            f[i, 0] += fx
-            f[i, 1] += fy
-            f[i, 2] += fz
-            tq[i, 0] -= ri * (e1 * ft2 - e2 * ft1)
-            tq[i, 1] -= ri * (e2 * ft0 - e0 * ft2)
-            tq[i, 2] -= ri * (e0 * ft1 - e1 * ft0)
-            if consts[1, 5] > 0.0:
-                m0, m1, m2 = _rolling_torque(w[i, 0], w[i, 1], w[i, 2], fn, ri, consts[1, 5])
-                tq[i, 0] += m0
-                tq[i, 1] += m1
-                tq[i, 2] += m2
-            wall_force[k, 0] -= fx
-            wall_force[k, 1] -= fy
-            wall_force[k, 2] -= fz
-            if fn > 0.0:
-                if fn > max_fn[i]:
-                    max_fn[i] = fn
-                sum_fn[i] += fn
-                n_fn[i] += 1
-    return status
+    if kind == PLANE:
+        dist = (x0 - g0) * g3 + (x1 - g1) * g4 + (x2 - g2) * g5
+        return ri - dist, g3, g4, g5
+    px = x0 - g0
+    py = x1 - g1
+    rho2 = px * px + py * py
+    lim = g6 - ri
+    if lim > 0.0 and rho2 < lim * lim:  # cheap rejection without a square root
+        return -1.0, 0.0, 0.0, 0.0
+    rho = math.sqrt(rho2)
+    if rho > 0.0:
+        return rho + ri - g6, -px / rho, -py / rho, 0.0
+    return rho + ri - g6, 1.0, 0.0, 0.0

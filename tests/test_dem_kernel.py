@@ -6,6 +6,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dem import kernel as K
+from dem._jit import max_threads, set_threads
+from dem.forces import _incidence, _scratch
+from dem.parallel import _compute_forces_threads
 from dem.contact import ContactModel
 from dem.particles import Particles
 from dem.simulation import Simulation
@@ -115,8 +118,10 @@ def _reference(sim):
 
 
 @settings(max_examples=10, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1))
-def test_forces_match_numpy_reference(seed):
+@given(seed=st.integers(0, 2**32 - 1), threads=st.sampled_from([1, 2]))
+def test_forces_match_numpy_reference(seed, threads):
+    """One thread (scatter over the pair list) and threads (pair buffer, then per-particle
+    sums, :mod:`dem.parallel`) against the NumPy reference."""
     sim = _random_config(seed)
     f_ref, tq_ref, wf_ref, h_ref, wh_ref = _reference(sim)
     p = sim.particles
@@ -124,11 +129,18 @@ def test_forces_match_numpy_reference(seed):
     npairs = int(sim.iparams[K.I_NPAIRS])
     assert np.sum(np.linalg.norm(p.x[sim.pair_i[:npairs]] - p.x[sim.pair_j[:npairs]], axis=1)
                   < sim.pair_c[:npairs, 0]) > n  # a well-connected configuration
-    st_ = K._compute_forces(n, p.x, p.v, p.omega, p.f, p.torque, p.radius, p.mass, p.family,
-                            p.sibling_flag, p.max_normal_force, p.sum_normal_force, p.n_normal,
-                            sim.pw_c, sim.pair_i, sim.pair_j, sim.pair_c, sim.pair_h, npairs,
-                            sim.wall_kind, sim.wall_geom, sim.wall_vel, sim.wall_h,
-                            sim.wall_force, sim.consts, sim.fparams, sim.iparams, DT, sim.err)
+    scratch = _scratch(n, sim.pair_i.shape[0], len(sim.walls), False)
+    args = (n, p.x, p.v, p.omega, p.f, p.torque, p.radius, p.mass, p.family, p.sibling_flag,
+            p.max_normal_force, p.sum_normal_force, p.n_normal, sim.pw_c, sim.pair_i,
+            sim.pair_j, sim.pair_c, sim.pair_h, sim.pair_start, npairs, sim.wall_kind,
+            sim.wall_geom, sim.wall_vel, sim.wall_h, sim.wall_force, sim.consts, sim.fparams,
+            sim.iparams, DT, sim.err, scratch)
+    if threads == 1:
+        st_ = K._compute_forces(*args)
+    else:
+        _incidence(n, sim.pair_j, npairs, scratch[3], scratch[4])
+        set_threads(min(threads, max_threads()))
+        st_ = _compute_forces_threads(*args, np.zeros((threads, 4), dtype=np.int64))
     assert st_ == 0
     scale = np.abs(f_ref).max()
     np.testing.assert_allclose(p.f[:n], f_ref, rtol=1e-9, atol=1e-12 * scale)

@@ -1,0 +1,403 @@
+"""Gravity and contact forces at the current positions, summed in one fixed order.
+
+One thread (:func:`dem.kernel._compute_forces`): gravity (:func:`_init_range`), then the pair
+list in order, each pair adding its force to both particles (:func:`_pair_range` with
+``scatter``), then each particle's walls in wall order (:func:`_wall_range`).
+
+Threads (:mod:`dem.parallel`), the same bits: every pass is over independent items.
+
+1. **Pairs** (:func:`_pair_range` without ``scatter``, any range of the pair list): each pair's
+   contact updates its own shear history and writes ``fn``, the unit normal and the
+   tangential force (and the rolling torque) to its row of the pair buffer.
+2. **Particles** (:func:`_gather_range`, any range of particles): each particle sums gravity,
+   then the pairs in which it is the second particle, then its own pairs, both in increasing
+   pair index - the order in which the one-thread loop adds them - and then its walls
+   (:func:`_wall_range`).
+
+The force *on* each wall is a sum over particles, in particle order (:func:`_finish_forces`).
+The pairs in which a particle is the second come from the incidence list built with the pair
+list (:func:`_incidence`). Nothing depends on how the ranges are cut.
+
+The contact of a pair or a wall is :func:`dem.contact._contact_force` (scalars in and out:
+a call with many array arguments costs reference counting per contact). Pair buffer
+(``pbuf``, (P, 7)): ``fn``, the unit normal e (towards i), the tangential force on i;
+``proll`` (P, 3): the rolling torque on i (j gets minus it). ``pcode`` (P,): 0 apart,
+1 touching, 2 overlapping siblings (no force).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from dem._jit import njit
+from dem.contact import _contact_force, _rolling_torque
+from dem.walls import _wall_gap
+
+#: Columns of the pair buffer (module docstring).
+N_PAIR_BUFFER = 7
+
+
+@njit
+def _scratch(n, n_pair_capacity, n_walls, rolling):
+    """Work arrays of one kernel call: (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany).
+    The pair buffers are only needed by threads: (1, ...) for one thread."""
+    nw = max(n_walls, 1)
+    np_buf = n_pair_capacity if n_pair_capacity > 0 else 1
+    return (np.zeros(np_buf, dtype=np.int8),
+            np.empty((np_buf, N_PAIR_BUFFER)),
+            np.empty((np_buf if rolling else 1, 3)),
+            np.zeros(n + 1, dtype=np.int64),
+            np.zeros(np_buf, dtype=np.int64),
+            np.empty((n * nw, 3)),
+            np.zeros(n, dtype=np.int64))
+
+
+@njit
+def _incidence(n, pair_j, n_pairs, rev_start, rev_k):
+    """Pairs in which each particle is the second, by a stable counting sort over pair_j:
+    ``rev_k[rev_start[p]:rev_start[p + 1]]`` in increasing pair index. (n + 1,), (P,)."""
+    for p in range(n + 1):
+        rev_start[p] = 0
+    for k in range(n_pairs):
+        rev_start[pair_j[k] + 1] += 1
+    for p in range(n):
+        rev_start[p + 1] += rev_start[p]
+    for k in range(n_pairs):
+        j = pair_j[k]
+        rev_k[rev_start[j]] = k
+        rev_start[j] += 1
+    for p in range(n, 0, -1):
+        rev_start[p] = rev_start[p - 1]
+    rev_start[0] = 0
+
+
+@njit
+def _init_range(p0, p1, f, tq, mass, sib, max_fn, sum_fn, n_fn, gx, gy, gz):
+    """Gravity, zero torque and contact statistics of particles p0 <= i < p1."""
+    for i in range(p0, p1):
+        m = mass[i]
+        f[i, 0] = m * gx
+        f[i, 1] = m * gy
+        f[i, 2] = m * gz
+        tq[i, 0] = 0.0
+        tq[i, 1] = 0.0
+        tq[i, 2] = 0.0
+        max_fn[i] = 0.0
+        sum_fn[i] = 0.0
+        n_fn[i] = 0
+        sib[i] = 0
+
+
+@njit
+def _pair_range(k0, k1, scatter, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
+                want_mean, pair_i, pair_j, pair_c, pair_h, use_family, mu_roll, hist_dt,
+                pcode, pbuf, proll):
+    """Contacts of pairs k0 <= k < k1; updates their shear histories. With ``scatter`` each
+    adds its force, torques and statistics to both particles (one thread, in pair order);
+    without, it writes its row of the pair buffer for :func:`_gather_range`.
+
+    Returns the last k with an overlap above its ``delta_max`` (``pair_c[k, 6]``), or -1.
+    """
+    last = -1
+    for k in range(k0, k1):
+        i = pair_i[k]
+        j = pair_j[k]
+        d0 = x[i, 0] - x[j, 0]
+        d1 = x[i, 1] - x[j, 1]
+        d2 = x[i, 2] - x[j, 2]
+        rsum = pair_c[k, 0]
+        dd = d0 * d0 + d1 * d1 + d2 * d2
+        if dd >= rsum * rsum or (use_family and family[i] >= 0 and family[i] == family[j]):
+            pair_h[k, 0] = 0.0
+            pair_h[k, 1] = 0.0
+            pair_h[k, 2] = 0.0
+            code = 0 if dd >= rsum * rsum else 2
+            if not scatter:
+                pcode[k] = code
+            elif code == 2:
+                sib[i] = 1
+                sib[j] = 1
+            continue
+        d = math.sqrt(dd)
+        delta = rsum - d
+        if delta > pair_c[k, 6]:
+            last = k
+        inv = 1.0 / d
+        e0 = d0 * inv
+        e1 = d1 * inv
+        e2 = d2 * inv
+        ri = radius[i]
+        rj = radius[j]
+        fn, ft0, ft1, ft2, s0, s1, s2 = _contact_force(
+            delta, e0, e1, e2, v[i, 0] - v[j, 0], v[i, 1] - v[j, 1], v[i, 2] - v[j, 2],
+            ri * w[i, 0] + rj * w[j, 0], ri * w[i, 1] + rj * w[j, 1],
+            ri * w[i, 2] + rj * w[j, 2], pair_c[k, 1], pair_c[k, 2], pair_c[k, 3],
+            pair_c[k, 4], pair_c[k, 5], pair_h[k, 0], pair_h[k, 1], pair_h[k, 2], hist_dt)
+        pair_h[k, 0] = s0
+        pair_h[k, 1] = s1
+        pair_h[k, 2] = s2
+        m0 = 0.0
+        m1 = 0.0
+        m2 = 0.0
+        if mu_roll > 0.0:
+            m0, m1, m2 = _rolling_torque(w[i, 0] - w[j, 0], w[i, 1] - w[j, 1],
+                                         w[i, 2] - w[j, 2], fn, pair_c[k, 7], mu_roll)
+        if not scatter:
+            pcode[k] = 1
+            pbuf[k, 0] = fn
+            pbuf[k, 1] = e0
+            pbuf[k, 2] = e1
+            pbuf[k, 3] = e2
+            pbuf[k, 4] = ft0
+            pbuf[k, 5] = ft1
+            pbuf[k, 6] = ft2
+            if mu_roll > 0.0:
+                proll[k, 0] = m0
+                proll[k, 1] = m1
+                proll[k, 2] = m2
+            continue
+        fx = fn * e0 + ft0
+        fy = fn * e1 + ft1
+        fz = fn * e2 + ft2
+        f[i, 0] += fx
+        f[i, 1] += fy
+        f[i, 2] += fz
+        f[j, 0] -= fx
+        f[j, 1] -= fy
+        f[j, 2] -= fz
+        t0 = e1 * ft2 - e2 * ft1
+        t1 = e2 * ft0 - e0 * ft2
+        t2 = e0 * ft1 - e1 * ft0
+        tq[i, 0] -= ri * t0
+        tq[i, 1] -= ri * t1
+        tq[i, 2] -= ri * t2
+        tq[j, 0] -= rj * t0
+        tq[j, 1] -= rj * t1
+        tq[j, 2] -= rj * t2
+        if mu_roll > 0.0:
+            tq[i, 0] += m0
+            tq[i, 1] += m1
+            tq[i, 2] += m2
+            tq[j, 0] -= m0
+            tq[j, 1] -= m1
+            tq[j, 2] -= m2
+        if fn > 0.0:
+            if fn > max_fn[i]:
+                max_fn[i] = fn
+            if fn > max_fn[j]:
+                max_fn[j] = fn
+            if want_mean:
+                sum_fn[i] += fn
+                sum_fn[j] += fn
+                n_fn[i] += 1
+                n_fn[j] += 1
+    return last
+
+
+@njit
+def _gather_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean,
+                  pair_start, rev_start, rev_k, pcode, pbuf, proll, mu_roll, gx, gy, gz):
+    """Gravity and the pair forces, torques and statistics of particles p0 <= p < p1 from the
+    pair buffer, in the one-thread order (module docstring)."""
+    for p in range(p0, p1):
+        m = mass[p]
+        f0 = m * gx
+        f1 = m * gy
+        f2 = m * gz
+        t0 = 0.0
+        t1 = 0.0
+        t2 = 0.0
+        fmax = 0.0
+        fsum = 0.0
+        nsum = 0
+        sb = 0
+        rp = radius[p]
+        q0 = rev_start[p]
+        n_rev = rev_start[p + 1] - q0
+        n_own = pair_start[p + 1] - pair_start[p]
+        for q in range(n_rev + n_own):
+            if q < n_rev:  # pairs (i, p), before p's own pairs (p, j) in the pair list
+                k = rev_k[q0 + q]
+                sign = -1.0
+            else:
+                k = pair_start[p] + q - n_rev
+                sign = 1.0
+            code = pcode[k]
+            if code == 0:
+                continue
+            if code == 2:
+                sb = 1
+                continue
+            fn = pbuf[k, 0]
+            e0 = pbuf[k, 1]
+            e1 = pbuf[k, 2]
+            e2 = pbuf[k, 3]
+            ft0 = pbuf[k, 4]
+            ft1 = pbuf[k, 5]
+            ft2 = pbuf[k, 6]
+            fx = fn * e0 + ft0
+            fy = fn * e1 + ft1
+            fz = fn * e2 + ft2
+            if sign > 0.0:
+                f0 += fx
+                f1 += fy
+                f2 += fz
+            else:
+                f0 -= fx
+                f1 -= fy
+                f2 -= fz
+            t0 -= rp * (e1 * ft2 - e2 * ft1)
+            t1 -= rp * (e2 * ft0 - e0 * ft2)
+            t2 -= rp * (e0 * ft1 - e1 * ft0)
+            if mu_roll > 0.0:
+                if sign > 0.0:
+                    t0 += proll[k, 0]
+                    t1 += proll[k, 1]
+                    t2 += proll[k, 2]
+                else:
+                    t0 -= proll[k, 0]
+                    t1 -= proll[k, 1]
+                    t2 -= proll[k, 2]
+            if fn > 0.0:
+                if fn > fmax:
+                    fmax = fn
+                if want_mean:
+                    fsum += fn
+                    nsum += 1
+        f[p, 0] = f0
+        f[p, 1] = f1
+        f[p, 2] = f2
+        tq[p, 0] = t0
+        tq[p, 1] = t1
+        tq[p, 2] = t2
+        max_fn[p] = fmax
+        sum_fn[p] = fsum
+        n_fn[p] = nsum
+        sib[p] = sb
+
+
+@njit
+def _wall_range(p0, p1, direct, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
+                pw_c, wall_kind, wall_geom, wall_vel, wall_h, wall_force, mu_wall, mu_roll_wall,
+                hist_dt, overlap_frac, use_family, wbuf, wany):
+    """Wall contacts of particles p0 <= p < p1, added to their forces, torques and statistics
+    in wall order, and the sibling rule's family reset (after all pairs). With ``direct``
+    (one thread, all particles in order) the force on each wall is summed here; without,
+    each contact's force is kept in ``wbuf`` (row p * W + k, flagged by bit k of ``wany[p]``)
+    for :func:`_finish_forces`.
+
+    Returns (first particle escaped through a wall or -1, last particle with a wall overlap
+    above ``overlap_frac`` r or -1, number of particles still in a family).
+    """
+    nw = wall_kind.shape[0]
+    escaped = -1
+    wall_over = -1
+    n_family = 0
+    if direct:
+        for kw in range(nw):
+            wall_force[kw, 0] = 0.0
+            wall_force[kw, 1] = 0.0
+            wall_force[kw, 2] = 0.0
+    for p in range(p0, p1):
+        rp = radius[p]
+        touching = 0
+        for kw in range(nw):
+            row = p * nw + kw
+            delta, e0, e1, e2 = _wall_gap(wall_kind[kw], wall_geom[kw, 0], wall_geom[kw, 1],
+                                          wall_geom[kw, 2], wall_geom[kw, 3], wall_geom[kw, 4],
+                                          wall_geom[kw, 5], wall_geom[kw, 6], x[p, 0], x[p, 1],
+                                          x[p, 2], rp)
+            if delta <= 0.0:
+                wall_h[row, 0] = 0.0
+                wall_h[row, 1] = 0.0
+                wall_h[row, 2] = 0.0
+                continue
+            if delta > rp:
+                if escaped < 0:
+                    escaped = p
+                break
+            if delta > overlap_frac * rp:
+                wall_over = p
+            fn, ft0, ft1, ft2, s0, s1, s2 = _contact_force(
+                delta, e0, e1, e2, v[p, 0] - wall_vel[kw, 0], v[p, 1] - wall_vel[kw, 1],
+                v[p, 2] - wall_vel[kw, 2], rp * w[p, 0], rp * w[p, 1], rp * w[p, 2],
+                pw_c[p, 0], pw_c[p, 1], pw_c[p, 2], pw_c[p, 3], mu_wall, wall_h[row, 0],
+                wall_h[row, 1], wall_h[row, 2], hist_dt)
+            wall_h[row, 0] = s0
+            wall_h[row, 1] = s1
+            wall_h[row, 2] = s2
+            fx = fn * e0 + ft0
+            fy = fn * e1 + ft1
+            fz = fn * e2 + ft2
+            f[p, 0] += fx
+            f[p, 1] += fy
+            f[p, 2] += fz
+            tq[p, 0] -= rp * (e1 * ft2 - e2 * ft1)
+            tq[p, 1] -= rp * (e2 * ft0 - e0 * ft2)
+            tq[p, 2] -= rp * (e0 * ft1 - e1 * ft0)
+            if mu_roll_wall > 0.0:
+                m0, m1, m2 = _rolling_torque(w[p, 0], w[p, 1], w[p, 2], fn, rp, mu_roll_wall)
+                tq[p, 0] += m0
+                tq[p, 1] += m1
+                tq[p, 2] += m2
+            if direct:
+                wall_force[kw, 0] -= fx
+                wall_force[kw, 1] -= fy
+                wall_force[kw, 2] -= fz
+            else:
+                wbuf[row, 0] = fx
+                wbuf[row, 1] = fy
+                wbuf[row, 2] = fz
+                touching |= 1 << kw
+            if fn > 0.0:
+                if fn > max_fn[p]:
+                    max_fn[p] = fn
+                sum_fn[p] += fn
+                n_fn[p] += 1
+        if not direct:
+            wany[p] = touching
+        if use_family and family[p] >= 0:
+            if sib[p] == 0:
+                family[p] = -1
+            else:
+                n_family += 1
+    return escaped, wall_over, n_family
+
+
+@njit
+def _wall_sum(n, wall_force, wbuf, wany):
+    """The force on each wall from the kept wall contacts (:func:`_wall_range` without
+    ``direct``), summed in particle order as one thread sums it."""
+    nw = wall_force.shape[0]
+    for kw in range(nw):
+        wall_force[kw, 0] = 0.0
+        wall_force[kw, 1] = 0.0
+        wall_force[kw, 2] = 0.0
+    for p in range(n):
+        touching = wany[p]
+        if touching:
+            for kw in range(nw):
+                if (touching >> kw) & 1:
+                    row = p * nw + kw
+                    wall_force[kw, 0] -= wbuf[row, 0]
+                    wall_force[kw, 1] -= wbuf[row, 1]
+                    wall_force[kw, 2] -= wbuf[row, 2]
+
+
+@njit
+def _force_status(pair_i, last_pair_over, escaped, wall_over, err):
+    """Status of a force evaluation: 3 (escaped, err[0] the first such particle), 4 (overlap:
+    err[0] the last particle with a wall overlap, else the first particle of the last such
+    pair) or 0 - what one thread finds in its order."""
+    if escaped >= 0:
+        err[0] = escaped
+        return 3
+    if wall_over >= 0:
+        err[0] = wall_over
+        return 4
+    if last_pair_over >= 0:
+        err[0] = pair_i[last_pair_over]
+        return 4
+    return 0

@@ -1,0 +1,161 @@
+"""The time step in threads, with the bits of one thread.
+
+:func:`_advance_threads` is :func:`dem.kernel._advance` with its particle and pair loops cut
+into ``n_chunks`` ranges run by numba's ``prange`` (OpenMP first, :mod:`dem._jit`):
+
+* kicks and drift are per particle; the largest displacement, the largest speed (first
+  particle with it), the first non-finite speed and the break count are combined over the
+  ranges in range order, which gives what one loop finds;
+* forces take the two passes of :mod:`dem.forces`: pairs into the pair buffer, then each
+  particle sums its pairs in the one-thread order, and its walls; the forces on the walls are
+  summed in particle order afterwards;
+* the neighbour rebuild, the incidence list and the event checks stay serial (a rebuild is
+  every ~10-100 steps).
+
+No floating-point sum depends on the thread count or on where the ranges are cut, so any
+thread count gives the bits of :func:`dem.kernel._advance` (``tests/test_dem_threads.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import prange
+
+from dem._jit import njit_threads
+from dem.forces import _force_status, _gather_range, _pair_range, _scratch, _wall_range, _wall_sum
+from dem.kernel import (
+    F_DT,
+    F_GX,
+    F_GY,
+    F_GZ,
+    F_OVERLAP,
+    F_SKIN,
+    I_BREAK_MODE,
+    I_N,
+    I_NFAMILY,
+    I_NPAIRS,
+    I_REBUILD,
+    _end_step,
+    _kick,
+    _kick_drift,
+    _move_walls,
+    _rebuild,
+    _start,
+    _undo_drift,
+)
+
+
+@njit_threads
+def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
+                            n_fn, pw_c, pair_i, pair_j, pair_c, pair_h, pair_start, n_pairs,
+                            wall_kind, wall_geom, wall_vel, wall_h, wall_force, consts,
+                            fparams, iparams, hist_dt, err, scratch, chunk_out):
+    """:func:`dem.kernel._compute_forces` in ``chunk_out.shape[0]`` ranges (module docstring).
+    chunk_out (C, 4) int64: work space for the per-range results."""
+    pcode, pbuf, proll, rev_start, rev_k, wbuf, wany = scratch
+    use_family = iparams[I_NFAMILY] > 0
+    want_mean = iparams[I_BREAK_MODE] == 2
+    n_chunks = chunk_out.shape[0]
+    for c in prange(n_chunks):
+        chunk_out[c, 0] = _pair_range(n_pairs * c // n_chunks, n_pairs * (c + 1) // n_chunks,
+                                      False, x, v, w, f, tq, radius, family, sib, max_fn,
+                                      sum_fn, n_fn, want_mean, pair_i, pair_j, pair_c, pair_h,
+                                      use_family, consts[0, 5], hist_dt, pcode, pbuf, proll)
+    for c in prange(n_chunks):
+        p0 = n * c // n_chunks
+        p1 = n * (c + 1) // n_chunks
+        _gather_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean,
+                      pair_start, rev_start, rev_k, pcode, pbuf, proll, consts[0, 5],
+                      fparams[F_GX], fparams[F_GY], fparams[F_GZ])
+        escaped, wall_over, n_family = _wall_range(
+            p0, p1, False, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c,
+            wall_kind, wall_geom, wall_vel, wall_h, wall_force, consts[1, 4], consts[1, 5],
+            hist_dt, fparams[F_OVERLAP], use_family, wbuf, wany)
+        chunk_out[c, 1] = escaped
+        chunk_out[c, 2] = wall_over
+        chunk_out[c, 3] = n_family
+    _wall_sum(n, wall_force, wbuf, wany)
+    last_pair_over = -1
+    escaped = -1
+    wall_over = -1
+    n_family = 0
+    for c in range(n_chunks):  # in range order: the last / first that one loop would find
+        last_pair_over = max(last_pair_over, chunk_out[c, 0])
+        if escaped < 0:
+            escaped = chunk_out[c, 1]
+        wall_over = max(wall_over, chunk_out[c, 2])
+        n_family += chunk_out[c, 3]
+    if use_family:
+        iparams[I_NFAMILY] = n_family
+    return _force_status(pair_i, last_pair_over, escaped, wall_over, err)
+
+
+@njit_threads
+def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, strength,
+                     damage, family, sib, max_fn, sum_fn, n_fn, x_ref, pw_c, pair_i, pair_j,
+                     pair_c, pair_h, pair_start, wall_kind, wall_geom, wall_vel, wall_h,
+                     wall_force, wall_force_sum, box, consts, fparams, iparams, break_idx, err,
+                     n_chunks):
+    """:func:`dem.kernel._advance` (same arguments, same status codes, same bits) with its
+    loops in ``n_chunks`` ranges run in threads."""
+    n = iparams[I_N]
+    dt = fparams[F_DT]
+    hdt = 0.5 * dt
+    half_skin2 = (0.5 * fparams[F_SKIN]) ** 2
+    mode = iparams[I_BREAK_MODE]
+    scratch = _scratch(n, pair_i.shape[0], wall_kind.shape[0], consts[0, 5] > 0.0)
+    chunk_out = np.zeros((n_chunks, 4), dtype=np.int64)
+    chunk_max = np.zeros((n_chunks, 2))
+    chunk_idx = np.zeros((n_chunks, 3), dtype=np.int64)
+    st = _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x_ref,
+                pw_c, pair_i, pair_j, pair_c, pair_h, pair_start, wall_kind, wall_geom,
+                wall_vel, wall_h, wall_force, box, consts, fparams, iparams, err, scratch, True)
+    if st != 0:
+        return st
+    for _step in range(n_steps):
+        for c in prange(n_chunks):
+            chunk_max[c, 0] = _kick_drift(n * c // n_chunks, n * (c + 1) // n_chunks, x, v, w,
+                                          f, tq, inv_mass, inv_inertia, x_ref, hdt, dt)
+        maxd2 = 0.0
+        for c in range(n_chunks):
+            if chunk_max[c, 0] > maxd2:
+                maxd2 = chunk_max[c, 0]
+        _move_walls(wall_geom, wall_vel, dt)
+        if maxd2 > half_skin2:
+            st = _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h,
+                          pair_start, box, consts, fparams, iparams, err, scratch, True)
+            if st != 0:
+                _undo_drift(n, x, v, w, f, tq, inv_mass, inv_inertia, wall_geom, wall_vel, dt,
+                            hdt)
+                if st == 5:
+                    iparams[I_REBUILD] = 1
+                return st
+        st = _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn,
+                                     sum_fn, n_fn, pw_c, pair_i, pair_j, pair_c, pair_h,
+                                     pair_start, iparams[I_NPAIRS], wall_kind, wall_geom,
+                                     wall_vel, wall_h, wall_force, consts, fparams, iparams,
+                                     dt, err, scratch, chunk_out)
+        for c in prange(n_chunks):
+            vmax2_c, imax_c, bad_c, n_break_c = _kick(
+                n * c // n_chunks, n * (c + 1) // n_chunks, v, w, f, tq, inv_mass, inv_inertia,
+                hdt, mode, strength, damage, max_fn, sum_fn, n_fn)
+            chunk_max[c, 1] = vmax2_c
+            chunk_idx[c, 0] = imax_c
+            chunk_idx[c, 1] = bad_c
+            chunk_idx[c, 2] = n_break_c
+        vmax2 = 0.0
+        imax = 0
+        bad = -1
+        n_break = 0
+        for c in range(n_chunks):
+            if chunk_max[c, 1] > vmax2:
+                vmax2 = chunk_max[c, 1]
+                imax = chunk_idx[c, 0]
+            if bad < 0:
+                bad = chunk_idx[c, 1]
+            n_break += chunk_idx[c, 2]
+        st = _end_step(n, vmax2, imax, bad, n_break, st, strength, damage, max_fn, sum_fn,
+                       n_fn, wall_force, wall_force_sum, fparams, iparams, break_idx, err)
+        if st >= 0:
+            return st
+    return 0
