@@ -1,18 +1,33 @@
-"""DEM throughput on the default 300-particle bed (no breakage), one core.
+"""DEM throughput on the default 300-particle bed (no breakage), one core; and at 30 000 spheres.
 
 Prints particle-steps per second for the settling and the compression phase (kernel CPU time),
 the whole scenario's wall time, the JIT compile time on a cold cache (a fresh NUMBA_CACHE_DIR in
 a subprocess) and the peak resident memory. ``--json`` prints one JSON object with keys
 settle_particle_steps_per_s, compress_particle_steps_per_s, wall_s, compile_s, peak_rss_mb.
 ``--liggghts`` also runs LIGGGHTS 3.8 on the same scenario (``liggghts_rate.measure_liggghts``)
-and prints the ratio per phase. ``--scaling`` prints the cost per particle-step for 300, 2700
-and 30 000 particles (tiles of the settled LIGGGHTS packing in a larger box, under a platen).
+and prints the ratio per phase. ``--scaling`` prints the cost per particle-step (kernel
+wall-clock time) for 300, 2700 and 30 000 particles (tiles of the settled LIGGGHTS packing in a
+larger box, under a platen) with 1 thread and with all threads; ``--plot FILE.png`` also runs
+LIGGGHTS ``tiles30k.in`` on 1 and 2 ranks and writes the scaling figure.
 ``--breakage`` also runs the same bed with peppercorn breakage (Table 4 strengths, Table 5
 breakage function, 1 mm smallest fragment, :mod:`dem.breakage`) and prints its wall time, the
 compression particle-steps per second, the number of break events and the wall time spent in
 the event handler (keys under ``breakage`` in the JSON).
 
-    python studies/benchmarks/dem_throughput.py [--json] [--liggghts] [--scaling] [--breakage]
+``--large`` (alone) compares at 30 000 spheres: our engine on the set-up of
+``shared/reference/liggghts/tiles30k/tiles30k.in`` (10 x 10 tiles, floor and side walls, the
+LIGGGHTS contact constants, ``--large-steps`` steps under gravity then as many with the platen
+at 0.05 m/s) with 1 thread pinned to one core (``taskset -c 0``) and with all threads, each in
+its own process, and LIGGGHTS ``tiles30k.in`` with 1 rank (pinned) and 2 MPI ranks
+(``mpirun --allow-run-as-root -np 2``). Rates are particle-steps per wall-clock second of the
+kernel (ours) or of LIGGGHTS's ``Loop time`` line, medians over ``--repeats`` runs. JSON keys:
+large_1t_particle_steps_per_s, large_nt_particle_steps_per_s, threads, parallel_efficiency,
+large_1t / large_nt / liggghts_1rank / liggghts_2ranks (per phase), ratio_1core_gravity,
+ratio_1core_platen, ratio_2cores_gravity, ratio_2cores_platen.
+
+    python studies/benchmarks/dem_throughput.py [--json] [--liggghts] [--scaling [--plot F.png]]
+                                                [--breakage]
+    python studies/benchmarks/dem_throughput.py --large [--repeats 3] [--json]
 """
 
 from __future__ import annotations
@@ -32,6 +47,8 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 PACKING = HERE.parents[1] / "tests" / "data" / "liggghts" / "settled_bed_seed49979687.csv"
+#: Platen height of ``tiles30k.in``'s second run (m).
+TILES30K_PLATEN_Z = 0.02188
 
 COLD_SNIPPET = """
 import time
@@ -107,43 +124,217 @@ def run_bed_breakage(seed: int = 0) -> dict:
     }
 
 
-def scaling(tiles=(1, 3, 10), steps=2000) -> list[dict]:
-    """Cost per particle-step for k x k tiles of the settled packing (42 mm apart) in a box."""
+def tiles_simulation(k: int, threads: int | None = None, liggghts_contact: bool = False):
+    """k x k tiles of the settled packing (42 mm apart) in a box with side walls at
+    +-(0.021 k + 0.005) m, a floor at z = 0 and a platen (named ``platen``).
+
+    With ``liggghts_contact`` the contact constants are those of ``tiles30k.in`` (walls of the
+    particle material, restitution 0.3 everywhere, LIGGGHTS damping) and the platen waits at
+    rest far above the bed (set it with :func:`platen_phase`); otherwise the default contact
+    model and a platen just above the bed moving down at 0.05 m/s.
+    """
+    from dem.contact import ContactModel
+    from dem.material import PEPPERCORN
     from dem.particles import Particles
     from dem.scenarios import load_packing
     from dem.simulation import Simulation
     from dem.walls import Plane, floor, platen
 
     pk = load_packing(PACKING)
+    shifts = [(0.042 * (a - (k - 1) / 2), 0.042 * (b - (k - 1) / 2))
+              for a in range(k) for b in range(k)]
+    x = np.concatenate([pk["x"] + [sx, sy, 0.0] for sx, sy in shifts])
+    r = np.tile(pk["radius"], k * k)
+    m = np.tile(pk["mass"], k * k)
+    p = Particles(len(r))
+    p.add(x, r, mass=m)
+    h = 0.021 * k + 0.005
+    top = float(np.max(x[:, 2] + r))
+    contact = None
+    plat = platen(top + 2e-5, 0.05)
+    if liggghts_contact:
+        contact = ContactModel(wall=PEPPERCORN, restitution_pw=0.3, damping="liggghts")
+        plat = platen(top + 0.02, 0.0)
+    walls = [floor(0.0, "base"), plat,
+             Plane((-h, 0, 0), (1, 0, 0), name="x0"), Plane((h, 0, 0), (-1, 0, 0), name="x1"),
+             Plane((0, -h, 0), (0, 1, 0), name="y0"), Plane((0, h, 0), (0, -1, 0), name="y1")]
+    return Simulation(p, walls, contact, dt=2e-6, speed_limit=50.0, threads=threads,
+                      box=[[-h - 1e-3, -h - 1e-3, -1e-3], [h + 1e-3, h + 1e-3, top + 0.03]])
+
+
+def platen_phase(sim, z: float = TILES30K_PLATEN_Z, speed: float = 0.05) -> None:
+    """Start the platen of ``tiles30k.in``: at height ``z`` (m), moving down at ``speed``."""
+    sim.set_wall("platen", point=(0.0, 0.0, z), velocity=(0.0, 0.0, -speed))
+
+
+def scaling(tiles=(1, 3, 6, 10), steps=2000, threads=(1,)) -> list[dict]:
+    """Cost per particle-step (kernel wall-clock time) for k x k tiles of the settled
+    packing under a platen, for each thread count."""
     out = []
     for k in tiles:
-        shifts = [(0.042 * (a - (k - 1) / 2), 0.042 * (b - (k - 1) / 2))
-                  for a in range(k) for b in range(k)]
-        x = np.concatenate([pk["x"] + [sx, sy, 0.0] for sx, sy in shifts])
-        r = np.tile(pk["radius"], k * k)
-        m = np.tile(pk["mass"], k * k)
-        p = Particles(len(r))
-        p.add(x, r, mass=m)
-        h = 0.021 * k + 0.005
-        top = float(np.max(x[:, 2] + r))
-        walls = [floor(0.0, "base"), platen(top + 2e-5, 0.05),
-                 Plane((-h, 0, 0), (1, 0, 0), name="x0"), Plane((h, 0, 0), (-1, 0, 0), name="x1"),
-                 Plane((0, -h, 0), (0, 1, 0), name="y0"), Plane((0, h, 0), (0, -1, 0), name="y1")]
-        sim = Simulation(p, walls, dt=2e-6, speed_limit=50.0,
-                         box=[[-h - 1e-3, -h - 1e-3, -1e-3], [h + 1e-3, h + 1e-3, top + 5e-3]])
-        sim.run(1e-4, progress=False)  # build lists, first steps
-        c0, s0 = sim.kernel_seconds, sim.particle_steps
-        sim.run(sim.time + steps * sim.dt, progress=False)
-        ns = (sim.kernel_seconds - c0) / (sim.particle_steps - s0) * 1e9
-        out.append({"n_particles": p.n, "ns_per_particle_step": ns})
+        for t in threads:
+            sim = tiles_simulation(k, t)
+            sim.run(1e-4, progress=False)  # build lists, first steps
+            c0, s0 = sim.kernel_wall_seconds, sim.particle_steps
+            sim.run(sim.time + steps * sim.dt, progress=False)
+            ns = (sim.kernel_wall_seconds - c0) / (sim.particle_steps - s0) * 1e9
+            out.append({"n_particles": sim.n, "threads": t, "ns_per_particle_step": ns,
+                        "particle_steps_per_s": 1e9 / ns})
     return out
 
 
-def measure_liggghts() -> dict:
+def large_worker(threads: int, steps: int) -> dict:
+    """Our engine on ``tiles30k.in``'s set-up: ``steps`` steps under gravity, then ``steps``
+    with the platen; particle-steps per kernel wall-clock second of each phase."""
+    warm_up()
+    sim = tiles_simulation(10, threads, liggghts_contact=True)
+    sim.run(10 * sim.dt, progress=False)  # compiles (or loads) the threaded kernel: not timed
+    out = {"n_particles": sim.n, "threads": threads}
+    for phase in ("gravity", "platen"):
+        if phase == "platen":
+            platen_phase(sim)
+        w0, s0 = sim.kernel_wall_seconds, sim.particle_steps
+        sim.run(sim.time + steps * sim.dt, progress=False)
+        out[f"{phase}_particle_steps_per_s"] = ((sim.particle_steps - s0)
+                                                / (sim.kernel_wall_seconds - w0))
+    out["particle_steps_per_s"] = 2 * steps * sim.n / sim.kernel_wall_seconds
+    out["platen_force_N"] = float(sim.wall_force_on("platen")[2])  # upward, on the platen
+    return out
+
+
+def _pinned(cores: int) -> list[str]:
+    """``taskset -c 0`` for one core (when taskset exists), nothing for more."""
+    import shutil
+
+    taskset = shutil.which("taskset")
+    return [taskset, "-c", str(min(os.sched_getaffinity(0)))] if cores == 1 and taskset else []
+
+
+def measure_large(steps: int = 3000, repeats: int = 1, threads: int | None = None) -> dict:
+    """``--large``: ours with 1 thread (pinned to one core) and all threads, and LIGGGHTS
+    ``tiles30k.in`` on 1 rank (pinned) and 2 MPI ranks, medians over ``repeats``."""
+    import statistics
+
+    from dem._jit import max_threads
+
+    nt = max_threads() if threads is None else threads
+    ours = {}
+    for t in (1, nt):
+        runs = []
+        for _ in range(repeats):
+            cmd = [*_pinned(t), sys.executable, str(Path(__file__).resolve()), "--large-worker",
+                   str(t), "--large-steps", str(steps)]
+            out = subprocess.run(cmd, check=True, capture_output=True, text=True)
+            runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        ours[t] = {k: statistics.median(r[k] for r in runs) for k in
+                   ("gravity_particle_steps_per_s", "platen_particle_steps_per_s",
+                    "particle_steps_per_s", "platen_force_N")}
+    lig = {ranks: liggghts_tiles30k(ranks, steps, repeats) for ranks in (1, 2)}
+    res = {"threads": nt, "n_particles": 30000, "steps_per_phase": steps, "repeats": repeats,
+           "large_1t_particle_steps_per_s": ours[1]["particle_steps_per_s"],
+           "large_nt_particle_steps_per_s": ours[nt]["particle_steps_per_s"],
+           "large_1t": ours[1], "large_nt": ours[nt],
+           "liggghts_1rank": lig[1], "liggghts_2ranks": lig[2]}
+    res["parallel_efficiency"] = (res["large_nt_particle_steps_per_s"]
+                                  / (nt * res["large_1t_particle_steps_per_s"]))
+    for phase in ("gravity", "platen"):
+        key = f"{phase}_particle_steps_per_s"
+        res[f"ratio_1core_{phase}"] = ours[1][key] / lig[1][key]
+        res[f"ratio_2cores_{phase}"] = ours[nt][key] / lig[2][key]
+    return res
+
+
+def liggghts_tiles30k(ranks: int, steps: int = 3000, repeats: int = 1) -> dict:
+    """LIGGGHTS ``tiles30k.in`` on ``ranks`` MPI ranks (1: pinned to one core, no mpirun):
+    particle-steps per second of its gravity and platen runs (atoms x steps / loop time)."""
+    import shutil
+    import statistics
+
+    lr = _liggghts_rate()
+    binary = lr.find_binary()
+    ref = lr.find_reference_dir() / "tiles30k"
+    runs = []
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory(prefix="liggghts_tiles30k_") as tmp:
+            work = Path(tmp)
+            shutil.copy(ref / "tiles30k.in", work / "tiles30k.in")
+            subprocess.run([sys.executable, str(ref / "make_data.py"),
+                            str(work / "tiles30k.data")], check=True, capture_output=True)
+            cmd = [binary, "-in", "tiles30k.in", "-var", "NSTEP", str(steps)]
+            if ranks == 1:
+                cmd = [*_pinned(1), *cmd]
+            else:
+                cmd = [shutil.which("mpirun") or "mpirun", "--allow-run-as-root", "-np",
+                       str(ranks), *cmd]
+            env = dict(os.environ, OMP_NUM_THREADS="1")
+            proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, env=env)
+            log = (work / "log.liggghts").read_text(errors="replace") \
+                if (work / "log.liggghts").exists() else proc.stdout
+            if proc.returncode != 0:
+                raise RuntimeError(f"LIGGGHTS failed ({proc.returncode}): {' '.join(cmd)}\n"
+                                   f"{proc.stdout[-2000:]}{proc.stderr[-2000:]}")
+            loops = lr.parse_loop_times(log)
+            if len(loops) != 2:
+                raise RuntimeError(f"expected 2 LIGGGHTS runs in tiles30k.in, found {len(loops)}")
+            runs.append({f"{ph}_particle_steps_per_s": r["atoms"] * r["steps"] / r["loop_time"]
+                         for ph, r in zip(("gravity", "platen"), loops, strict=True)})
+    keys = ("gravity_particle_steps_per_s", "platen_particle_steps_per_s")
+    return {"ranks": ranks, **{k: statistics.median(r[k] for r in runs) for k in keys}}
+
+
+def _liggghts_rate():
     spec = importlib.util.spec_from_file_location("liggghts_rate", HERE / "liggghts_rate.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    return mod.measure_liggghts()
+    return mod
+
+
+def measure_liggghts() -> dict:
+    return _liggghts_rate().measure_liggghts()
+
+
+def plot_scaling(rows: list[dict], liggghts: dict, path) -> None:
+    """PNG: particle-steps per second against particle count, ours per thread count (lines)
+    and LIGGGHTS tiles30k per MPI rank count (markers)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.0, 4.2))
+    for t in sorted({r["threads"] for r in rows}):
+        sel = [r for r in rows if r["threads"] == t]
+        ax.plot([r["n_particles"] for r in sel], [r["particle_steps_per_s"] for r in sel], "o-",
+                label=f"ours, {t} thread{'s' if t > 1 else ''}")
+    for ranks, lg in sorted(liggghts.items()):
+        ax.plot([30000], [lg["platen_particle_steps_per_s"]], "s", ms=8,
+                label=f"LIGGGHTS 3.8 tiles30k, {ranks} rank{'s' if ranks > 1 else ''}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("particles")
+    ax.set_ylabel("particle-steps per second (wall clock)")
+    ax.set_title("DEM throughput: tiles of the settled bed under a platen")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _print_large(res: dict) -> None:
+    nt = res["threads"]
+    print(f"30 000 spheres, {res['steps_per_phase']} steps gravity + {res['steps_per_phase']} "
+          f"platen, medians of {res['repeats']}")
+    for name, d in (("ours 1 thread ", res["large_1t"]), (f"ours {nt} threads", res["large_nt"]),
+                    ("LIGGGHTS 1 rank", res["liggghts_1rank"]),
+                    ("LIGGGHTS 2 ranks", res["liggghts_2ranks"])):
+        print(f"  {name:17s} gravity {d['gravity_particle_steps_per_s']:.3g}, platen "
+              f"{d['platen_particle_steps_per_s']:.3g} particle-steps/s")
+    print(f"  ratio 1 core   gravity {res['ratio_1core_gravity']:.2f}x, platen "
+          f"{res['ratio_1core_platen']:.2f}x")
+    print(f"  ratio {nt} cores  gravity {res['ratio_2cores_gravity']:.2f}x, platen "
+          f"{res['ratio_2cores_platen']:.2f}x")
+    print(f"  parallel efficiency {100 * res['parallel_efficiency']:.0f} % on {nt} threads")
 
 
 def main(argv=None) -> int:
@@ -151,8 +342,27 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--liggghts", action="store_true")
     ap.add_argument("--scaling", action="store_true")
+    ap.add_argument("--plot", type=Path, default=None,
+                    help="with --scaling: write the scaling figure (PNG) here")
     ap.add_argument("--breakage", action="store_true")
+    ap.add_argument("--large", action="store_true",
+                    help="only the 30 000-sphere tiles30k comparison (1 and all threads)")
+    ap.add_argument("--large-steps", type=int, default=3000)
+    ap.add_argument("--repeats", type=int, default=1, help="--large: runs per figure (median)")
+    ap.add_argument("--threads", type=int, default=None, help="--large/--scaling: thread count "
+                    "of the multi-threaded runs (default all cores)")
+    ap.add_argument("--large-worker", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.large_worker is not None:
+        print(json.dumps(large_worker(args.large_worker, args.large_steps)))
+        return 0
+    if args.large:
+        res = measure_large(args.large_steps, args.repeats, args.threads)
+        if args.json:
+            print(json.dumps(res))
+        else:
+            _print_large(res)
+        return 0
     result = {"compile_s": compile_seconds()}
     warm_up()
     result.update(run_bed())
@@ -166,10 +376,18 @@ def main(argv=None) -> int:
         result["ratio_compress"] = (result["compress_particle_steps_per_s"]
                                     / lig["compress_particle_steps_per_s"])
     if args.scaling:
-        sc = scaling()
+        from dem._jit import max_threads
+
+        nt = max_threads() if args.threads is None else args.threads
+        sc = scaling(threads=(1, nt) if nt > 1 else (1,))
         result["scaling"] = sc
-        result["scaling_cost_ratio"] = (sc[-1]["ns_per_particle_step"]
-                                        / sc[0]["ns_per_particle_step"])
+        one = [r for r in sc if r["threads"] == 1]
+        result["scaling_cost_ratio"] = (one[-1]["ns_per_particle_step"]
+                                        / one[0]["ns_per_particle_step"])
+        if args.plot is not None:
+            lig30k = {ranks: liggghts_tiles30k(ranks) for ranks in (1, 2)}
+            result["scaling_liggghts_tiles30k"] = lig30k
+            plot_scaling(sc, lig30k, args.plot)
     if args.breakage:
         result["breakage"] = run_bed_breakage()
         result["breakage"]["wall_ratio"] = result["breakage"]["wall_s"] / result["wall_s"]
@@ -190,7 +408,7 @@ def main(argv=None) -> int:
               f"{result['ratio_compress']:.2f}x")
     if args.scaling:
         for row in result["scaling"]:
-            print(f"N = {row['n_particles']:6d}: "
+            print(f"N = {row['n_particles']:6d}, {row['threads']} thread(s): "
                   f"{row['ns_per_particle_step']:.1f} ns/particle-step")
         print(f"cost ratio 30000/300: {result['scaling_cost_ratio']:.2f}")
     if args.breakage:
