@@ -234,13 +234,20 @@ class ContactForceModel:
         s = np.asarray(stress, dtype=float)
         return self.alpha * s * d**2
 
-    def log_mean_force(self, diameter, stress) -> np.ndarray:
-        """``ln`` of :meth:`mean_force` as ``ln alpha + ln sigma + 2 ln d`` (one log per input
-        value, not per broadcast pair; -inf at zero stress)."""
+    def log_mean_force_terms(self, diameter, stress) -> tuple[np.ndarray, np.ndarray]:
+        """``(ln alpha + ln sigma, 2 ln d)`` on the inputs' own shapes (one log per input
+        value, not per broadcast pair; -inf at zero stress): their sum is
+        :meth:`log_mean_force`."""
         d = np.asarray(diameter, dtype=float)
         s = np.asarray(stress, dtype=float)
         with np.errstate(divide="ignore"):
-            return (math.log(self.alpha) + np.log(s)) + 2.0 * np.log(d)
+            return math.log(self.alpha) + np.log(s), 2.0 * np.log(d)
+
+    def log_mean_force(self, diameter, stress) -> np.ndarray:
+        """``ln`` of :meth:`mean_force` as ``ln alpha + ln sigma + 2 ln d`` (-inf at zero
+        stress), the broadcast sum of :meth:`log_mean_force_terms`."""
+        stress_term, diameter_term = self.log_mean_force_terms(diameter, stress)
+        return stress_term + diameter_term
 
 
 @dataclass(frozen=True)
@@ -318,8 +325,9 @@ class Selection:
         ``u_j = u0 + j h``, ``G`` is needed only at ``u0 + v0 + m h`` (one strength
         evaluation per grid point), the sum is an FFT correlation, and ``H`` is linearly
         interpolated in ``ln t`` (error ~ h^2/8 |H''|, about 1e-6 at h = 0.005). ``lt`` is
-        ``ln t`` (-inf at zero force), ``pos`` where the force is positive, ``(d0, s0)`` the
-        reference diameter and scale.
+        ``ln t`` (-inf at zero force), a fresh array that is overwritten (it becomes the
+        interpolation's index, so the table needs few temporaries of its size), ``pos`` where
+        the force is positive, ``(d0, s0)`` the reference diameter and scale.
         """
         h = self.log_step
         if not np.any(pos):
@@ -327,6 +335,7 @@ class Selection:
         if "weights" not in self._memo:
             self._memo["weights"] = self.force.shape.log_weights(h)
         v0, w = self._memo["weights"]
+        # lt is -inf exactly where the force is zero: the largest value needs no mask
         u0 = float(np.min(lt, where=pos, initial=np.inf)) - h
         n_u = int(np.ceil((lt.max() - u0) / h)) + 2
         y = u0 + v0 + h * np.arange(n_u + w.size - 1)
@@ -338,13 +347,21 @@ class Selection:
         big_h = np.clip(big_h, 0.0, 1.0)
         # linear interpolation on the uniform grid u_j = u0 + j h: the index is computed,
         # not searched (np.interp's binary search was a fifth of a PBM prediction); j >= 1
-        # for every positive force by the choice of u0, so truncation is the floor
-        j = np.maximum((lt - u0) * (1.0 / h), 0.0)
-        i = np.minimum(j.astype(np.int64), n_u - 2)
-        out = np.take(big_h, i) + (j - i) * np.take(np.diff(big_h), i)
+        # for every positive force by the choice of u0, so truncation is the floor.
+        # H[i] + (j - i) (H[i+1] - H[i]) in place on lt and one more array of its size (the
+        # same operations as on copies: fresh pages of memory cost as much as the arithmetic)
+        j = np.subtract(lt, u0, out=lt)
+        np.multiply(j, 1.0 / h, out=j)
+        np.maximum(j, 0.0, out=j)
+        i = j.astype(np.int64)
+        np.minimum(i, n_u - 2, out=i)
+        frac = np.subtract(j, i, out=j)
+        out = np.take(np.diff(big_h), i, out=np.empty(lt.shape), mode="clip")  # i in range
+        np.multiply(frac, out, out=frac)
+        np.add(np.take(big_h, i, out=out, mode="clip"), frac, out=out)
         if not pos.all():
-            out[~pos] = 0.0
-        return out
+            np.copyto(out, 0.0, where=np.logical_not(pos))
+        return out[()]  # a scalar for scalar inputs, as np.take gives
 
     def _correlate(self, g: np.ndarray, w: np.ndarray, n_out: int) -> np.ndarray:
         """``sum_k w_k g[j + k]`` for ``j < n_out`` (``n_out = g.size - w.size + 1``), by a
@@ -378,17 +395,21 @@ class Selection:
             raise MultiscaleError("diameters must be finite and > 0 m")
         if not (np.all(np.isfinite(s_in)) and np.all(s_in >= 0)):
             raise MultiscaleError("bed stress must be finite and >= 0 Pa")
-        d, _ = np.broadcast_arrays(d_in, s_in)
-        if self.method != "direct" and d.size:
-            family = self._scale_family(d_in)  # d_in.flat[0] is d.flat[0]
+        shape = np.broadcast_shapes(d_in.shape, s_in.shape)
+        if self.method != "direct" and math.prod(shape):
+            family = self._scale_family(d_in)  # d_in.flat[0] is the broadcast's first diameter
             if family is not None:
                 scale_in, d0, s0 = family
-                lt = np.broadcast_to(self.force.log_mean_force(d_in, s_in) - np.log(scale_in),
-                                     d.shape)
-                return self._convolution(lt, np.broadcast_to(s_in > 0, d.shape), d0, s0)
+                # ln t = ln f_mean - ln scale(d), summed straight into one array of the
+                # broadcast shape (the same two roundings as forming ln f_mean first)
+                lt = np.add(*self.force.log_mean_force_terms(d_in, s_in),
+                            out=np.empty(shape))
+                np.subtract(lt, np.log(scale_in), out=lt)
+                return self._convolution(lt, np.broadcast_to(s_in > 0, shape), d0, s0)
             if self.method == "convolution":
                 raise MultiscaleError("method='convolution' needs a scale-family strength")
-        f_mean = np.broadcast_to(self.force.mean_force(d_in, s_in), d.shape)
+        d = np.broadcast_to(d_in, shape)
+        f_mean = np.broadcast_to(self.force.mean_force(d_in, s_in), shape)
         x, w = self.force.shape.quadrature()
         forces = f_mean[..., None] * x  # (..., K)
         p = np.asarray(
