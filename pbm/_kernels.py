@@ -55,7 +55,7 @@ def _fragments(b_t, first, broken, out):
 
 @njit
 def staged(feed, b_t, first, table, stress, memory, mass, broken, total, fresh, br, frag,
-           merged, pools, active, order):
+           merged, pools, active, order, slot, free):
     """Staged compression over plain arrays; fills ``mass`` and ``broken`` in place.
 
     Parameters
@@ -66,16 +66,22 @@ def staged(feed, b_t, first, table, stress, memory, mass, broken, total, fresh, 
     mass, broken : (k, n1) outputs (mass after each stage, mass broken in each stage).
     total, fresh : (n1,) copies of ``feed``; br, frag, merged : (n1,) scratch;
     pools : (k, n1) scratch (``(0, n1)`` without memory); active : (k,) bool, False;
-    order : (k,) int64 scratch. The caller allocates them: allocating inside the kernel
-    compiles numpy's allocation overloads and their error-message string code (~1.5 s of
-    the kernel's ~2.7 s cold compile).
+    order, slot, free : (k,) int64 scratch. The caller allocates them: allocating inside the
+    kernel compiles numpy's allocation overloads and their error-message string code (~1.5 s
+    of the kernel's ~2.7 s cold compile).
 
-    Pools by running maximum are kept in ``pools[k]`` with their keys in ``order`` in the
-    order they were created (the iteration order of the reference's dict), so that the
-    broken masses are summed in the same order.
+    The pool of running maximum ``stress[k]`` (key ``k``) is kept in row ``slot[k]`` of
+    ``pools``, rows taken from the stack ``free`` and given back when the pool merges into a
+    higher one, so that a rising path, which keeps one or two pools alive, writes two rows
+    of ``pools`` instead of one per stage (fresh memory: page faults).  The keys are kept in
+    ``order`` in the order the pools were created (the iteration order of the reference's
+    dict), so that the broken masses are summed in the same order.
     """
     n_stages, n1 = table.shape
     n_active = 0
+    n_free = pools.shape[0]
+    for a in range(n_free):  # slot 0 on top: a rising path uses rows 0 and 1 only
+        free[a] = n_free - 1 - a
     for n in range(n_stages):
         if memory:
             sig = stress[n]
@@ -86,6 +92,7 @@ def staged(feed, b_t, first, table, stress, memory, mass, broken, total, fresh, 
             for a in range(n_active):
                 k = order[a]
                 if stress[k] < sig:  # survivors of pool k now see a higher maximum
+                    pool = pools[slot[k]]
                     for i in range(n1):
                         t_prev = table[k, i]
                         left = 1.0 - t_prev
@@ -96,7 +103,7 @@ def staged(feed, b_t, first, table, stress, memory, mass, broken, total, fresh, 
                                 s = 0.0
                             elif s > 1.0:
                                 s = 1.0
-                        m = pools[k, i]
+                        m = pool[i]
                         b_k = s * m
                         br[i] += b_k
                         if have_merged:
@@ -105,26 +112,35 @@ def staged(feed, b_t, first, table, stress, memory, mass, broken, total, fresh, 
                             merged[i] = m - b_k
                     have_merged = True
                     active[k] = False
+                    free[n_free] = slot[k]
+                    n_free += 1
                 else:
                     order[kept] = k
                     kept += 1
             n_active = kept
             key = n if (n == 0 or sig > stress[n - 1]) else n - 1
             if have_merged:
+                n_free -= 1
+                slot[n] = free[n_free]
+                pool = pools[slot[n]]
                 for i in range(n1):
-                    pools[n, i] = merged[i]
+                    pool[i] = merged[i]
                 active[n] = True
                 order[n_active] = n
                 n_active += 1
             new_key = not active[key]
+            if new_key:
+                n_free -= 1
+                slot[key] = free[n_free]
+            pool = pools[slot[key]]
             for i in range(n1):  # fresh fragments, untested: P_prev = 0
                 b_f = table[key, i] * fresh[i]
                 br[i] += b_f
                 surv = fresh[i] - b_f
                 if new_key:
-                    pools[key, i] = surv
+                    pool[i] = surv
                 else:
-                    pools[key, i] = pools[key, i] + surv
+                    pool[i] = pool[i] + surv
             if new_key:
                 active[key] = True
                 order[n_active] = key

@@ -111,27 +111,37 @@ def _stage_selection(t_now: np.ndarray, t_prev: np.ndarray) -> np.ndarray:
     return np.clip(s, 0.0, 1.0, out=s)
 
 
+def _kernel_matrix(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(B.T in C order, first)`` for :func:`pbm._kernels.staged`: ``first[j]`` bounds the
+    rows above which column ``j`` of ``B`` is zero (the first non-zero row of each column,
+    made non-decreasing by a suffix minimum so that it bounds every later column too)."""
+    b_t = np.ascontiguousarray(b.T, dtype=float)
+    first = np.minimum.accumulate(np.argmax(b_t != 0.0, axis=1)[::-1])[::-1]
+    return b_t, first.astype(np.int64)
+
+
 def _solve(
-    feed: np.ndarray, b: np.ndarray, table: np.ndarray, stress: np.ndarray, memory: bool
+    feed: np.ndarray, b: np.ndarray, table: np.ndarray, stress: np.ndarray, memory: bool,
+    kernel_matrix: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Staged solver over plain arrays: the compiled :func:`pbm._kernels.staged`.
 
     The same scheme, arguments and returns as :func:`_solve_reference`, to rounding: only
     the mat-vec ``B @ broken`` sums in another order (see :mod:`pbm._kernels`).
+    ``kernel_matrix`` is :func:`_kernel_matrix` of ``b`` when the caller keeps it.
     """
     n_stages, n1 = table.shape
     mass = np.empty((n_stages, n1))
     broken = np.empty((n_stages, n1))
-    b_t = np.ascontiguousarray(b.T)
-    # rows above first[j] of B[:, j] are zeros: the first non-zero row of each column, made
-    # non-decreasing (a suffix minimum) so that it bounds every later column too
-    first = np.minimum.accumulate(np.argmax(b_t != 0.0, axis=1)[::-1])[::-1]
+    b_t, first = _kernel_matrix(b) if kernel_matrix is None else kernel_matrix
     feed = np.ascontiguousarray(feed, dtype=float)
-    staged(feed, b_t, first.astype(np.int64), np.ascontiguousarray(table, dtype=float),
+    n_pools = n_stages if memory else 0
+    staged(feed, b_t, first, np.ascontiguousarray(table, dtype=float),
            np.ascontiguousarray(stress, dtype=float), bool(memory), mass, broken,
            feed.copy(), feed.copy(), np.empty(n1), np.empty(n1), np.empty(n1),
-           np.empty((n_stages if memory else 0, n1)), np.zeros(n_stages, dtype=np.bool_),
-           np.empty(n_stages, dtype=np.int64))
+           np.empty((n_pools, n1)), np.zeros(n_stages, dtype=np.bool_),
+           np.empty(n_stages, dtype=np.int64), np.empty(n_stages, dtype=np.int64),
+           np.empty(n_pools, dtype=np.int64))
     return mass, broken
 
 
@@ -248,7 +258,7 @@ class CompressionModel:
 
     Attributes
     ----------
-    matrix : ndarray, shape (n + 1, n + 1)   the breakage matrix (computed once)
+    matrix : ndarray, shape (n + 1, n + 1)   the breakage matrix (computed once, read-only)
     """
 
     def __init__(
@@ -270,6 +280,8 @@ class CompressionModel:
         self.memory = bool(memory)
         self.parent_points = int(parent_points)
         self.matrix = breakage_matrix(grid, breakage, parent_points)
+        self.matrix.setflags(write=False)  # the kernel's copy below must not go stale
+        self._kernel_matrix = (self.matrix, *_kernel_matrix(self.matrix))
 
     def table(self, path: StressPath) -> np.ndarray:
         """Cumulative selection table ``(k, n + 1)`` for the stages of ``path``."""
@@ -293,7 +305,10 @@ class CompressionModel:
         if t.shape != (path.n_stages, self.grid.n_classes + 1):
             raise PBMError(f"selection table has shape {t.shape}, expected "
                            f"{(path.n_stages, self.grid.n_classes + 1)}")
-        mass, broken = _solve(f, self.matrix, t, path.stress, self.memory)
+        if self._kernel_matrix[0] is not self.matrix:  # matrix replaced: prepare it again
+            self._kernel_matrix = (self.matrix, *_kernel_matrix(self.matrix))
+        mass, broken = _solve(f, self.matrix, t, path.stress, self.memory,
+                              self._kernel_matrix[1:])
         return Compression(self.grid, path, f, mass, broken, t, self.memory, self.parent_points)
 
 
