@@ -92,13 +92,15 @@ def selection_table(
         raise PBMError("selection.probability returned non-finite values")
     if lo < -TABLE_TOL or hi > 1 + TABLE_TOL:
         raise PBMError("selection.probability must lie in [0, 1]")
-    out = np.zeros((sig.size, d.size + 1))
+    out = np.empty((sig.size, d.size + 1))
+    out[:, -1] = 0.0  # the pan
     p = np.clip(p, 0.0, 1.0, out=out[:, :-1])
     if np.any(p[sig == 0] > TABLE_TOL):
         raise PBMError("selection.probability must be 0 at zero bed stress")
     rising = sig.size < 2 or bool(np.all(sig[1:] >= sig[:-1]))
     q = p if rising else p[np.argsort(sig, kind="stable")]  # a rising path is its own order
-    if np.any(np.diff(q, axis=0) < -TABLE_TOL):
+    rise = q[1:] - q[:-1]
+    if rise.size and float(rise.min()) < -TABLE_TOL:  # no NaN: p is finite, as checked
         raise PBMError("selection.probability must be non-decreasing in stress")
     return out
 

@@ -325,9 +325,10 @@ class Selection:
         ``u_j = u0 + j h``, ``G`` is needed only at ``u0 + v0 + m h`` (one strength
         evaluation per grid point), the sum is an FFT correlation, and ``H`` is linearly
         interpolated in ``ln t`` (error ~ h^2/8 |H''|, about 1e-6 at h = 0.005). ``lt`` is
-        ``ln t`` (-inf at zero force), a fresh array that is overwritten (it becomes the
-        interpolation's index, so the table needs few temporaries of its size), ``pos`` where
-        the force is positive, ``(d0, s0)`` the reference diameter and scale.
+        ``ln t``, NaN where the force is zero (so that ``fmin``/``fmax`` skip those points
+        without a mask), a fresh array that is overwritten (it becomes the interpolation's
+        index, so the table needs few temporaries of its size); ``pos`` (broadcasting to
+        ``lt``) where the force is positive, ``(d0, s0)`` the reference diameter and scale.
         """
         h = self.log_step
         if not np.any(pos):
@@ -335,10 +336,9 @@ class Selection:
         if "weights" not in self._memo:
             self._memo["weights"] = self.force.shape.log_weights(h)
         v0, w = self._memo["weights"]
-        # lt is -inf exactly where the force is zero: the largest value needs no mask
-        u0 = float(np.min(lt, where=pos, initial=np.inf)) - h
-        n_u = int(np.ceil((lt.max() - u0) / h)) + 2
-        y = u0 + v0 + h * np.arange(n_u + w.size - 1)
+        u0 = float(np.fmin.reduce(lt, axis=None)) - h  # NaN (zero force) skipped
+        n_u = int(np.ceil((float(np.fmax.reduce(lt, axis=None)) - u0) / h)) + 2
+        y = u0 + v0 + self._steps(n_u + w.size - 1)
         with np.errstate(over="ignore", under="ignore"):  # far tails of the grid: 0 or 1
             cdf_log = getattr(self.strength, "cdf_log", None)  # P on the ln F grid directly
             g = np.asarray(cdf_log(math.log(s0) + y, d0) if cdf_log is not None else
@@ -352,7 +352,7 @@ class Selection:
         # same operations as on copies: fresh pages of memory cost as much as the arithmetic)
         j = np.subtract(lt, u0, out=lt)
         np.multiply(j, 1.0 / h, out=j)
-        np.maximum(j, 0.0, out=j)
+        np.fmax(j, 0.0, out=j)  # and 0 at zero force (NaN), zeroed below
         i = j.astype(np.int64)
         np.minimum(i, n_u - 2, out=i)
         frac = np.subtract(j, i, out=j)
@@ -363,6 +363,16 @@ class Selection:
             np.copyto(out, 0.0, where=np.logical_not(pos))
         return out[()]  # a scalar for scalar inputs, as np.take gives
 
+    def _steps(self, n: int) -> np.ndarray:
+        """``h * arange(n)`` (``h = log_step``), sliced from a memoised longer one (the same
+        products)."""
+        steps = self._memo.get("steps")
+        if steps is None or steps.size < n:
+            steps = self._memo["steps"] = self.log_step * np.arange(max(n, 2 * (
+                0 if steps is None else steps.size)))
+            steps.setflags(write=False)
+        return steps[:n]
+
     def _correlate(self, g: np.ndarray, w: np.ndarray, n_out: int) -> np.ndarray:
         """``sum_k w_k g[j + k]`` for ``j < n_out`` (``n_out = g.size - w.size + 1``), by a
         circular FFT correlation of length ``L >= g.size`` (no wrap-around reaches the
@@ -371,7 +381,9 @@ class Selection:
         key = ("w_hat", n)
         if key not in self._memo:
             self._memo[key] = np.conj(sp_fft.rfft(w, n))
-        return sp_fft.irfft(sp_fft.rfft(g, n) * self._memo[key], n)[:n_out]
+        spectrum = sp_fft.rfft(g, n)
+        np.multiply(spectrum, self._memo[key], out=spectrum)
+        return sp_fft.irfft(spectrum, n, overwrite_x=True)[:n_out]
 
     def probability(self, diameter, stress) -> np.ndarray:
         """Probability that an untested particle has broken at bed stress ``stress``.
@@ -402,10 +414,13 @@ class Selection:
                 scale_in, d0, s0 = family
                 # ln t = ln f_mean - ln scale(d), summed straight into one array of the
                 # broadcast shape (the same two roundings as forming ln f_mean first)
-                lt = np.add(*self.force.log_mean_force_terms(d_in, s_in),
+                # (NaN, not -inf, at zero force: see _convolution)
+                stress_term, diameter_term = self.force.log_mean_force_terms(d_in, s_in)
+                pos = s_in > 0
+                lt = np.add(np.where(pos, stress_term, np.nan), diameter_term,
                             out=np.empty(shape))
                 np.subtract(lt, np.log(scale_in), out=lt)
-                return self._convolution(lt, np.broadcast_to(s_in > 0, shape), d0, s0)
+                return self._convolution(lt, pos, d0, s0)
             if self.method == "convolution":
                 raise MultiscaleError("method='convolution' needs a scale-family strength")
         d = np.broadcast_to(d_in, shape)
