@@ -99,8 +99,9 @@ def selection_table(
         raise PBMError("selection.probability must be 0 at zero bed stress")
     rising = sig.size < 2 or bool(np.all(sig[1:] >= sig[:-1]))
     q = p if rising else p[np.argsort(sig, kind="stable")]  # a rising path is its own order
-    rise = q[1:] - q[:-1]
-    if rise.size and float(rise.min()) < -TABLE_TOL:  # no NaN: p is finite, as checked
+    # exact test first (a boolean array, an eighth of the table's size); the tolerance only
+    # when something decreases at all
+    if np.any(q[1:] < q[:-1]) and np.any(np.diff(q, axis=0) < -TABLE_TOL):
         raise PBMError("selection.probability must be non-decreasing in stress")
     return out
 
