@@ -10,9 +10,10 @@ keeps results bit-reproducible.
 
 No stale-cache invalidation is needed here, unlike :mod:`dem._jit`: numba's on-disk cache is
 keyed by the source file of each compiled function, and it goes stale only for a kernel that
-calls compiled functions of *another* file. The one kernel of this layer,
-``multiscale.comminution.breakage._tile_kernel``, calls none, so numba's own check of its
-file's modification time and size is enough. A kernel added here that calls compiled code of
+calls compiled functions of *another* file. The kernels of this layer,
+``multiscale.comminution.breakage._tile_kernel`` and
+``multiscale.comminution.selection._interpolate_in_place``, call none, so numba's own check of
+their file's modification time and size is enough. A kernel added here that calls compiled code of
 another module must bring that invalidation with it.
 """
 

@@ -49,6 +49,7 @@ import numpy as np
 from scipy import fft as sp_fft
 from scipy import special
 
+from multiscale._jit import njit
 from multiscale.errors import MultiscaleError
 
 __all__ = [
@@ -79,6 +80,35 @@ def _normalise(nodes: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.n
     x.setflags(write=False)
     w.setflags(write=False)
     return x, w
+
+
+@njit
+def _interpolate_in_place(lt, u0, inv_h, big_h):
+    """``lt[m] <- H(lt[m])``, ``H`` linear between the values ``big_h`` at ``u0 + i h``.
+
+    ``j = max((lt - u0) / h, 0)`` (multiplied by ``inv_h = 1 / h``), ``i = floor(j)`` (at most
+    ``big_h.size - 2``; truncation, ``j >= 0``), ``H = big_h[i] + (j - i) (big_h[i + 1] -
+    big_h[i])``: the operations of the NumPy version this replaced, element by element, in
+    one pass and no array of ``lt``'s size besides it.  NaN (zero force) gives 0.
+
+    Parameters
+    ----------
+    lt : (m,) float64, C-contiguous, overwritten;  u0, inv_h : float;
+    big_h : (n_u,) float64, n_u >= 2.
+    """
+    top = big_h.size - 2
+    for m in range(lt.size):
+        x = lt[m]
+        if x != x:  # NaN: no force, no break
+            lt[m] = 0.0
+            continue
+        j = (x - u0) * inv_h
+        if j < 0.0:
+            j = 0.0
+        i = int(j)
+        if i > top:
+            i = top
+        lt[m] = big_h[i] + (j - i) * (big_h[i + 1] - big_h[i])
 
 
 @dataclass(frozen=True)
@@ -326,9 +356,9 @@ class Selection:
         evaluation per grid point), the sum is an FFT correlation, and ``H`` is linearly
         interpolated in ``ln t`` (error ~ h^2/8 |H''|, about 1e-6 at h = 0.005). ``lt`` is
         ``ln t``, NaN where the force is zero (so that ``fmin``/``fmax`` skip those points
-        without a mask), a fresh array that is overwritten (it becomes the interpolation's
-        index, so the table needs few temporaries of its size); ``pos`` (broadcasting to
-        ``lt``) where the force is positive, ``(d0, s0)`` the reference diameter and scale.
+        without a mask and :func:`_interpolate_in_place` gives them 0), a fresh C-contiguous
+        array overwritten with ``P`` and returned; ``pos`` (broadcasting to ``lt``) where the
+        force is positive, ``(d0, s0)`` the reference diameter and scale.
         """
         h = self.log_step
         if not np.any(pos):
@@ -345,23 +375,11 @@ class Selection:
                            self.strength.cdf(s0 * np.exp(y), np.full(y.shape, d0)), dtype=float)
         big_h = self._correlate(g, w, n_u)  # H_j = sum_k w_k g[j + k], j < n_u
         big_h = np.clip(big_h, 0.0, 1.0)
-        # linear interpolation on the uniform grid u_j = u0 + j h: the index is computed,
-        # not searched (np.interp's binary search was a fifth of a PBM prediction); j >= 1
-        # for every positive force by the choice of u0, so truncation is the floor.
-        # H[i] + (j - i) (H[i+1] - H[i]) in place on lt and one more array of its size (the
-        # same operations as on copies: fresh pages of memory cost as much as the arithmetic)
-        j = np.subtract(lt, u0, out=lt)
-        np.multiply(j, 1.0 / h, out=j)
-        np.fmax(j, 0.0, out=j)  # and 0 at zero force (NaN), zeroed below
-        i = j.astype(np.int64)
-        np.minimum(i, n_u - 2, out=i)
-        frac = np.subtract(j, i, out=j)
-        out = np.take(np.diff(big_h), i, out=np.empty(lt.shape), mode="clip")  # i in range
-        np.multiply(frac, out, out=frac)
-        np.add(np.take(big_h, i, out=out, mode="clip"), frac, out=out)
-        if not pos.all():
-            np.copyto(out, 0.0, where=np.logical_not(pos))
-        return out[()]  # a scalar for scalar inputs, as np.take gives
+        # linear interpolation on the uniform grid u_j = u0 + j h, compiled: the index is
+        # computed, not searched (np.interp's binary search was a fifth of a PBM prediction);
+        # j >= 1 for every positive force by the choice of u0, so truncation is the floor
+        _interpolate_in_place(lt.reshape(-1), u0, 1.0 / h, big_h)  # lt is C-contiguous
+        return lt[()]  # a scalar for scalar inputs
 
     def _steps(self, n: int) -> np.ndarray:
         """``h * arange(n)`` (``h = log_step``), sliced from a memoised longer one (the same
