@@ -45,6 +45,40 @@ def gauss_legendre_unit(n: int) -> tuple[np.ndarray, np.ndarray]:
     return _gauss_legendre_unit(int(n))
 
 
+#: Values of ``B`` evaluated per block of parent classes (160 kB of float64): the blocks stay
+#: in the cache and the allocator reuses their memory from block to block and call to call,
+#: where the whole (n, q, n + 1) array (650 kB for 100 classes and 8 points, three of them at
+#: once) came back from the system, page by page, at every build.
+_BLOCK_VALUES = 20_000
+
+
+def _class_averaged_cumulative(
+    breakage: CumulativeBreakage, edges: np.ndarray, dmax: np.ndarray, w: np.ndarray,
+    block_values: int = _BLOCK_VALUES,
+) -> np.ndarray:
+    """``sum_q w_q B(min(edge_e / dmax[j, q], 1))``, shape (n, n + 1), block by block of ``j``.
+
+    Parameters
+    ----------
+    edges : (n + 1,) class edges;  dmax : (n, q) largest fragment at each parent point;
+    w : (q,) Gauss-Legendre weights;  block_values : values of ``B`` per block (>= 1 parent).
+
+    Each entry is the same sum of the same products whatever the blocks (the tests compare
+    block sizes bit for bit).
+    """
+    n, q = dmax.shape
+    out = np.empty((n, edges.size))
+    step = max(1, int(block_values) // (q * edges.size))
+    for j in range(0, n, step):
+        x = np.divide(edges[None, None, :], dmax[j:j + step, :, None])  # > 0: clip to 1 only
+        np.minimum(x, 1.0, out=x)
+        cum = np.asarray(breakage.cumulative(x), dtype=float)
+        if cum.shape != x.shape or not np.all(np.isfinite(cum)):
+            raise PBMError("breakage.cumulative(x) must return finite values of the shape of x")
+        np.einsum("jqe,q->je", cum, w, out=out[j:j + step])  # averaged over the parent class
+    return out
+
+
 def breakage_matrix(
     grid: SizeGrid, breakage: CumulativeBreakage, parent_points: int = 8
 ) -> np.ndarray:
@@ -80,16 +114,10 @@ def breakage_matrix(
     hi, lo = edges[:-1, None], edges[1:, None]
     dp = hi * (lo / hi) ** t[None, :]  # (n, q)
     dmax = r * dp
-    # cumulative B at every edge for every parent point: (n_parent, q, n + 1)
-    x = np.divide(edges[None, None, :], dmax[:, :, None])  # > 0: clip to 1 only
-    np.minimum(x, 1.0, out=x)
-    cum = np.asarray(breakage.cumulative(x), dtype=float)
-    if cum.shape != x.shape or not np.all(np.isfinite(cum)):
-        raise PBMError("breakage.cumulative(x) must return finite values of the shape of x")
+    cum = _class_averaged_cumulative(breakage, edges, dmax, w)
     ends = np.asarray(breakage.cumulative(np.array([0.0, 1.0])), dtype=float)
     if abs(ends[0]) > 1e-9 or abs(ends[1] - 1.0) > 1e-9:
         raise PBMError(f"breakage.cumulative must be 0 at x = 0 and 1 at x = 1, got {ends}")
-    cum = np.einsum("jqe,q->je", cum, w)  # averaged over the parent class: (n, n + 1)
     frac = cum[:, :-1] - cum[:, 1:]  # (parent j, receiving class i < n)
     if np.any(frac < -MONOTONE_TOL):
         raise PBMError("breakage.cumulative(x) must be non-decreasing in x")

@@ -6,6 +6,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from pbm import PBMError, SizeGrid, breakage_matrix
+from pbm.matrix import _class_averaged_cumulative, gauss_legendre_unit
 
 try:
     from multiscale.comminution.breakage import BreakageFunction
@@ -28,6 +29,21 @@ def test_columns_sum_to_one_and_lower_triangular(grid, c, r, q):
     exact = np.array([math.fsum(col) for col in b.T])
     np.testing.assert_allclose(exact, 1.0, rtol=0, atol=np.spacing(1.0))
     assert np.all(np.triu(b, 1) == 0)  # no fragment is coarser than its parent
+
+
+@given(grids, st.floats(0.3, 15.0), st.floats(0.05, 1.0), st.integers(1, 10),
+       st.integers(1, 5000))
+def test_class_average_is_the_same_in_blocks_of_any_size(grid, c, r, q, block_values):
+    t, w = gauss_legendre_unit(q)
+    edges = grid.edges
+    dmax = r * edges[:-1, None] * (edges[1:, None] / edges[:-1, None]) ** t[None, :]
+    breakage = BreakageFunction(c=c, dmax_ratio=r)
+    whole = _class_averaged_cumulative(breakage, edges, dmax, w, block_values=10**9)
+    blocks = _class_averaged_cumulative(breakage, edges, dmax, w, block_values=block_values)
+    np.testing.assert_array_equal(blocks, whole)
+    np.testing.assert_array_equal(  # and the single einsum over the whole array it replaced
+        whole, np.einsum("jqe,q->je", breakage.cumulative(
+            np.minimum(edges[None, None, :] / dmax[:, :, None], 1.0)), w))
 
 
 def test_hand_computed_single_point_matrix():
