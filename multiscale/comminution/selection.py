@@ -49,6 +49,7 @@ import numpy as np
 from scipy import fft as sp_fft
 from scipy import special
 
+from multiscale._jit import njit
 from multiscale.errors import MultiscaleError
 
 __all__ = [
@@ -79,6 +80,35 @@ def _normalise(nodes: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.n
     x.setflags(write=False)
     w.setflags(write=False)
     return x, w
+
+
+@njit
+def _interpolate_in_place(lt, u0, inv_h, big_h):
+    """``lt[m] <- H(lt[m])``, ``H`` linear between the values ``big_h`` at ``u0 + i h``.
+
+    ``j = max((lt - u0) / h, 0)`` (multiplied by ``inv_h = 1 / h``), ``i = floor(j)`` (at most
+    ``big_h.size - 2``; truncation, ``j >= 0``), ``H = big_h[i] + (j - i) (big_h[i + 1] -
+    big_h[i])``: the operations of the NumPy version this replaced, element by element, in
+    one pass and no array of ``lt``'s size besides it.  NaN (zero force) gives 0.
+
+    Parameters
+    ----------
+    lt : (m,) float64, C-contiguous, overwritten;  u0, inv_h : float;
+    big_h : (n_u,) float64, n_u >= 2.
+    """
+    top = big_h.size - 2
+    for m in range(lt.size):
+        x = lt[m]
+        if x != x:  # NaN: no force, no break
+            lt[m] = 0.0
+            continue
+        j = (x - u0) * inv_h
+        if j < 0.0:
+            j = 0.0
+        i = int(j)
+        if i > top:
+            i = top
+        lt[m] = big_h[i] + (j - i) * (big_h[i + 1] - big_h[i])
 
 
 @dataclass(frozen=True)
@@ -234,13 +264,20 @@ class ContactForceModel:
         s = np.asarray(stress, dtype=float)
         return self.alpha * s * d**2
 
-    def log_mean_force(self, diameter, stress) -> np.ndarray:
-        """``ln`` of :meth:`mean_force` as ``ln alpha + ln sigma + 2 ln d`` (one log per input
-        value, not per broadcast pair; -inf at zero stress)."""
+    def log_mean_force_terms(self, diameter, stress) -> tuple[np.ndarray, np.ndarray]:
+        """``(ln alpha + ln sigma, 2 ln d)`` on the inputs' own shapes (one log per input
+        value, not per broadcast pair; -inf at zero stress): their sum is
+        :meth:`log_mean_force`."""
         d = np.asarray(diameter, dtype=float)
         s = np.asarray(stress, dtype=float)
         with np.errstate(divide="ignore"):
-            return (math.log(self.alpha) + np.log(s)) + 2.0 * np.log(d)
+            return math.log(self.alpha) + np.log(s), 2.0 * np.log(d)
+
+    def log_mean_force(self, diameter, stress) -> np.ndarray:
+        """``ln`` of :meth:`mean_force` as ``ln alpha + ln sigma + 2 ln d`` (-inf at zero
+        stress), the broadcast sum of :meth:`log_mean_force_terms`."""
+        stress_term, diameter_term = self.log_mean_force_terms(diameter, stress)
+        return stress_term + diameter_term
 
 
 @dataclass(frozen=True)
@@ -318,8 +355,10 @@ class Selection:
         ``u_j = u0 + j h``, ``G`` is needed only at ``u0 + v0 + m h`` (one strength
         evaluation per grid point), the sum is an FFT correlation, and ``H`` is linearly
         interpolated in ``ln t`` (error ~ h^2/8 |H''|, about 1e-6 at h = 0.005). ``lt`` is
-        ``ln t`` (-inf at zero force), ``pos`` where the force is positive, ``(d0, s0)`` the
-        reference diameter and scale.
+        ``ln t``, NaN where the force is zero (so that ``fmin``/``fmax`` skip those points
+        without a mask and :func:`_interpolate_in_place` gives them 0), a fresh C-contiguous
+        array overwritten with ``P`` and returned; ``pos`` (broadcasting to ``lt``) where the
+        force is positive, ``(d0, s0)`` the reference diameter and scale.
         """
         h = self.log_step
         if not np.any(pos):
@@ -327,24 +366,30 @@ class Selection:
         if "weights" not in self._memo:
             self._memo["weights"] = self.force.shape.log_weights(h)
         v0, w = self._memo["weights"]
-        u0 = float(np.min(lt, where=pos, initial=np.inf)) - h
-        n_u = int(np.ceil((lt.max() - u0) / h)) + 2
-        y = u0 + v0 + h * np.arange(n_u + w.size - 1)
+        u0 = float(np.fmin.reduce(lt, axis=None)) - h  # NaN (zero force) skipped
+        n_u = int(np.ceil((float(np.fmax.reduce(lt, axis=None)) - u0) / h)) + 2
+        y = u0 + v0 + self._steps(n_u + w.size - 1)
         with np.errstate(over="ignore", under="ignore"):  # far tails of the grid: 0 or 1
             cdf_log = getattr(self.strength, "cdf_log", None)  # P on the ln F grid directly
             g = np.asarray(cdf_log(math.log(s0) + y, d0) if cdf_log is not None else
                            self.strength.cdf(s0 * np.exp(y), np.full(y.shape, d0)), dtype=float)
         big_h = self._correlate(g, w, n_u)  # H_j = sum_k w_k g[j + k], j < n_u
         big_h = np.clip(big_h, 0.0, 1.0)
-        # linear interpolation on the uniform grid u_j = u0 + j h: the index is computed,
-        # not searched (np.interp's binary search was a fifth of a PBM prediction); j >= 1
-        # for every positive force by the choice of u0, so truncation is the floor
-        j = np.maximum((lt - u0) * (1.0 / h), 0.0)
-        i = np.minimum(j.astype(np.int64), n_u - 2)
-        out = np.take(big_h, i) + (j - i) * np.take(np.diff(big_h), i)
-        if not pos.all():
-            out[~pos] = 0.0
-        return out
+        # linear interpolation on the uniform grid u_j = u0 + j h, compiled: the index is
+        # computed, not searched (np.interp's binary search was a fifth of a PBM prediction);
+        # j >= 1 for every positive force by the choice of u0, so truncation is the floor
+        _interpolate_in_place(lt.reshape(-1), u0, 1.0 / h, big_h)  # lt is C-contiguous
+        return lt[()]  # a scalar for scalar inputs
+
+    def _steps(self, n: int) -> np.ndarray:
+        """``h * arange(n)`` (``h = log_step``), sliced from a memoised longer one (the same
+        products)."""
+        steps = self._memo.get("steps")
+        if steps is None or steps.size < n:
+            steps = self._memo["steps"] = self.log_step * np.arange(max(n, 2 * (
+                0 if steps is None else steps.size)))
+            steps.setflags(write=False)
+        return steps[:n]
 
     def _correlate(self, g: np.ndarray, w: np.ndarray, n_out: int) -> np.ndarray:
         """``sum_k w_k g[j + k]`` for ``j < n_out`` (``n_out = g.size - w.size + 1``), by a
@@ -354,7 +399,9 @@ class Selection:
         key = ("w_hat", n)
         if key not in self._memo:
             self._memo[key] = np.conj(sp_fft.rfft(w, n))
-        return sp_fft.irfft(sp_fft.rfft(g, n) * self._memo[key], n)[:n_out]
+        spectrum = sp_fft.rfft(g, n)
+        np.multiply(spectrum, self._memo[key], out=spectrum)
+        return sp_fft.irfft(spectrum, n, overwrite_x=True)[:n_out]
 
     def probability(self, diameter, stress) -> np.ndarray:
         """Probability that an untested particle has broken at bed stress ``stress``.
@@ -378,17 +425,24 @@ class Selection:
             raise MultiscaleError("diameters must be finite and > 0 m")
         if not (np.all(np.isfinite(s_in)) and np.all(s_in >= 0)):
             raise MultiscaleError("bed stress must be finite and >= 0 Pa")
-        d, _ = np.broadcast_arrays(d_in, s_in)
-        if self.method != "direct" and d.size:
-            family = self._scale_family(d_in)  # d_in.flat[0] is d.flat[0]
+        shape = np.broadcast_shapes(d_in.shape, s_in.shape)
+        if self.method != "direct" and math.prod(shape):
+            family = self._scale_family(d_in)  # d_in.flat[0] is the broadcast's first diameter
             if family is not None:
                 scale_in, d0, s0 = family
-                lt = np.broadcast_to(self.force.log_mean_force(d_in, s_in) - np.log(scale_in),
-                                     d.shape)
-                return self._convolution(lt, np.broadcast_to(s_in > 0, d.shape), d0, s0)
+                # ln t = ln f_mean - ln scale(d), summed straight into one array of the
+                # broadcast shape (the same two roundings as forming ln f_mean first)
+                # (NaN, not -inf, at zero force: see _convolution)
+                stress_term, diameter_term = self.force.log_mean_force_terms(d_in, s_in)
+                pos = s_in > 0
+                lt = np.add(np.where(pos, stress_term, np.nan), diameter_term,
+                            out=np.empty(shape))
+                np.subtract(lt, np.log(scale_in), out=lt)
+                return self._convolution(lt, pos, d0, s0)
             if self.method == "convolution":
                 raise MultiscaleError("method='convolution' needs a scale-family strength")
-        f_mean = np.broadcast_to(self.force.mean_force(d_in, s_in), d.shape)
+        d = np.broadcast_to(d_in, shape)
+        f_mean = np.broadcast_to(self.force.mean_force(d_in, s_in), shape)
         x, w = self.force.shape.quadrature()
         forces = f_mean[..., None] * x  # (..., K)
         p = np.asarray(
