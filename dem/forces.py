@@ -33,7 +33,7 @@ import numpy as np
 
 from dem._jit import njit
 from dem.contact import _contact_force, _rolling_torque
-from dem.walls import _wall_gap
+from dem.walls import PLANE, _wall_gap
 
 #: Columns of the pair buffer (module docstring).
 N_PAIR_BUFFER = 7
@@ -41,8 +41,8 @@ N_PAIR_BUFFER = 7
 
 @njit
 def _scratch(n, n_pair_capacity, n_walls, rolling):
-    """Work arrays of one kernel call: (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany).
-    The pair buffers are only needed by threads: (1, ...) for one thread."""
+    """Work arrays of one kernel call: (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany,
+    wall_n, wall_list). The pair buffers are only needed by threads: (1, ...) for one."""
     nw = max(n_walls, 1)
     np_buf = n_pair_capacity if n_pair_capacity > 0 else 1
     return (np.zeros(np_buf, dtype=np.int8),
@@ -51,7 +51,40 @@ def _scratch(n, n_pair_capacity, n_walls, rolling):
             np.zeros(n + 1, dtype=np.int64),
             np.zeros(np_buf, dtype=np.int64),
             np.empty((n * nw, 3)),
-            np.zeros(n, dtype=np.int64))
+            np.zeros(n, dtype=np.int64),
+            np.zeros(n, dtype=np.int8),
+            np.zeros((n, nw), dtype=np.int8))
+
+
+@njit
+def _near_walls(n, x, radius, wall_kind, wall_geom, margin, wall_h, wall_n, wall_list):
+    """The walls each particle may touch before the lists are built again: those closer than
+    ``margin`` now (:func:`dem.kernel._advance` builds them with every pair list and when a
+    wall has moved skin/2, with margin 1.5 skin: a particle moves at most a skin, a wall skin/2
+    in between). In wall order, so skipping the others adds nothing and changes no bit; their
+    shear histories were zeroed when their contacts opened. wall_n (n,), wall_list (n, W)."""
+    nw = wall_kind.shape[0]
+    for p in range(n):
+        rp = radius[p]
+        c = 0
+        for kw in range(nw):
+            if wall_kind[kw] == PLANE:
+                gap = ((x[p, 0] - wall_geom[kw, 0]) * wall_geom[kw, 3]
+                       + (x[p, 1] - wall_geom[kw, 1]) * wall_geom[kw, 4]
+                       + (x[p, 2] - wall_geom[kw, 2]) * wall_geom[kw, 5]) - rp
+            else:
+                px = x[p, 0] - wall_geom[kw, 0]
+                py = x[p, 1] - wall_geom[kw, 1]
+                gap = wall_geom[kw, 6] - math.sqrt(px * px + py * py) - rp
+            if not gap >= margin:  # NaN positions keep every wall
+                wall_list[p, c] = kw
+                c += 1
+            else:
+                row = p * nw + kw
+                wall_h[row, 0] = 0.0
+                wall_h[row, 1] = 0.0
+                wall_h[row, 2] = 0.0
+        wall_n[p] = c
 
 
 @njit
@@ -281,8 +314,9 @@ def _gather_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_m
 @njit
 def _wall_range(p0, p1, direct, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
                 pw_c, wall_kind, wall_geom, wall_vel, wall_h, wall_force, mu_wall, mu_roll_wall,
-                hist_dt, overlap_frac, use_family, wbuf, wany):
-    """Wall contacts of particles p0 <= p < p1, added to their forces, torques and statistics
+                hist_dt, overlap_frac, use_family, wbuf, wany, wall_n, wall_list):
+    """Wall contacts of particles p0 <= p < p1 with their near walls (:func:`_near_walls`),
+    added to their forces, torques and statistics
     in wall order, and the sibling rule's family reset (after all pairs). With ``direct``
     (one thread, all particles in order) the force on each wall is summed here; without,
     each contact's force is kept in ``wbuf`` (row p * W + k, flagged by bit k of ``wany[p]``)
@@ -303,7 +337,8 @@ def _wall_range(p0, p1, direct, x, v, w, f, tq, radius, family, sib, max_fn, sum
     for p in range(p0, p1):
         rp = radius[p]
         touching = 0
-        for kw in range(nw):
+        for q in range(wall_n[p]):
+            kw = wall_list[p, q]
             row = p * nw + kw
             delta, e0, e1, e2 = _wall_gap(wall_kind[kw], wall_geom[kw, 0], wall_geom[kw, 1],
                                           wall_geom[kw, 2], wall_geom[kw, 3], wall_geom[kw, 4],

@@ -31,6 +31,8 @@ after every step a particle with family >= 0 that overlaps none of its siblings 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from dem._jit import njit
@@ -38,11 +40,15 @@ from dem.forces import (
     _force_status,
     _incidence,
     _init_range,
+    _near_walls,
     _pair_range,
     _scratch,
     _wall_range,
 )
 from dem.grid import _build_pairs, _wall_constants
+
+#: Near-wall lists keep the walls closer than this many skins (:func:`dem.forces._near_walls`).
+WALL_MARGIN = 1.5
 
 OK, BREAK, BLOWUP, ESCAPED, UNSTABLE, PAIR_OVERFLOW, NONFINITE = 0, 1, 2, 3, 4, 5, 6
 STATUS_NAMES = {0: "ok", 1: "break", 2: "energy blow-up", 3: "particle escaped",
@@ -81,7 +87,7 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
     """Gravity + all contact forces and torques at the current positions, one thread
     (:mod:`dem.forces`; ``scratch`` from :func:`dem.forces._scratch`). Returns a status
     (0, 3 or 4)."""
-    pcode, pbuf, proll, _rs, _rk, wbuf, wany = scratch
+    pcode, pbuf, proll, _rs, _rk, wbuf, wany, wall_n, wall_list = scratch
     use_family = iparams[I_NFAMILY] > 0
     _init_range(0, n, f, tq, mass, sib, max_fn, sum_fn, n_fn, fparams[F_GX], fparams[F_GY],
                 fparams[F_GZ])
@@ -92,7 +98,7 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
     escaped, wall_over, n_family = _wall_range(
         0, n, True, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c, wall_kind,
         wall_geom, wall_vel, wall_h, wall_force, consts[1, 4], consts[1, 5], hist_dt,
-        fparams[F_OVERLAP], use_family, wbuf, wany)
+        fparams[F_OVERLAP], use_family, wbuf, wany, wall_n, wall_list)
     if use_family:
         iparams[I_NFAMILY] = n_family
     return _force_status(pair_i, last_pair_over, escaped, wall_over, err)
@@ -100,9 +106,10 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
 
 @njit
 def _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h, pair_start,
-             box, consts, fparams, iparams, err, scratch, threaded):
-    """Rebuild the pair list, the per-particle wall constants and, for threads, the incidence
-    list. Returns 0, 3 or 5."""
+             wall_kind, wall_geom, wall_h, box, consts, fparams, iparams, err, scratch,
+             threaded):
+    """Rebuild the pair list, the per-particle wall constants and near walls and, for threads,
+    the incidence list. Returns 0, 3 or 5."""
     np_new = _build_pairs(n, x, radius, mass, x_ref, box, fparams[F_CELL], fparams[F_SKIN],
                           consts, fparams[F_DT], fparams[F_OVERLAP], pair_i, pair_j, pair_c,
                           pair_h, pair_start, iparams[I_NPAIRS], iparams[I_NBUILT], err)
@@ -117,6 +124,8 @@ def _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h, pa
     iparams[I_REBUILD] = 0
     if threaded:
         _incidence(n, pair_j, np_new, scratch[3], scratch[4])
+    _near_walls(n, x, radius, wall_kind, wall_geom, WALL_MARGIN * fparams[F_SKIN], wall_h,
+                scratch[7], scratch[8])
     return 0
 
 
@@ -179,11 +188,23 @@ def _kick(p0, p1, v, w, f, tq, inv_mass, inv_inertia, hdt, mode, strength, damag
 
 
 @njit
-def _move_walls(wall_geom, wall_vel, dt):
+def _move_walls(n, x, radius, wall_kind, wall_geom, wall_vel, wall_h, dt, skin, travel,
+                scratch):
+    """Move the walls by one step; returns how far the walls have moved since their near-wall
+    lists were built (at most skin/2: past it they are built again here)."""
+    step = 0.0
     for k in range(wall_geom.shape[0]):
         wall_geom[k, 0] += dt * wall_vel[k, 0]
         wall_geom[k, 1] += dt * wall_vel[k, 1]
         wall_geom[k, 2] += dt * wall_vel[k, 2]
+        step = max(step, dt * math.sqrt(wall_vel[k, 0] ** 2 + wall_vel[k, 1] ** 2
+                                        + wall_vel[k, 2] ** 2))
+    travel += step
+    if travel > 0.5 * skin:
+        _near_walls(n, x, radius, wall_kind, wall_geom, WALL_MARGIN * skin, wall_h,
+                    scratch[7], scratch[8])
+        return 0.0
+    return travel
 
 
 @njit
@@ -238,11 +259,15 @@ def _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x
     iparams[I_NBREAK] = 0
     if iparams[I_REBUILD] != 0:
         st = _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h,
-                      pair_start, box, consts, fparams, iparams, err, scratch, threaded)
+                      pair_start, wall_kind, wall_geom, wall_h, box, consts, fparams,
+                      iparams, err, scratch, threaded)
         if st != 0:
             return st
-    elif threaded:
-        _incidence(n, pair_j, iparams[I_NPAIRS], scratch[3], scratch[4])
+    else:
+        if threaded:
+            _incidence(n, pair_j, iparams[I_NPAIRS], scratch[3], scratch[4])
+        _near_walls(n, x, radius, wall_kind, wall_geom, WALL_MARGIN * fparams[F_SKIN],
+                    wall_h, scratch[7], scratch[8])
     if iparams[I_FORCES_VALID] == 0:
         st = _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
                              n_fn, pw_c, pair_i, pair_j, pair_c, pair_h, pair_start,
@@ -271,8 +296,10 @@ def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, stren
     n = iparams[I_N]
     dt = fparams[F_DT]
     hdt = 0.5 * dt
-    half_skin2 = (0.5 * fparams[F_SKIN]) ** 2
+    skin = fparams[F_SKIN]
+    half_skin2 = (0.5 * skin) ** 2
     mode = iparams[I_BREAK_MODE]
+    travel = 0.0
     scratch = _scratch(n, 0, wall_kind.shape[0], False)
     st = _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x_ref,
                 pw_c, pair_i, pair_j, pair_c, pair_h, pair_start, wall_kind, wall_geom,
@@ -281,10 +308,13 @@ def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, stren
         return st
     for _step in range(n_steps):
         maxd2 = _kick_drift(0, n, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, dt)
-        _move_walls(wall_geom, wall_vel, dt)
+        travel = _move_walls(n, x, radius, wall_kind, wall_geom, wall_vel, wall_h, dt, skin,
+                             travel, scratch)
         if maxd2 > half_skin2:
+            travel = 0.0
             st = _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h,
-                          pair_start, box, consts, fparams, iparams, err, scratch, False)
+                          pair_start, wall_kind, wall_geom, wall_h, box, consts, fparams,
+                          iparams, err, scratch, False)
             if st != 0:
                 _undo_drift(n, x, v, w, f, tq, inv_mass, inv_inertia, wall_geom, wall_vel, dt,
                             hdt)

@@ -52,7 +52,7 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
                             fparams, iparams, hist_dt, err, scratch, chunk_out):
     """:func:`dem.kernel._compute_forces` in ``chunk_out.shape[0]`` ranges (module docstring).
     chunk_out (C, 4) int64: work space for the per-range results."""
-    pcode, pbuf, proll, rev_start, rev_k, wbuf, wany = scratch
+    pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list = scratch
     use_family = iparams[I_NFAMILY] > 0
     want_mean = iparams[I_BREAK_MODE] == 2
     n_chunks = chunk_out.shape[0]
@@ -70,7 +70,7 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
         escaped, wall_over, n_family = _wall_range(
             p0, p1, False, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c,
             wall_kind, wall_geom, wall_vel, wall_h, wall_force, consts[1, 4], consts[1, 5],
-            hist_dt, fparams[F_OVERLAP], use_family, wbuf, wany)
+            hist_dt, fparams[F_OVERLAP], use_family, wbuf, wany, wall_n, wall_list)
         chunk_out[c, 1] = escaped
         chunk_out[c, 2] = wall_over
         chunk_out[c, 3] = n_family
@@ -101,8 +101,10 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
     n = iparams[I_N]
     dt = fparams[F_DT]
     hdt = 0.5 * dt
-    half_skin2 = (0.5 * fparams[F_SKIN]) ** 2
+    skin = fparams[F_SKIN]
+    half_skin2 = (0.5 * skin) ** 2
     mode = iparams[I_BREAK_MODE]
+    travel = 0.0
     scratch = _scratch(n, pair_i.shape[0], wall_kind.shape[0], consts[0, 5] > 0.0)
     chunk_out = np.zeros((n_chunks, 4), dtype=np.int64)
     chunk_max = np.zeros((n_chunks, 2))
@@ -120,10 +122,13 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
         for c in range(n_chunks):
             if chunk_max[c, 0] > maxd2:
                 maxd2 = chunk_max[c, 0]
-        _move_walls(wall_geom, wall_vel, dt)
+        travel = _move_walls(n, x, radius, wall_kind, wall_geom, wall_vel, wall_h, dt, skin,
+                             travel, scratch)
         if maxd2 > half_skin2:
+            travel = 0.0
             st = _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h,
-                          pair_start, box, consts, fparams, iparams, err, scratch, True)
+                          pair_start, wall_kind, wall_geom, wall_h, box, consts, fparams,
+                          iparams, err, scratch, True)
             if st != 0:
                 _undo_drift(n, x, v, w, f, tq, inv_mass, inv_inertia, wall_geom, wall_vel, dt,
                             hdt)

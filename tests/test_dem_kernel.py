@@ -7,9 +7,9 @@ from hypothesis import strategies as st
 
 from dem import kernel as K
 from dem._jit import max_threads, set_threads
-from dem.forces import _incidence, _scratch
-from dem.parallel import _compute_forces_threads
 from dem.contact import ContactModel
+from dem.forces import _incidence, _near_walls, _scratch
+from dem.parallel import _compute_forces_threads
 from dem.particles import Particles
 from dem.simulation import Simulation
 from dem.walls import Cylinder, floor
@@ -130,6 +130,8 @@ def test_forces_match_numpy_reference(seed, threads):
     assert np.sum(np.linalg.norm(p.x[sim.pair_i[:npairs]] - p.x[sim.pair_j[:npairs]], axis=1)
                   < sim.pair_c[:npairs, 0]) > n  # a well-connected configuration
     scratch = _scratch(n, sim.pair_i.shape[0], len(sim.walls), False)
+    _near_walls(n, p.x, p.radius, sim.wall_kind, sim.wall_geom, K.WALL_MARGIN * sim.skin,
+                sim.wall_h, scratch[7], scratch[8])
     args = (n, p.x, p.v, p.omega, p.f, p.torque, p.radius, p.mass, p.family, p.sibling_flag,
             p.max_normal_force, p.sum_normal_force, p.n_normal, sim.pw_c, sim.pair_i,
             sim.pair_j, sim.pair_c, sim.pair_h, sim.pair_start, npairs, sim.wall_kind,
