@@ -1,22 +1,25 @@
 """Gravity and contact forces at the current positions, summed in one fixed order.
 
 One thread (:func:`dem.kernel._compute_forces`): gravity (:func:`_init_range`), then the pair
-list in order, each pair adding its force to both particles (:func:`_pair_range` with
-``scatter``), then each particle's walls in wall order (:func:`_wall_range`).
+list in order, each pair adding its force to both particles (:func:`_pair_loop`), then each
+particle's walls in wall order (:func:`_wall_range`).
 
-Threads (:mod:`dem.parallel`), the same bits: every pass is over independent items.
+Threads (:mod:`dem.parallel`) cut the particles into ranges and give the same bits. The pair
+list is grouped by its first particle in increasing order, so for a particle p of a range
+[p0, p1) the one-thread order is: its pairs with particles before p0, then its pairs with
+earlier particles of its own range, then its own pairs (p, j). Hence
 
-1. **Pairs** (:func:`_pair_range` without ``scatter``, any range of the pair list): each pair's
-   contact updates its own shear history and writes ``fn``, the unit normal and the
-   tangential force (and the rolling torque) to its row of the pair buffer.
-2. **Particles** (:func:`_gather_range`, any range of particles): each particle sums gravity,
-   then the pairs in which it is the second particle, then its own pairs, both in increasing
-   pair index - the order in which the one-thread loop adds them - and then its walls
-   (:func:`_wall_range`).
+1. pairs reaching into a later range (j >= p1) are computed first, by the range of i, into
+   the pair buffer (:func:`_pair_loop` with ``boundary``);
+2. each range then starts its particles with gravity and their buffered pairs with earlier
+   ranges (:func:`_init_range`; they come first in the list), runs its own part of the pair
+   list in order - computing and scattering the pairs inside it, adding the buffered ones to
+   i - and its walls.
 
-The force *on* each wall is a sum over particles, in particle order (:func:`_finish_forces`).
-The pairs in which a particle is the second come from the incidence list built with the pair
-list (:func:`_incidence`). Nothing depends on how the ranges are cut.
+The force *on* each wall is a sum over particles, in particle order (:func:`_wall_sum`).
+Finding a particle's pairs with earlier ranges uses the incidence list built with the pair
+list (:func:`_incidence`). With particles numbered in space (a packing built tile by tile, a
+bed inserted layer by layer) few pairs cross a range, so threads add little work.
 
 The contact of a pair or a wall is :func:`dem.contact._contact_force` (scalars in and out:
 a call with many array arguments costs reference counting per contact). Pair buffer
@@ -107,36 +110,112 @@ def _incidence(n, pair_j, n_pairs, rev_start, rev_k):
 
 
 @njit
-def _init_range(p0, p1, f, tq, mass, sib, max_fn, sum_fn, n_fn, gx, gy, gz):
-    """Gravity, zero torque and contact statistics of particles p0 <= i < p1."""
-    for i in range(p0, p1):
-        m = mass[i]
-        f[i, 0] = m * gx
-        f[i, 1] = m * gy
-        f[i, 2] = m * gz
-        tq[i, 0] = 0.0
-        tq[i, 1] = 0.0
-        tq[i, 2] = 0.0
-        max_fn[i] = 0.0
-        sum_fn[i] = 0.0
-        n_fn[i] = 0
-        sib[i] = 0
+def _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean, pair_i,
+                rev_start, rev_k, mu_roll, pcode, pbuf, proll, gx, gy, gz):
+    """Gravity, zero torque and contact statistics of particles p0 <= p < p1, then (for
+    p0 > 0) their buffered pairs with particles before p0, which come first in the pair list."""
+    for p in range(p0, p1):
+        m = mass[p]
+        f[p, 0] = m * gx
+        f[p, 1] = m * gy
+        f[p, 2] = m * gz
+        tq[p, 0] = 0.0
+        tq[p, 1] = 0.0
+        tq[p, 2] = 0.0
+        max_fn[p] = 0.0
+        sum_fn[p] = 0.0
+        n_fn[p] = 0
+        sib[p] = 0
+        if p0 == 0:
+            continue
+        rp = radius[p]
+        for q in range(rev_start[p], rev_start[p + 1]):  # pairs (i, p), increasing i
+            k = rev_k[q]
+            if pair_i[k] >= p0:
+                break
+            code = pcode[k]
+            if code == 0:
+                continue
+            if code == 2:
+                sib[p] = 1
+                continue
+            fn = pbuf[k, 0]
+            e0 = pbuf[k, 1]
+            e1 = pbuf[k, 2]
+            e2 = pbuf[k, 3]
+            ft0 = pbuf[k, 4]
+            ft1 = pbuf[k, 5]
+            ft2 = pbuf[k, 6]
+            f[p, 0] -= fn * e0 + ft0
+            f[p, 1] -= fn * e1 + ft1
+            f[p, 2] -= fn * e2 + ft2
+            tq[p, 0] -= rp * (e1 * ft2 - e2 * ft1)
+            tq[p, 1] -= rp * (e2 * ft0 - e0 * ft2)
+            tq[p, 2] -= rp * (e0 * ft1 - e1 * ft0)
+            if mu_roll > 0.0:
+                tq[p, 0] -= proll[k, 0]
+                tq[p, 1] -= proll[k, 1]
+                tq[p, 2] -= proll[k, 2]
+            if fn > 0.0:
+                if fn > max_fn[p]:
+                    max_fn[p] = fn
+                if want_mean:
+                    sum_fn[p] += fn
+                    n_fn[p] += 1
 
 
 @njit
-def _pair_range(k0, k1, scatter, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
-                want_mean, pair_i, pair_j, pair_c, pair_h, use_family, mu_roll, hist_dt,
-                pcode, pbuf, proll):
-    """Contacts of pairs k0 <= k < k1; updates their shear histories. With ``scatter`` each
-    adds its force, torques and statistics to both particles (one thread, in pair order);
-    without, it writes its row of the pair buffer for :func:`_gather_range`.
+def _pair_loop(p0, p1, boundary, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
+               want_mean, pair_i, pair_j, pair_c, pair_h, pair_start, use_family, mu_roll,
+               hist_dt, pcode, pbuf, proll):
+    """The pairs (i, j) of particles p0 <= i < p1, in pair order; updates shear histories.
+
+    ``boundary``: only the pairs with j >= p1 (j in a later range), their contacts written to
+    the pair buffer. Otherwise the others, each adding its force, torques and statistics to
+    both particles, and the buffered ones adding theirs to i (j's range adds them to j).
 
     Returns the last k with an overlap above its ``delta_max`` (``pair_c[k, 6]``), or -1.
     """
     last = -1
-    for k in range(k0, k1):
+    for k in range(pair_start[p0], pair_start[p1]):
         i = pair_i[k]
         j = pair_j[k]
+        outside = j >= p1
+        if outside != boundary:
+            if not outside:
+                continue
+            # a buffered pair: add it to i (as the scatter below would)
+            code = pcode[k]
+            if code == 0:
+                continue
+            if code == 2:
+                sib[i] = 1
+                continue
+            fn = pbuf[k, 0]
+            e0 = pbuf[k, 1]
+            e1 = pbuf[k, 2]
+            e2 = pbuf[k, 3]
+            ft0 = pbuf[k, 4]
+            ft1 = pbuf[k, 5]
+            ft2 = pbuf[k, 6]
+            ri = radius[i]
+            f[i, 0] += fn * e0 + ft0
+            f[i, 1] += fn * e1 + ft1
+            f[i, 2] += fn * e2 + ft2
+            tq[i, 0] -= ri * (e1 * ft2 - e2 * ft1)
+            tq[i, 1] -= ri * (e2 * ft0 - e0 * ft2)
+            tq[i, 2] -= ri * (e0 * ft1 - e1 * ft0)
+            if mu_roll > 0.0:
+                tq[i, 0] += proll[k, 0]
+                tq[i, 1] += proll[k, 1]
+                tq[i, 2] += proll[k, 2]
+            if fn > 0.0:
+                if fn > max_fn[i]:
+                    max_fn[i] = fn
+                if want_mean:
+                    sum_fn[i] += fn
+                    n_fn[i] += 1
+            continue
         d0 = x[i, 0] - x[j, 0]
         d1 = x[i, 1] - x[j, 1]
         d2 = x[i, 2] - x[j, 2]
@@ -147,7 +226,7 @@ def _pair_range(k0, k1, scatter, x, v, w, f, tq, radius, family, sib, max_fn, su
             pair_h[k, 1] = 0.0
             pair_h[k, 2] = 0.0
             code = 0 if dd >= rsum * rsum else 2
-            if not scatter:
+            if boundary:
                 pcode[k] = code
             elif code == 2:
                 sib[i] = 1
@@ -177,7 +256,7 @@ def _pair_range(k0, k1, scatter, x, v, w, f, tq, radius, family, sib, max_fn, su
         if mu_roll > 0.0:
             m0, m1, m2 = _rolling_torque(w[i, 0] - w[j, 0], w[i, 1] - w[j, 1],
                                          w[i, 2] - w[j, 2], fn, pair_c[k, 7], mu_roll)
-        if not scatter:
+        if boundary:
             pcode[k] = 1
             pbuf[k, 0] = fn
             pbuf[k, 1] = e0
@@ -227,88 +306,6 @@ def _pair_range(k0, k1, scatter, x, v, w, f, tq, radius, family, sib, max_fn, su
                 n_fn[i] += 1
                 n_fn[j] += 1
     return last
-
-
-@njit
-def _gather_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean,
-                  pair_start, rev_start, rev_k, pcode, pbuf, proll, mu_roll, gx, gy, gz):
-    """Gravity and the pair forces, torques and statistics of particles p0 <= p < p1 from the
-    pair buffer, in the one-thread order (module docstring)."""
-    for p in range(p0, p1):
-        m = mass[p]
-        f0 = m * gx
-        f1 = m * gy
-        f2 = m * gz
-        t0 = 0.0
-        t1 = 0.0
-        t2 = 0.0
-        fmax = 0.0
-        fsum = 0.0
-        nsum = 0
-        sb = 0
-        rp = radius[p]
-        q0 = rev_start[p]
-        n_rev = rev_start[p + 1] - q0
-        n_own = pair_start[p + 1] - pair_start[p]
-        for q in range(n_rev + n_own):
-            if q < n_rev:  # pairs (i, p), before p's own pairs (p, j) in the pair list
-                k = rev_k[q0 + q]
-                sign = -1.0
-            else:
-                k = pair_start[p] + q - n_rev
-                sign = 1.0
-            code = pcode[k]
-            if code == 0:
-                continue
-            if code == 2:
-                sb = 1
-                continue
-            fn = pbuf[k, 0]
-            e0 = pbuf[k, 1]
-            e1 = pbuf[k, 2]
-            e2 = pbuf[k, 3]
-            ft0 = pbuf[k, 4]
-            ft1 = pbuf[k, 5]
-            ft2 = pbuf[k, 6]
-            fx = fn * e0 + ft0
-            fy = fn * e1 + ft1
-            fz = fn * e2 + ft2
-            if sign > 0.0:
-                f0 += fx
-                f1 += fy
-                f2 += fz
-            else:
-                f0 -= fx
-                f1 -= fy
-                f2 -= fz
-            t0 -= rp * (e1 * ft2 - e2 * ft1)
-            t1 -= rp * (e2 * ft0 - e0 * ft2)
-            t2 -= rp * (e0 * ft1 - e1 * ft0)
-            if mu_roll > 0.0:
-                if sign > 0.0:
-                    t0 += proll[k, 0]
-                    t1 += proll[k, 1]
-                    t2 += proll[k, 2]
-                else:
-                    t0 -= proll[k, 0]
-                    t1 -= proll[k, 1]
-                    t2 -= proll[k, 2]
-            if fn > 0.0:
-                if fn > fmax:
-                    fmax = fn
-                if want_mean:
-                    fsum += fn
-                    nsum += 1
-        f[p, 0] = f0
-        f[p, 1] = f1
-        f[p, 2] = f2
-        tq[p, 0] = t0
-        tq[p, 1] = t1
-        tq[p, 2] = t2
-        max_fn[p] = fmax
-        sum_fn[p] = fsum
-        n_fn[p] = nsum
-        sib[p] = sb
 
 
 @njit

@@ -41,7 +41,7 @@ from dem.forces import (
     _incidence,
     _init_range,
     _near_walls,
-    _pair_range,
+    _pair_loop,
     _scratch,
     _wall_range,
 )
@@ -87,14 +87,16 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
     """Gravity + all contact forces and torques at the current positions, one thread
     (:mod:`dem.forces`; ``scratch`` from :func:`dem.forces._scratch`). Returns a status
     (0, 3 or 4)."""
-    pcode, pbuf, proll, _rs, _rk, wbuf, wany, wall_n, wall_list = scratch
+    pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list = scratch
     use_family = iparams[I_NFAMILY] > 0
-    _init_range(0, n, f, tq, mass, sib, max_fn, sum_fn, n_fn, fparams[F_GX], fparams[F_GY],
-                fparams[F_GZ])
-    last_pair_over = _pair_range(0, n_pairs, True, x, v, w, f, tq, radius, family, sib, max_fn,
-                                 sum_fn, n_fn, iparams[I_BREAK_MODE] == 2, pair_i, pair_j,
-                                 pair_c, pair_h, use_family, consts[0, 5], hist_dt, pcode,
-                                 pbuf, proll)
+    want_mean = iparams[I_BREAK_MODE] == 2
+    _init_range(0, n, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean, pair_i,
+                rev_start, rev_k, consts[0, 5], pcode, pbuf, proll, fparams[F_GX],
+                fparams[F_GY], fparams[F_GZ])
+    last_pair_over = _pair_loop(0, n, False, x, v, w, f, tq, radius, family, sib, max_fn,
+                                sum_fn, n_fn, want_mean, pair_i, pair_j, pair_c, pair_h,
+                                pair_start, use_family, consts[0, 5], hist_dt, pcode, pbuf,
+                                proll)
     escaped, wall_over, n_family = _wall_range(
         0, n, True, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c, wall_kind,
         wall_geom, wall_vel, wall_h, wall_force, consts[1, 4], consts[1, 5], hist_dt,

@@ -6,9 +6,10 @@ into ``n_chunks`` ranges run by numba's ``prange`` (OpenMP first, :mod:`dem._jit
 * kicks and drift are per particle; the largest displacement, the largest speed (first
   particle with it), the first non-finite speed and the break count are combined over the
   ranges in range order, which gives what one loop finds;
-* forces take the two passes of :mod:`dem.forces`: pairs into the pair buffer, then each
-  particle sums its pairs in the one-thread order, and its walls; the forces on the walls are
-  summed in particle order afterwards;
+* forces take the two passes of :mod:`dem.forces`: the pairs that cross from one range into
+  a later one into the pair buffer, then each range in the one-thread order (buffered pairs
+  read back where they fall) and its walls; the forces on the walls are summed in particle
+  order afterwards;
 * the neighbour rebuild, the incidence list and the event checks stay serial (a rebuild is
   every ~10-100 steps).
 
@@ -22,7 +23,14 @@ import numpy as np
 from numba import prange
 
 from dem._jit import njit_threads
-from dem.forces import _force_status, _gather_range, _pair_range, _scratch, _wall_range, _wall_sum
+from dem.forces import (
+    _force_status,
+    _init_range,
+    _pair_loop,
+    _scratch,
+    _wall_range,
+    _wall_sum,
+)
 from dem.kernel import (
     F_DT,
     F_GX,
@@ -56,17 +64,21 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
     use_family = iparams[I_NFAMILY] > 0
     want_mean = iparams[I_BREAK_MODE] == 2
     n_chunks = chunk_out.shape[0]
-    for c in prange(n_chunks):
-        chunk_out[c, 0] = _pair_range(n_pairs * c // n_chunks, n_pairs * (c + 1) // n_chunks,
-                                      False, x, v, w, f, tq, radius, family, sib, max_fn,
-                                      sum_fn, n_fn, want_mean, pair_i, pair_j, pair_c, pair_h,
-                                      use_family, consts[0, 5], hist_dt, pcode, pbuf, proll)
-    for c in prange(n_chunks):
+    for c in prange(n_chunks):  # pairs reaching into a later range, into the pair buffer
+        chunk_out[c, 0] = _pair_loop(n * c // n_chunks, n * (c + 1) // n_chunks, True, x, v, w,
+                                     f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
+                                     want_mean, pair_i, pair_j, pair_c, pair_h, pair_start,
+                                     use_family, consts[0, 5], hist_dt, pcode, pbuf, proll)
+    for c in prange(n_chunks):  # each range in the one-thread order, then its walls
         p0 = n * c // n_chunks
         p1 = n * (c + 1) // n_chunks
-        _gather_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean,
-                      pair_start, rev_start, rev_k, pcode, pbuf, proll, consts[0, 5],
-                      fparams[F_GX], fparams[F_GY], fparams[F_GZ])
+        _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean, pair_i,
+                    rev_start, rev_k, consts[0, 5], pcode, pbuf, proll, fparams[F_GX],
+                    fparams[F_GY], fparams[F_GZ])
+        last = _pair_loop(p0, p1, False, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn,
+                          n_fn, want_mean, pair_i, pair_j, pair_c, pair_h, pair_start,
+                          use_family, consts[0, 5], hist_dt, pcode, pbuf, proll)
+        chunk_out[c, 0] = max(chunk_out[c, 0], last)
         escaped, wall_over, n_family = _wall_range(
             p0, p1, False, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c,
             wall_kind, wall_geom, wall_vel, wall_h, wall_force, consts[1, 4], consts[1, 5],

@@ -32,17 +32,23 @@ def any_size_threads(monkeypatch):
     monkeypatch.setattr(S, "PARTICLES_PER_THREAD", 1)
 
 
-def _bed(threads, rolling=0.0, n_tiles=2, break_criterion=None):
+def _bed(threads, rolling=0.0, n_tiles=2, break_criterion=None, shuffled=False):
     """n_tiles x n_tiles tiles of the settled LIGGGHTS packing in a walled box under a platen
-    pressing in at 0.5 m/s (plus a far cylinder: both wall kinds)."""
+    pressing in at 0.5 m/s (plus a far cylinder: both wall kinds). ``shuffled``: particles
+    numbered at random, so that most pairs cross from one thread's range into another's (in
+    tile order almost none do)."""
     pk = load_packing(PACKING)
     k = n_tiles
     shifts = [(0.042 * (a - (k - 1) / 2), 0.042 * (b - (k - 1) / 2))
               for a in range(k) for b in range(k)]
     x = np.concatenate([pk["x"] + [sx, sy, 0.0] for sx, sy in shifts])
     r = np.tile(pk["radius"], k * k)
+    m = np.tile(pk["mass"], k * k)
+    if shuffled:
+        order = np.random.default_rng(7).permutation(len(r))
+        x, r, m = x[order], r[order], m[order]
     p = Particles(len(r))
-    p.add(x, r, mass=np.tile(pk["mass"], k * k))
+    p.add(x, r, mass=m)
     h = 0.021 * k + 0.005
     top = float(np.max(x[:, 2] + r))
     walls = [floor(0.0, "base"), platen(top - 2e-4, 0.5),
@@ -72,11 +78,11 @@ def _assert_same(a, b):
 
 
 @needs_two
-@pytest.mark.parametrize("rolling", [0.0, 0.1])
-def test_two_threads_equal_one_bit_for_bit(any_size_threads, rolling):
+@pytest.mark.parametrize(("rolling", "shuffled"), [(0.0, False), (0.0, True), (0.1, True)])
+def test_two_threads_equal_one_bit_for_bit(any_size_threads, rolling, shuffled):
     runs = []
     for threads in (1, 2):
-        sim = _bed(threads, rolling=rolling)
+        sim = _bed(threads, rolling=rolling, shuffled=shuffled)
         assert sim.kernel_threads == threads
         sim.run(1e-3)  # the platen presses into the top layer, the tiles' rims spread
         assert sim.iparams[K.I_NREBUILD] >= 2
@@ -93,7 +99,7 @@ def test_breakage_with_two_threads_equals_one(any_size_threads, criterion):
     mat = get_material("peppercorn")
     runs = []
     for threads in (1, 2):
-        sim = _bed(threads, n_tiles=1, break_criterion=criterion)
+        sim = _bed(threads, n_tiles=1, break_criterion=criterion, shuffled=True)
         sim.fparams[K.F_VLIM] = 200.0
         model = BreakageModel(mat.strength(), mat.breakage(), d_min=1e-3, seed=3)
         handler = BreakageHandler(model).attach(sim)
