@@ -237,11 +237,36 @@ def fit(
         x[log_idx] = np.exp(x[log_idx])
         return x[:nb], x[nb:]
 
+    last: list = [None, 0.0]  # the last point nll evaluated and its value
+
     def nll(u_free: np.ndarray) -> float:
         b, e = unpack(u_free)
         ll = loglik(comp, b, e, mechanism)[m]
         val = -float(np.sum(ll))
-        return val if np.isfinite(val) else 1e300
+        val = val if np.isfinite(val) else 1e300
+        last[0], last[1] = u_free.tobytes(), val
+        return val
+
+    grad_of = getattr(comp, "loglik_grad", None)
+    log_free = np.isin(free_idx, log_idx)
+    lower_free = np.array([bounds_all[i][0] for i in free_idx])
+    upper_free = np.array([bounds_all[i][1] for i in free_idx])
+
+    def jac(u_free: np.ndarray) -> np.ndarray:
+        """Gradient of ``nll`` in the free parameters: the component's analytic derivatives
+        (natural scale, chain rule ``d/du = x d/dx`` on log-scaled parameters), forward
+        differences where it gives none (NaN), as SLSQP's own."""
+        u_free = np.asarray(u_free, dtype=float)
+        b, e = unpack(u_free)
+        g = -np.sum(np.asarray(grad_of(b, e, mechanism))[m], axis=0)[free_idx]
+        x = np.concatenate([b, e])[free_idx]
+        g = np.where(log_free, g * x, g)
+        missing = np.flatnonzero(~np.isfinite(g))
+        if missing.size:
+            f0 = last[1] if last[0] == u_free.tobytes() else nll(u_free)
+            for i in missing:
+                g[i] = _forward_difference(nll, u_free, f0, i, lower_free[i], upper_free[i])
+        return g
 
     if not free_idx:
         b, e = unpack(np.zeros(0))
@@ -276,16 +301,34 @@ def fit(
     for u0 in ustarts:  # the same start twice is the same local fit
         if not any(np.array_equal(u0, v) for v in unique):
             unique.append(u0)
+    # analytic derivatives where the component has them for this mechanism (else None:
+    # SLSQP's forward differences)
+    use_jac = grad_of is not None and grad_of(*unpack(unique[0]), mechanism) is not None
     for u0 in unique:
         u0 = np.clip(u0, [b[0] for b in bnds], [b[1] for b in bnds])
         # SLSQP: L-BFGS-B stalled on the first line search of badly scaled problems
         res = optimize.minimize(nll, u0, method="SLSQP", bounds=bnds,
+                                jac=jac if use_jac else None,
                                 options={"ftol": 1e-10, "maxiter": 300})
         if best is None or res.fun < best.fun:
             best = res
     b, e = unpack(best.x)
     k = len(free_idx) + getattr(comp, "n_nuisance", 0)
     return Fit(mechanism, b, e, -float(best.fun), k, int(m.sum()))
+
+
+def _forward_difference(f, u: np.ndarray, f0: float, i: int, lower: float, upper: float
+                        ) -> float:
+    """``(f(u + h e_i) - f0) / h``, the step of scipy's 2-point scheme
+    (``h = sqrt(eps) max(1, |u_i|)``, made exact in floating point), backwards where the
+    forward step would leave ``[lower, upper]``."""
+    h = np.sqrt(np.finfo(float).eps) * max(1.0, abs(float(u[i])))
+    if u[i] + h > upper and u[i] - h >= lower:
+        h = -h
+    v = u.copy()
+    v[i] = u[i] + h
+    h = v[i] - u[i]
+    return (f(v) - f0) / h
 
 
 def quick_gain(comp: Component, current: Fit, mechanism: str, n_points: int = 8) -> float:

@@ -169,6 +169,46 @@ def dirichlet_multinomial_loglik(
     return out
 
 
+def dirichlet_multinomial_grad(
+    counts: np.ndarray, probs: np.ndarray, d_probs: np.ndarray, concentration: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Derivatives of :func:`dirichlet_multinomial_loglik` per unit.
+
+    With ``pi = max(p, floor) / sum max(p, floor)``, ``a = A pi`` and
+    ``dl/da_k = psi(sum a) - psi(n + sum a) + psi(x_k + a_k) - psi(a_k)``:
+    ``dl/dtheta = A sum_k dl/da_k dpi_k/dtheta`` along each direction ``dp/dtheta`` and
+    ``dl/dA = sum_k dl/da_k pi_k``.
+
+    Parameters
+    ----------
+    counts : ndarray, shape (n, k)
+    probs : ndarray, shape (n, k)
+        Model class probabilities, rows summing to 1.
+    d_probs : ndarray, shape (m, n, k)
+        Derivatives of ``probs`` along ``m`` parameters.
+    concentration : float
+
+    Returns
+    -------
+    d_theta : ndarray, shape (m, n)
+    d_concentration : ndarray, shape (n,)
+    """
+    x = np.atleast_2d(np.asarray(counts, dtype=float))
+    p = np.asarray(probs, dtype=float)
+    raw = np.clip(p, _FLOOR, None)
+    total = raw.sum(axis=1, keepdims=True)
+    pi = raw / total
+    d_raw = np.where(p > _FLOOR, d_probs, 0.0)
+    d_pi = d_raw / total - raw * d_raw.sum(axis=-1, keepdims=True) / total**2
+    conc = float(concentration)
+    a = conc * pi
+    sa = a.sum(axis=1, keepdims=True)
+    n = x.sum(axis=1, keepdims=True)
+    dl_da = (special.digamma(sa) - special.digamma(n + sa) + special.digamma(x + a)
+             - special.digamma(a))
+    return conc * np.sum(dl_da * d_pi, axis=-1), np.sum(dl_da * pi, axis=1)
+
+
 def fit_concentration(
     counts: np.ndarray, probs: np.ndarray, bounds: tuple[float, float] = (0.05, 1e5)
 ) -> float:

@@ -43,6 +43,7 @@ from multiscale.diagnose.locate import (
     Comparison,
     class_residuals,
     dirichlet_counts_term,
+    dirichlet_multinomial_grad,
     dirichlet_multinomial_loglik,
     trend_comparison,
 )
@@ -81,6 +82,15 @@ class _GridSelection:
                                          dtype=float)
         return self._tables[j]
 
+    def _bracket(self, b: float) -> tuple[int, float, bool]:
+        """``(j, t, inside)``: ``b`` lies at ``t`` of the way from ``B_GRID[j]`` to
+        ``B_GRID[j + 1]`` in log b, ``inside`` the grid (not clipped; an end counts)."""
+        # scalar clips (np.clip of a scalar costs more than the rest of the lookup)
+        lb = np.log(min(max(b, self.B_GRID[0]), self.B_GRID[-1]))
+        g = self.__dict__.setdefault("_log_b_grid", np.log(self.B_GRID))
+        j = min(max(int(np.searchsorted(g, lb)) - 1, 0), g.size - 2)
+        return j, (lb - g[j]) / (g[j + 1] - g[j]), self.B_GRID[0] <= b <= self.B_GRID[-1]
+
     def _at(self, b: float) -> np.ndarray:
         """The selection against ``log_s`` at shape ``b`` (interpolated in log b; the last
         few kept: a fit moves ``b`` in one of its parameters only)."""
@@ -88,11 +98,7 @@ class _GridSelection:
         memo = self.__dict__.setdefault("_at_b", {})
         p = memo.get(b)
         if p is None:
-            # scalar clips (np.clip of a scalar costs more than the rest of the lookup)
-            lb = np.log(min(max(b, self.B_GRID[0]), self.B_GRID[-1]))
-            g = self.__dict__.setdefault("_log_b_grid", np.log(self.B_GRID))
-            j = min(max(int(np.searchsorted(g, lb)) - 1, 0), g.size - 2)
-            t = (lb - g[j]) / (g[j + 1] - g[j])
+            j, t, _ = self._bracket(b)
             p = (1 - t) * self._table(j) + t * self._table(j + 1)
             if len(memo) >= 8:
                 memo.pop(next(iter(memo)))
@@ -114,14 +120,50 @@ class _GridSelection:
         memo = self.__dict__.setdefault("_tables_at", {})
         out = memo.get(key)
         if out is None:
-            arg = np.log(np.maximum(stress[:, None] * (diameters[None, :] / self.d_ref) ** 2,
-                                    1e-30))
+            arg = self._arg(diameters, stress)
             out = np.zeros((stress.size, diameters.size + 1))
             out[:, :-1] = self.probability(arg, b)
             if len(memo) >= 8:
                 memo.pop(next(iter(memo)))
             memo[key] = out
         return out
+
+    def _arg(self, diameters: np.ndarray, stress: np.ndarray) -> np.ndarray:
+        """``ln(sigma d^2 / d_ref^2)`` of every (stress, class) pair, floored at ln 1e-30."""
+        return np.log(np.maximum(stress[:, None] * (diameters[None, :] / self.d_ref) ** 2,
+                                 1e-30))
+
+    def derivatives(self, diameters: np.ndarray, stress: np.ndarray, b: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """Derivatives of :meth:`table` in ``ln sigma`` and in ``b``, each ``(k, n + 1)``.
+
+        The table is piecewise linear in ``ln(sigma d^2)`` (``np.interp`` on ``log_s``) and
+        in ``ln b`` (between the tables at ``B_GRID[j]``, ``B_GRID[j + 1]``), so
+
+            dT/d ln sigma = (P_{m+1} - P_m) / (s_{m+1} - s_m),
+            dT/db = interp(arg, (P^{(j+1)} - P^{(j)}) / (g_{j+1} - g_j)) / b,
+
+        with ``m`` the ``log_s`` interval of the argument (0 outside the table and where the
+        argument is floored) and 0 for ``b`` beyond an end of ``B_GRID`` (at an end, the
+        derivative into the grid). At a node of ``log_s`` the derivative is the right-hand
+        one, at one of ``B_GRID`` the left-hand one. The pan column is 0.
+        """
+        raw = stress[:, None] * (diameters[None, :] / self.d_ref) ** 2
+        arg = np.log(np.maximum(raw, 1e-30))
+        p = self._at(b)
+        m = np.searchsorted(self.log_s, arg, side="right") - 1
+        inside = (m >= 0) & (m < self.log_s.size - 1) & (raw > 1e-30)
+        m = np.clip(m, 0, self.log_s.size - 2)
+        slope = np.diff(p) / np.diff(self.log_s)
+        d_log = np.zeros((stress.size, diameters.size + 1))
+        d_log[:, :-1] = np.where(inside, slope[m], 0.0)
+        d_b = np.zeros_like(d_log)
+        j, _, b_inside = self._bracket(float(b))
+        if b_inside:
+            g = self._log_b_grid
+            dp = (self._table(j + 1) - self._table(j)) / (g[j + 1] - g[j]) / float(b)
+            d_b[:, :-1] = np.interp(arg, self.log_s, dp, left=0.0, right=dp[-1])
+        return d_log, d_b
 
 
 class SieveComponent:
@@ -350,8 +392,12 @@ class SieveComponent:
             memo[mechanism] = out
         return out
 
-    def predict(self, base, ext, mechanism) -> np.ndarray:
-        """Predicted after-fractions per sample and the unaccounted mass, shape (t, a + 1)."""
+    def _inputs(self, base, ext, mechanism) -> tuple:
+        """What :meth:`predict` needs before the mass balance: the mechanism's parameters
+        by part ``named``, the PBM ``model``, its ``grid``, whether a cut class is added
+        (``cut``), the selection's ``diameters``, the bed ``stress`` per sample (Pa per N of
+        strength scale), the shape ``b``, and per-test breakage (``per_test``, ``c_t``,
+        ``r_t``, shapes (t,))."""
         c, r, lam, _, b = self._unpack(base)
         parts = self._parts(mechanism)
         named = {part: ext[i:j] for part, i, j, _ in parts}
@@ -366,6 +412,7 @@ class SieveComponent:
             stress = stress * np.exp(-4.0 * float(named["wall_friction"][0]) * self.depth /
                                      self.die)
         per_test = False
+        c_t = r_t = None
         if any(pp is not None and pp[1] != "bed_stress" for *_, pp in parts):
             c_t = np.full(self.n_units, c)
             r_t = np.full(self.n_units, r)
@@ -381,9 +428,19 @@ class SieveComponent:
                     r_t = np.clip(r_t * f, 0.05, 1.0)
                 per_test = per_test or parameter != "bed_stress"
         per_test = per_test and (np.ptp(c_t) > 0 or np.ptp(r_t) > 0)
-        table = self._selection.table(diameters, stress, b)
-        feed = np.concatenate([self.before, np.zeros((self.n_units, 1))], axis=1) if cut \
+        return named, model, grid, cut, diameters, stress, b, per_test, c_t, r_t
+
+    def _feed(self, cut: bool) -> np.ndarray:
+        """The feed per sample, with an empty class below the cut when there is one."""
+        return np.concatenate([self.before, np.zeros((self.n_units, 1))], axis=1) if cut \
             else self.before
+
+    def predict(self, base, ext, mechanism) -> np.ndarray:
+        """Predicted after-fractions per sample and the unaccounted mass, shape (t, a + 1)."""
+        named, model, grid, cut, diameters, stress, b, per_test, c_t, r_t = self._inputs(
+            base, ext, mechanism)
+        table = self._selection.table(diameters, stress, b)
+        feed = self._feed(cut)
         if per_test:  # one breakage matrix per test (breakage varying with a covariate)
             matrix = _test_matrices(grid, np.clip(c_t, 0.05, 200.0), r_t,
                                     model.parent_points)
@@ -412,6 +469,66 @@ class SieveComponent:
             self._counts_term_of = self.counts
         return dirichlet_multinomial_loglik(self.counts, self.predict(base, ext, mechanism),
                                             self._unpack(base)[3], self._counts_term)
+
+    def loglik_grad(self, base, ext, mechanism) -> np.ndarray | None:
+        """Derivatives of :meth:`loglik` in the parameters ``(base, ext)``, shape
+        (t, n_base + n_ext); a column of NaN where the derivative is not analytic (``c`` and
+        ``d_max/d_p``, whose breakage matrix is rebuilt, the cut diameter, covariate
+        exponents); None for a mechanism that makes breakage differ between tests.
+
+        Analytic through the one-stage balance ``m = f + (f T)(M^T - I)`` (and
+        ``+ s (f T M^T)_{pan 0} (M^T - I)`` with secondary breakage), the clipped and
+        renormalised fractions, and the Dirichlet-multinomial likelihood
+        (:func:`multiscale.diagnose.locate.dirichlet_multinomial_grad`), with the
+        selection's derivatives of :meth:`_GridSelection.derivatives`; the stress
+        multiplier and Janssen's coefficient act through ``ln sigma``.
+        """
+        parts = self._parts(mechanism)
+        if any(pp is not None and pp[1] != "bed_stress" for *_, pp in parts):
+            return None
+        named, model, _, cut, diameters, stress, b, _, _, _ = self._inputs(base, ext,
+                                                                            mechanism)
+        _, _, lam, conc, _ = self._unpack(base)
+        table = self._selection.table(diameters, stress, b)
+        d_log, d_b = self._selection.derivatives(diameters, stress, b)
+        feed = self._feed(cut)
+        mt = model.matrix.T
+        gain = mt - np.eye(mt.shape[0])  # (f T) gain = mass change
+        dirs = {"stress_multiplier": d_log / lam, "strength_shape": d_b}
+        if "wall_friction" in named:
+            dirs["wall_friction"] = d_log * (-4.0 * self.depth / self.die)[:, None]
+        names = list(dirs)
+        d_table = np.stack([dirs[k] for k in names])  # (k, t, n + 1)
+        broken = feed * table
+        mass = feed + broken @ gain
+        d_mass = (feed * d_table) @ gain
+        if "secondary_breakage" in named:
+            s = float(named["secondary_breakage"][0])
+            fresh, d_fresh = broken @ mt, (feed * d_table) @ mt
+            fresh[:, -1] = 0.0
+            d_fresh[..., -1] = 0.0
+            mass = mass + s * fresh @ gain
+            d_mass = np.concatenate([d_mass + s * d_fresh @ gain, (fresh @ gain)[None]])
+            names.append("secondary_breakage")
+        if cut:
+            mass, d_mass = mass[:, :-1], d_mass[..., :-1]
+        total = feed.sum(axis=1, keepdims=True)
+        out = np.clip(mass, 0.0, None) / total
+        d_out = np.where(mass > 0, d_mass, 0.0) / total
+        lost_raw = 1.0 - out.sum(axis=1, keepdims=True)
+        lost = np.maximum(lost_raw, _LOST_FLOOR)
+        d_lost = np.where(lost_raw > _LOST_FLOOR, -d_out.sum(axis=-1, keepdims=True), 0.0)
+        q = np.concatenate([out, lost], axis=1)
+        d_q = np.concatenate([d_out, d_lost], axis=-1)
+        probs, d_probs = _normalised(q, d_q)
+        d_ll, d_conc = dirichlet_multinomial_grad(self.counts, probs, d_probs, conc)
+        by_name = dict(zip(names, d_ll, strict=True))
+        by_name["concentration"] = d_conc
+        nan = np.full(self.n_units, np.nan)
+        cols = [by_name.get(p.name, nan) for p in self.base_parameters]
+        for part, i, j, _ in parts:
+            cols += [by_name[part]] if part in by_name else [nan] * (j - i)
+        return np.stack(cols, axis=1)
 
     def simulate(self, base, rng: np.random.Generator, ext=None, mechanism=None
                  ) -> SieveComponent:
@@ -563,6 +680,13 @@ def _test_matrices(grid: SizeGrid, c: np.ndarray, r: np.ndarray, parent_points: 
     out[:, n, :n] = np.maximum(1.0 - out[:, :n, :n].sum(axis=1), 0.0)  # the pan: residual
     out[:, n, n] = 1.0
     return out
+
+
+def _normalised(q: np.ndarray, d_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``q / sum(q)`` per row of ``q`` (t, k) and its derivatives along the directions
+    ``d_q`` (m, t, k): ``d_q / S - q (sum d_q) / S^2``."""
+    total = q.sum(axis=1, keepdims=True)
+    return q / total, d_q / total - q * d_q.sum(axis=-1, keepdims=True) / total**2
 
 
 def _one_stage(feed: np.ndarray, matrix: np.ndarray, table: np.ndarray) -> np.ndarray:

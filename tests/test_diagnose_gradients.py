@@ -1,0 +1,144 @@
+"""Analytic derivatives of the diagnosis's likelihoods, and the bootstrap's kept replicates.
+
+The sieve's ``loglik_grad`` is compared with central differences of its ``loglik`` at
+points inside the parameter ranges (the table and the clip are piecewise linear: a central
+difference across a kink would be neither one-sided derivative, so the points sit away from
+the nodes); fits with and without the analytic gradient reach the same maximum; the
+bootstrap with kept scores of an unchanged component gives the other components' scores it
+would give without them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from multiscale.diagnose import fitting
+from multiscale.diagnose.covariates import identifier
+from multiscale.diagnose.locate import dirichlet_multinomial_grad, dirichlet_multinomial_loglik
+from multiscale.diagnose.run import build_components
+from multiscale.diagnose.sieve import SieveComponent
+from multiscale.recordings import read_recording_folder
+
+PEPPERCORN = Path(__file__).resolve().parents[1] / "multiscale" / "data" / "recordings" / \
+    "peppercorn"
+
+
+@pytest.fixture(scope="module")
+def components():
+    return {c.kind: c for c in build_components(read_recording_folder(PEPPERCORN))}
+
+
+def _central(comp, base, ext, mech, k, rel=1e-6):
+    x = np.concatenate([base, ext])
+    h = rel * max(abs(x[k]), 1e-3)
+    up, down = x.copy(), x.copy()
+    up[k] += h
+    down[k] -= h
+    nb = base.size
+    return (comp.loglik(up[:nb], up[nb:], mech) - comp.loglik(down[:nb], down[nb:], mech)) \
+        / (2 * h)
+
+
+def _with_depth(comp: SieveComponent) -> SieveComponent:
+    """The peppercorn beds as if sampled at three depths (Janssen's law applies)."""
+    sim = object.__new__(SieveComponent)
+    sim.__dict__.update(comp.__dict__)
+    sim.depth = np.linspace(2e-3, 1.5e-2, comp.n_units)
+    return sim
+
+
+@pytest.mark.parametrize("mech, ext", [
+    (None, []), ("secondary_breakage", [0.3]), ("fines_truncation", [2e-4]),
+    ("secondary_breakage + fines_truncation", [0.2, 2e-4]), ("wall_friction", [0.4]),
+])
+@pytest.mark.parametrize("b", [1.7, 5.3])
+def test_sieve_gradient_equals_central_differences(components, mech, ext, b):
+    comp = components["sieve"]
+    if mech == "wall_friction":
+        comp = _with_depth(comp)
+    base = np.array([0.02, 150.0, b])  # stress multiplier, concentration, strength shape
+    ext = np.array(ext, dtype=float)
+    grad = comp.loglik_grad(base, ext, mech)
+    assert grad.shape == (comp.n_units, base.size + ext.size)
+    names = [p.name for p in comp.base_parameters] + (mech or "").split(" + ")
+    for k in range(base.size + ext.size):
+        if names[k] == "fines_truncation":  # the cut rebuilds the PBM grid: no derivative
+            assert np.all(np.isnan(grad[:, k]))
+            continue
+        fd = _central(comp, base, ext, mech, k)
+        assert np.all(np.isfinite(grad[:, k]))
+        np.testing.assert_allclose(grad[:, k], fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
+
+
+def test_sieve_gradient_at_the_shape_bounds_is_one_sided(components):
+    comp = components["sieve"]
+    for b, step in ((0.8, 1e-5), (40.0, -1e-5)):
+        base = np.array([0.02, 150.0, b])
+        g = comp.loglik_grad(base, np.zeros(0), None)[:, 2].sum()
+        moved = base.copy()
+        moved[2] += step
+        fd = (comp.loglik(moved, np.zeros(0), None).sum()
+              - comp.loglik(base, np.zeros(0), None).sum()) / step
+        assert g != 0.0 and abs(g - fd) <= 1e-3 * abs(fd)
+
+
+@pytest.mark.parametrize("parameter", ["c", "dmax_ratio"])
+def test_sieve_gradient_is_none_when_breakage_varies_between_tests(components, parameter):
+    mech = identifier("sieve", parameter, "moisture", "power")
+    assert components["sieve"].loglik_grad(np.array([0.02, 150.0, 3.0]), np.array([0.5]),
+                                           mech) is None
+
+
+def test_dirichlet_gradient_equals_central_differences():
+    rng = np.random.default_rng(4)
+    counts = rng.dirichlet(np.ones(6), size=3) * 1000
+    p0 = rng.dirichlet(np.ones(6), size=3)
+    direction = rng.normal(size=(1, 3, 6))
+    direction -= direction.mean(axis=-1, keepdims=True)  # keeps the rows summing to 1
+    d_theta, d_a = dirichlet_multinomial_grad(counts, p0, direction, 80.0)
+    h = 1e-6
+    fd = (dirichlet_multinomial_loglik(counts, p0 + h * direction[0], 80.0)
+          - dirichlet_multinomial_loglik(counts, p0 - h * direction[0], 80.0)) / (2 * h)
+    np.testing.assert_allclose(d_theta[0], fd, rtol=1e-6)
+    fd_a = (dirichlet_multinomial_loglik(counts, p0, 80.0 + 1e-4)
+            - dirichlet_multinomial_loglik(counts, p0, 80.0 - 1e-4)) / 2e-4
+    np.testing.assert_allclose(d_a, fd_a, rtol=1e-6)
+
+
+@pytest.mark.parametrize("mech", [None, "secondary_breakage", "fines_truncation"])
+def test_sieve_fit_with_gradient_reaches_the_finite_difference_maximum(components, mech,
+                                                                        monkeypatch):
+    comp = components["sieve"]
+    with_grad = fitting.fit(comp, mech)
+    monkeypatch.setattr(SieveComponent, "loglik_grad", lambda self, b, e, m: None)
+    without = fitting.fit(comp, mech)
+    # the same maximum, or a higher one: SLSQP with forward differences stops short on the
+    # flat ridge of a concentration at its bound (peppercorn, secondary breakage: 1.3e-3)
+    assert with_grad.loglik >= without.loglik - 1e-9 * abs(without.loglik)
+    assert with_grad.loglik - without.loglik <= 1e-4 * abs(without.loglik)
+
+
+def test_bootstrap_kept_scores_leave_the_other_draws_unchanged(components):
+    comps = [components["crushing"], components["fragments"]]
+    fits = [fitting.fit(c) for c in comps]
+    plain = fitting.bootstrap_max_score(comps, fits, np.random.default_rng(5), 4)
+    kept: dict = {}
+    first = fitting.bootstrap_max_score(comps, fits, np.random.default_rng(5), 4, kept=kept)
+    assert np.array_equal(first, plain)
+    crushing_scores = kept[(id(comps[0]), id(fits[0]))][2].copy()
+    # a new model of the fragments: the crushing scores are reused, the fragments' redrawn
+    # from the same stream as without kept scores
+    fits2 = [fits[0], fitting.fit(comps[1], "bimodal_breakage")]
+    rng_a, rng_b = np.random.default_rng(6), np.random.default_rng(6)
+    reused = fitting.bootstrap_max_score(comps, fits2, rng_a, 4, kept=kept)
+    fresh_kept: dict = {}
+    fresh = fitting.bootstrap_max_score(comps, fits2, rng_b, 4, kept=fresh_kept)
+    frag_fresh = fresh_kept[(id(comps[1]), id(fits2[1]))][2]
+    assert np.array_equal(kept[(id(comps[1]), id(fits2[1]))][2], frag_fresh)
+    assert np.array_equal(kept[(id(comps[0]), id(fits[0]))][2], crushing_scores)
+    assert np.array_equal(reused, np.maximum(crushing_scores, frag_fresh))
+    assert rng_a.random() == rng_b.random()  # the same draws consumed
+    assert fresh.shape == reused.shape
