@@ -5,10 +5,13 @@ For each folder the script runs, pinned to one core (``os.sched_setaffinity``; `
 
 * ``cold_cli_s``: a fresh ``python -m multiscale.cli diagnose FOLDER --json`` process, start
   to exit (interpreter start, imports, reading, the analysis, printing);
+* ``cold_cli_cpu_s``: the CPU time (user + system) of that process (on a shared machine
+  the wall time includes waiting for the core; the CPU time does not);
 * in a second fresh process: ``import_s`` (``import multiscale.diagnose`` and the readers),
   ``first_s`` (the first :func:`multiscale.diagnose.diagnose` call: reading, any lazy
   imports or compilation, the analysis) and ``warm_s`` (the same call again in that process:
-  the analysis alone, with everything imported). ``same_result`` says whether the two calls
+  the analysis alone, with everything imported), with their CPU times ``first_cpu_s`` and
+  ``warm_cpu_s`` (``time.process_time``). ``same_result`` says whether the two calls
   gave the same report (mechanisms, AIC, parameters), as they must.
 
 Folders: the built-in peppercorn folder (crushing, curves, fragments, sieve, bed curve) and,
@@ -26,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import time
@@ -48,18 +52,19 @@ t1 = time.perf_counter()
 def run():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         rep = diagnose(Path(sys.argv[1]))
-        return time.perf_counter() - t, rep.to_json_dict()
+        return time.perf_counter() - t, time.process_time() - c, rep.to_json_dict()
 
-first, a = run()
-warm, b = run()
+first, first_cpu, a = run()
+warm, warm_cpu, b = run()
 
 def key(d):
     return json.dumps({k: d[k] for k in ("mechanisms", "fit_before", "fit_after")},
                       sort_keys=True, default=float)
 
 print(json.dumps({"import_s": t1 - t0, "first_s": first, "warm_s": warm,
+                  "first_cpu_s": first_cpu, "warm_cpu_s": warm_cpu,
                   "same_result": key(a) == key(b),
                   "mechanisms": [m["mechanism"] + " (" + m["data"] + ")"
                                  for m in a["mechanisms"]]}))
@@ -82,17 +87,20 @@ def _env() -> dict:
 def measure(folder: Path, core: int = 0) -> dict:
     """Cold CLI wall time and in-process import / first / warm times of one folder (s)."""
     t0 = time.perf_counter()
+    cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     cli = subprocess.run([sys.executable, "-m", "multiscale.cli", "diagnose", str(folder),
                           "--json"], capture_output=True, text=True, env=_env(),
                          preexec_fn=_pinned(core), cwd=REPO)
     cold = time.perf_counter() - t0
+    cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cold_cpu = (cpu1.ru_utime + cpu1.ru_stime) - (cpu0.ru_utime + cpu0.ru_stime)
     if cli.returncode != 0:
         raise RuntimeError(f"{folder}: multiscale diagnose failed:\n{cli.stderr[-2000:]}")
     child = subprocess.run([sys.executable, "-c", _CHILD, str(folder)], capture_output=True,
                            text=True, env=_env(), preexec_fn=_pinned(core), cwd=REPO)
     if child.returncode != 0:
         raise RuntimeError(f"{folder}: in-process measurement failed:\n{child.stderr[-2000:]}")
-    out = {"cold_cli_s": cold}
+    out = {"cold_cli_s": cold, "cold_cli_cpu_s": cold_cpu}
     out.update(json.loads(child.stdout.strip().splitlines()[-1]))
     return out
 
@@ -124,8 +132,9 @@ def main(argv=None) -> int:
     print(f"multiscale diagnose on core {args.core} (target: peppercorn <= {TARGET_S:g} s, "
           "the whole CLI)")
     for name, r in results.items():
-        print(f"  {name:30s} cold CLI {r['cold_cli_s']:6.2f} s   import {r['import_s']:5.2f} s"
-              f"   first {r['first_s']:6.2f} s   warm {r['warm_s']:6.2f} s   "
+        print(f"  {name:30s} cold CLI {r['cold_cli_s']:6.2f} s (CPU {r['cold_cli_cpu_s']:6.2f} s)"
+              f"   import {r['import_s']:5.2f} s   first {r['first_s']:6.2f} s   "
+              f"warm {r['warm_s']:6.2f} s (CPU {r['warm_cpu_s']:6.2f} s)   "
               f"{', '.join(r['mechanisms']) or 'none'}"
               + ("" if r["same_result"] else "   (RESULTS DIFFER between calls)"))
     return 0
