@@ -142,3 +142,27 @@ def test_bootstrap_kept_scores_leave_the_other_draws_unchanged(components):
     assert np.array_equal(reused, np.maximum(crushing_scores, frag_fresh))
     assert rng_a.random() == rng_b.random()  # the same draws consumed
     assert fresh.shape == reused.shape
+
+
+def test_curves_many_yield_pressures_at_once_equal_one_at_a_time(components):
+    base = components["curves"]
+    sim = base.simulate(None, np.random.default_rng(3), np.array([1e8]),
+                        "elastoplastic_contact")
+    p_ys = np.concatenate([np.geomspace(1e6, 1e10, 41), [np.inf]])
+    for comp in (base, sim):
+        exts = [np.array([p]) for p in p_ys]
+        many = comp.loglik_many([np.zeros(0)] * p_ys.size, exts, "elastoplastic_contact")
+        fresh = comp.subset(range(comp.n_units))  # nothing kept from the call above
+        for row, e in zip(many, exts, strict=True):
+            assert np.array_equal(row, fresh.loglik(np.zeros(0), e, "elastoplastic_contact"))
+
+
+def test_fit_with_loglik_many_equals_fit_without(components, monkeypatch):
+    from multiscale.diagnose.curves import CurvesComponent
+
+    comp = components["curves"].simulate(None, np.random.default_rng(4), np.array([2e8]),
+                                         "elastoplastic_contact")
+    fast = fitting.fit(comp, "elastoplastic_contact")
+    monkeypatch.delattr(CurvesComponent, "loglik_many")
+    slow = fitting.fit(comp.subset(range(comp.n_units)), "elastoplastic_contact")
+    assert fast.loglik == slow.loglik and np.array_equal(fast.ext, slow.ext)

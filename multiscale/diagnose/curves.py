@@ -76,20 +76,29 @@ def _batch_force(delta, diameter, log_k, yield_pressure):
     """:func:`contact_force` of a batch of curves, each bit for bit as for it alone.
 
     ``delta`` (c, n) displacements after contact of ``c`` curves of ``n`` samples each;
-    ``diameter``, ``log_k`` (c,) per curve (``E* = exp(log_k)``). Returns ``alpha`` (c, n),
+    ``diameter``, ``log_k`` (c,) per curve (``E* = exp(log_k)``); ``yield_pressure`` one
+    value, or one finite value per curve (c,). Returns ``alpha`` (c, n),
     ``f`` (c, n), ``k``, ``r`` (c, 1) and the yield point ``(alpha_y, F_y)`` (c, 1) or None.
     """
     k = np.exp(log_k)[:, None]
     r = (diameter / 2.0)[:, None]
     alpha = np.clip(delta, 0.0, None) / 2.0
     f = 4.0 / 3.0 * k * np.sqrt(r) * alpha**1.5
-    if not np.isfinite(yield_pressure):
+    if np.ndim(yield_pressure) == 0 and not np.isfinite(yield_pressure):
         return alpha, f, k, r, None
-    ay, fy = np.array([_yield_point(kk, rr, yield_pressure)
-                       for kk, rr in zip(k[:, 0], r[:, 0], strict=True)]).T
+    p_y = _per_curve(yield_pressure)
+    ay, fy = np.array([_yield_point(kk, rr, pp) for kk, rr, pp in zip(
+        k[:, 0], r[:, 0], np.broadcast_to(yield_pressure, k.shape[:1]), strict=True)]).T
     ay, fy = ay[:, None], fy[:, None]
-    f = np.where(alpha <= ay, f, fy + np.pi * yield_pressure * r * (alpha - ay))
+    f = np.where(alpha <= ay, f, fy + np.pi * p_y * r * (alpha - ay))
     return alpha, f, k, r, (ay, fy)
+
+
+def _per_curve(yield_pressure):
+    """A yield pressure as it multiplies per-curve columns (c, 1): a scalar as it is, one
+    value per curve (c,) as a column (the same products, element by element)."""
+    return yield_pressure if np.ndim(yield_pressure) == 0 else \
+        np.asarray(yield_pressure, dtype=float)[:, None]
 
 
 def _contact_jacobian(delta, diameter, log_k, yield_pressure):
@@ -101,9 +110,10 @@ def _contact_jacobian(delta, diameter, log_k, yield_pressure):
     jac[..., 1] = f
     if yp is not None:
         ay, fy = yp
+        p_y = _per_curve(yield_pressure)
         plastic = alpha > ay
-        jac[..., 0] = np.where(plastic, -0.5 * np.pi * yield_pressure * r, jac[..., 0])
-        jac[..., 1] = np.where(plastic, -2.0 * fy + 2.0 * np.pi * yield_pressure * r * ay,
+        jac[..., 0] = np.where(plastic, -0.5 * np.pi * p_y * r, jac[..., 0])
+        jac[..., 1] = np.where(plastic, -2.0 * fy + 2.0 * np.pi * p_y * r * ay,
                                jac[..., 1])
     return f, jac
 
@@ -119,7 +129,7 @@ def _elastic_below(delta, diameter, log_k) -> np.ndarray:
 def _fit_contact(delta, force, diameter, log_k, yield_pressure, reach, max_iter=60,
                  track: bool = False):
     """Least-squares ``(shift, log E*)`` of ``force ~ F(delta - shift)``, |shift| <= reach,
-    of a batch of curves of equal length.
+    of a batch of curves of equal length (``yield_pressure`` one value or one per curve).
 
     Levenberg-Marquardt with the analytic Jacobian, each curve on its own (its own damping,
     acceptance and stop, exactly as one curve alone would run), the curves' linear algebra
@@ -154,7 +164,9 @@ def _fit_contact(delta, force, diameter, log_k, yield_pressure, reach, max_iter=
         ua = u[a]
         trial = np.clip(ua + step, lo[a], hi[a])
         delta_t = delta[a] - trial[:, :1]
-        f_t, jac_t = _contact_jacobian(delta_t, diameter[a], trial[:, 1], yield_pressure)
+        f_t, jac_t = _contact_jacobian(delta_t, diameter[a], trial[:, 1],
+                                       yield_pressure if np.ndim(yield_pressure) == 0
+                                       else yield_pressure[a])
         if track:
             bound[a] = np.maximum(bound[a], _elastic_below(delta_t, diameter[a], trial[:, 1]))
         res_t = f_t - force[a]
@@ -312,32 +324,60 @@ class CurvesComponent:
         (with a 1e-9 margin for rounding) gets the Hertz result, which the Thornton fit
         reproduces step for step. The last ``p_y``'s result is kept too.
         """
-        batches = self._batches()
+        self._batches()
         if p_y in self._batch_fits:
             return self._batch_fits[p_y]
+        out = self._fit_curves_many([p_y])[0]
+        self._batch_fits = {p_y: out}
+        return out
+
+    def _fit_curves_many(self, p_ys) -> list[list[tuple[float, float, np.ndarray]]]:
+        """:meth:`_fit_curves` at each yield pressure of ``p_ys``, the curves of every
+        pressure that need a Thornton fit stacked into one batch (each fitted as alone)."""
+        batches = self._batches()
         if self._hertz is None:
             self._hertz = [self._fit_batch(b, np.inf, track=True) for b in batches]
-        out: list = [None] * self.n_units
+        outs: list = [[None] * self.n_units for _ in p_ys]
         for b, hertz in zip(batches, self._hertz, strict=True):
-            x0, e, resid, bound = hertz
-            if np.isfinite(p_y):
-                run = np.flatnonzero(~(p_y > bound * (1.0 + 1e-9)))
+            x0_h, e_h, resid_h, bound = hertz
+            runs = [np.flatnonzero(~(p_y > bound * (1.0 + 1e-9))) if np.isfinite(p_y)
+                    else np.zeros(0, dtype=int) for p_y in p_ys]
+            rows = np.concatenate(runs)
+            if rows.size:
+                sub = {k: v[rows] for k, v in b.items()}
+                x0_t, e_t, resid_t, _ = self._fit_batch(sub, np.concatenate(
+                    [np.full(run.size, p_y) for run, p_y in zip(runs, p_ys, strict=True)]))
+            start = 0
+            for out, run in zip(outs, runs, strict=True):
+                x0, e, resid = x0_h, e_h, resid_h
                 if run.size:
                     x0, e, resid = x0.copy(), e.copy(), resid.copy()
-                    sub = {k: v[run] for k, v in b.items()}
-                    x0[run], e[run], resid[run], _ = self._fit_batch(sub, p_y)
-            for j, i in enumerate(b["idx"]):
-                out[i] = (float(x0[j]), float(e[j]), resid[j])
-        self._batch_fits = {p_y: out}
+                    part = slice(start, start + run.size)
+                    x0[run], e[run], resid[run] = x0_t[part], e_t[part], resid_t[part]
+                    start += run.size
+                for j, i in enumerate(b["idx"]):
+                    out[i] = (float(x0[j]), float(e[j]), resid[j])
+        return outs
+
+    @staticmethod
+    def _profile_loglik(fits) -> np.ndarray:
+        """Gaussian profile log-likelihood ``-n/2 (log(2 pi RSS/n) + 1)`` of each curve."""
+        out = np.empty(len(fits))
+        for i, (_, _, r) in enumerate(fits):
+            n = r.size
+            out[i] = -0.5 * n * (np.log(2 * np.pi * max(np.mean(r**2), 1e-300)) + 1.0)
         return out
 
     def loglik(self, base, ext, mechanism) -> np.ndarray:
         p_y = float(ext[0]) if mechanism == "elastoplastic_contact" else np.inf
-        out = np.empty(self.n_units)
-        for i, (_, _, r) in enumerate(self._fit_curves(p_y)):
-            n = r.size
-            out[i] = -0.5 * n * (np.log(2 * np.pi * max(np.mean(r**2), 1e-300)) + 1.0)
-        return out
+        return self._profile_loglik(self._fit_curves(p_y))
+
+    def loglik_many(self, bases, exts, mechanism) -> np.ndarray:
+        """:meth:`loglik` at many points at once (the same bits), shape (points, n_units)."""
+        p_ys = [float(e[0]) if mechanism == "elastoplastic_contact" else np.inf
+                for e in exts]
+        self._batches()
+        return np.array([self._profile_loglik(f) for f in self._fit_curves_many(p_ys)])
 
     def simulate(self, base, rng: np.random.Generator, ext=None, mechanism=None
                  ) -> CurvesComponent:

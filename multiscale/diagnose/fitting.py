@@ -128,10 +128,33 @@ def loglik(comp: Component, base: np.ndarray, ext: np.ndarray, mechanism: str | 
     out = memo.get(key)
     if out is None:
         out = np.asarray(comp.loglik(b, e, mechanism))
-        if len(memo) >= _LOGLIK_CACHE_SIZE:
-            memo.pop(next(iter(memo)))
-        memo[key] = out
+        _remember(memo, key, out)
     return out
+
+
+def _remember(memo: dict, key, out: np.ndarray) -> None:
+    if len(memo) >= _LOGLIK_CACHE_SIZE:
+        memo.pop(next(iter(memo)))
+    memo[key] = out
+
+
+def _loglik_many(comp: Component, points: list[tuple[np.ndarray, np.ndarray]],
+                 mechanism: str | None) -> list[np.ndarray]:
+    """:func:`loglik` at each ``(base, ext)`` of ``points``: by the component's
+    ``loglik_many`` (one call for all, the same bits as one by one) where it has one,
+    remembered as :func:`loglik` remembers."""
+    many = getattr(comp, "loglik_many", None)
+    if many is None or not getattr(comp, "pure_loglik", True):
+        return [loglik(comp, b, e, mechanism) for b, e in points]
+    lls = np.asarray(many([b for b, _ in points], [e for _, e in points], mechanism))
+    try:
+        memo = _LOGLIK_CACHE.setdefault(comp, {})
+    except TypeError:
+        return list(lls)
+    for (b, e), ll in zip(points, lls, strict=True):
+        _remember(memo, (np.asarray(b, dtype=float).tobytes(),
+                         np.asarray(e, dtype=float).tobytes(), mechanism), ll)
+    return list(lls)
 
 
 def _is_log(p: Parameter) -> bool:
@@ -163,12 +186,13 @@ def _ext_starts(params: tuple[Parameter, ...]) -> list[np.ndarray]:
 
 
 def _grid_start(nll, ub, eparams, free_idx, nb, fixed, prior=None, n_points=None,
-                keep: int = 1) -> list[np.ndarray]:
+                keep: int = 1, nll_many=None) -> list[np.ndarray]:
     """Best point of a coarse grid over the extension parameters (base held at ``ub``).
 
     Likelihood surfaces of the extensions can be flat far from the truth (a yield pressure
     above every break, a damage rate that breaks every particle), where a local optimizer
-    started at the null or mid-range never moves; the grid finds the basin.
+    started at the null or mid-range never moves; the grid finds the basin. ``nll_many``:
+    ``nll`` of a list of points at once.
     """
     prior = np.zeros(0) if prior is None else np.asarray(prior, dtype=float)
     new = eparams[prior.size:]
@@ -178,10 +202,8 @@ def _grid_start(nll, ub, eparams, free_idx, nb, fixed, prior=None, n_points=None
     mesh = np.meshgrid(*axes, indexing="ij")
     pts = np.stack([m.ravel() for m in mesh], axis=1)
     prior_free = _to_free(prior, eparams[:prior.size]) if prior.size else prior
-    vals = []
-    for p in pts:
-        u = np.concatenate([ub, prior_free, p])
-        vals.append(nll(u[free_idx]))
+    us = [np.concatenate([ub, prior_free, p])[free_idx] for p in pts]
+    vals = nll_many(us) if nll_many is not None else [nll(u) for u in us]
     order = np.argsort(vals)[:keep]
     return [np.concatenate([prior_free, pts[i]]) for i in order]
 
@@ -241,11 +263,13 @@ def fit(
 
     def nll(u_free: np.ndarray) -> float:
         b, e = unpack(u_free)
-        ll = loglik(comp, b, e, mechanism)[m]
-        val = -float(np.sum(ll))
-        val = val if np.isfinite(val) else 1e300
+        val = _nll_value(loglik(comp, b, e, mechanism), m)
         last[0], last[1] = u_free.tobytes(), val
         return val
+
+    def nll_many(us: list[np.ndarray]) -> list[float]:
+        return [_nll_value(ll, m) for ll in _loglik_many(comp, [unpack(u) for u in us],
+                                                          mechanism)]
 
     grad_of = getattr(comp, "loglik_grad", None)
     log_free = np.isin(free_idx, log_idx)
@@ -286,7 +310,7 @@ def fit(
     if n_new > 0:
         grid = _grid_start(nll, ub, eparams, free_idx, nb, fixed, prior,
                            n_points=(81 if n_new == 1 else 13) if dense else None,
-                           keep=5 if dense else 1)
+                           keep=5 if dense else 1, nll_many=nll_many)
         parts = split(mechanism)
         # a covariate-family member is one smooth parameter: the null and the grid's best
         # point suffice (the quarter-range starts cost a local fit each)
@@ -315,6 +339,12 @@ def fit(
     b, e = unpack(best.x)
     k = len(free_idx) + getattr(comp, "n_nuisance", 0)
     return Fit(mechanism, b, e, -float(best.fun), k, int(m.sum()))
+
+
+def _nll_value(ll: np.ndarray, mask: np.ndarray) -> float:
+    """``-sum(ll[mask])``, 1e300 where it is not finite."""
+    val = -float(np.sum(ll[mask]))
+    return val if np.isfinite(val) else 1e300
 
 
 def _forward_difference(f, u: np.ndarray, f0: float, i: int, lower: float, upper: float
