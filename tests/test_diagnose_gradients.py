@@ -108,12 +108,15 @@ def test_dirichlet_gradient_equals_central_differences():
     np.testing.assert_allclose(d_a, fd_a, rtol=1e-6)
 
 
-@pytest.mark.parametrize("mech", [None, "secondary_breakage", "fines_truncation"])
-def test_sieve_fit_with_gradient_reaches_the_finite_difference_maximum(components, mech,
-                                                                        monkeypatch):
-    comp = components["sieve"]
+@pytest.mark.parametrize("kind, mech", [
+    ("sieve", None), ("sieve", "secondary_breakage"), ("sieve", "fines_truncation"),
+    ("crushing", None), ("crushing", "size_effect"), ("crushing", "non_breaking_fraction"),
+])
+def test_fit_with_gradient_reaches_the_finite_difference_maximum(components, kind, mech,
+                                                                  monkeypatch):
+    comp = components[kind] if kind == "sieve" else _crushing(components, "logistic")
     with_grad = fitting.fit(comp, mech)
-    monkeypatch.setattr(SieveComponent, "loglik_grad", lambda self, b, e, m: None)
+    monkeypatch.setattr(type(comp), "loglik_grad", lambda self, b, e, m: None)
     without = fitting.fit(comp, mech)
     # the same maximum, or a higher one: SLSQP with forward differences stops short on the
     # flat ridge of a concentration at its bound (peppercorn, secondary breakage: 1.3e-3)
@@ -166,3 +169,41 @@ def test_fit_with_loglik_many_equals_fit_without(components, monkeypatch):
     monkeypatch.delattr(CurvesComponent, "loglik_many")
     slow = fitting.fit(comp.subset(range(comp.n_units)), "elastoplastic_contact")
     assert fast.loglik == slow.loglik and np.array_equal(fast.ext, slow.ext)
+
+
+def _crushing(components, form):
+    from multiscale.diagnose.crushing import CrushingComponent
+
+    c = components["crushing"]
+    broken = c.broken.copy()
+    broken[::5] = False  # some tests stopped unbroken: the censored terms too
+    cov = {"moisture": np.linspace(0.01, 0.05, c.n_units)}
+    return CrushingComponent(c.force, c.diameter, broken.astype(int), cov, form,
+                             {"moisture": ("1", "moisture")})
+
+
+@pytest.mark.parametrize("form", ["logistic", "weibull"])
+@pytest.mark.parametrize("mech, ext", [
+    (None, []), ("size_effect", [0.4]), ("non_breaking_fraction", [0.2]),
+    ("size_effect + non_breaking_fraction", [-0.3, 0.1]),
+    (identifier("crushing", "b", "moisture", "power"), [0.3]),
+])
+def test_crushing_gradient_equals_central_differences(components, form, mech, ext):
+    comp = _crushing(components, form)
+    base = comp.base_start() * np.array([1.1, 0.9])
+    ext = np.array(ext, dtype=float)
+    grad = comp.loglik_grad(base, ext, mech)
+    assert grad.shape == (comp.n_units, 2 + ext.size)
+    for k in range(2 + ext.size):
+        if mech and "moisture" in mech and k == 2:  # a covariate exponent: no derivative
+            assert np.all(np.isnan(grad[:, k]))
+            continue
+        fd = _central(comp, base, ext, mech, k)
+        np.testing.assert_allclose(grad[:, k], fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())
+
+
+def test_crushing_gradient_is_none_for_fatigue_and_lognormal(components):
+    comp = _crushing(components, "logistic")
+    assert comp.loglik_grad(comp.base_start(), np.array([0.1]), "fatigue") is None
+    comp = _crushing(components, "lognormal")
+    assert comp.loglik_grad(np.array([50.0, 0.5]), np.zeros(0), None) is None

@@ -195,19 +195,74 @@ class CrushingComponent:
             logpdf = logpdf + np.log(b) + (b - 1.0) * log_ratio - np.log(a)
             return logpdf, logsf
 
-    def loglik(self, base, ext, mechanism) -> np.ndarray:
+    def _unmixed(self, base, ext, mechanism) -> np.ndarray:
+        """Log-likelihood of each test before a non-breaking fraction mixes in."""
         s = np.maximum(self._scale(float(base[0]), ext, mechanism), 1e-300)
         b = self._shape(float(base[1]), ext, mechanism)
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
             y = self.force / s
             logpdf, logsf = self._logpdf_logsf((float(base[0]), b), y)
-            ll = np.where(self.broken, logpdf - np.log(s), logsf)
+            return np.where(self.broken, logpdf - np.log(s), logsf)
+
+    def loglik(self, base, ext, mechanism) -> np.ndarray:
+        ll = self._unmixed(base, ext, mechanism)
         phi = self._never_breaks(ext, mechanism)
         if phi is not None:
             with np.errstate(divide="ignore"):
                 ll = np.where(self.broken, np.log1p(-phi) + ll,
                               np.log(phi + (1.0 - phi) * np.exp(ll)))
         return ll
+
+    def loglik_grad(self, base, ext, mechanism) -> np.ndarray | None:
+        """Derivatives of :meth:`loglik` in ``(a, b, ext)``, shape (n, 2 + n_ext); NaN for a
+        covariate exponent (no analytic derivative); None for the lognormal form and for
+        fatigue (whose damage scales with ``1/a``).
+
+        With ``t = (y/a)^b_i``, ``y = F/s_i``, ``L = ln p`` (broken) or ``ln(1 - P)``
+        (unbroken) of the standard form (log-logistic: ``ln p = -2 ln(1 + t)``,
+        ``ln(1 - P) = -ln(1 + t)``; Weibull: both ``-t``), a parameter acting on
+        ``ln s_i`` or ``ln a`` changes the broken term by ``-b_i (1 + t L') d ln s`` and the
+        unbroken one by ``-b_i t L' d ln s``; ``b`` (``b_i = b f_i``) by
+        ``f_i (ln(y/a) (1 + t L') + 1/b_i)`` and ``f_i ln(y/a) t L'``; a non-breaking
+        fraction ``phi`` mixes as in :meth:`loglik`.
+        """
+        parts = list(self._parts(ext, mechanism))
+        if self.form not in ("logistic", "weibull") or any(p == "fatigue" for p, _ in parts):
+            return None
+        a, b0 = float(base[0]), float(base[1])
+        s = np.maximum(self._scale(a, ext, mechanism), 1e-300)
+        b = np.broadcast_to(self._shape(b0, ext, mechanism), (self.n_units,))
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            log_ratio = np.log(self.force / s / a)
+            t = np.exp(b * log_ratio)
+            if self.form == "logistic":
+                tl_pdf, tl_sf = -2.0 * t / (1.0 + t), -t / (1.0 + t)
+            else:
+                tl_pdf, tl_sf = -t, -t
+            # per unit change of ln s (or ln a), and of b_i
+            d_log_s = -b * np.where(self.broken, 1.0 + tl_pdf, tl_sf)
+            d_b = np.where(self.broken, log_ratio * (1.0 + tl_pdf) + 1.0 / b,
+                           log_ratio * tl_sf)
+        cols = [d_log_s / a, d_b * b / b0]
+        phi = self._never_breaks(ext, mechanism)
+        for part, e in parts:
+            if part == "size_effect":
+                cols.append(d_log_s * np.log(self.diameter / self.d_ref))
+            elif part == "rate_effect":
+                cols.append(d_log_s * np.log(self.covariates["loading_rate"] / self.v_ref))
+            elif part == "non_breaking_fraction":
+                cols.append(None)  # filled below, from the mixture
+            else:
+                cols += [np.full(self.n_units, np.nan)] * len(e)
+        if phi is not None:
+            with np.errstate(over="ignore"):
+                e_l = np.exp(self._unmixed(base, ext, mechanism))
+            mix = phi + (1.0 - phi) * e_l
+            # ln(phi + (1 - phi) e^l) of an unbroken test: d = (1 - phi) e^l dl / mix
+            weight = np.where(self.broken, 1.0, (1.0 - phi) * e_l / mix)
+            d_phi = np.where(self.broken, -1.0 / (1.0 - phi), (1.0 - e_l) / mix)
+            cols = [d_phi if c is None else c * weight for c in cols]
+        return np.stack(cols, axis=1)
 
     def cdf(self, base, ext, mechanism) -> np.ndarray:
         """Model probability of having broken by the recorded force, each test (shape (n,))."""
