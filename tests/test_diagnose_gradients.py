@@ -111,10 +111,11 @@ def test_dirichlet_gradient_equals_central_differences():
 @pytest.mark.parametrize("kind, mech", [
     ("sieve", None), ("sieve", "secondary_breakage"), ("sieve", "fines_truncation"),
     ("crushing", None), ("crushing", "size_effect"), ("crushing", "non_breaking_fraction"),
+    ("fragments", None), ("fragments", "bimodal_breakage"),
 ])
 def test_fit_with_gradient_reaches_the_finite_difference_maximum(components, kind, mech,
                                                                   monkeypatch):
-    comp = components[kind] if kind == "sieve" else _crushing(components, "logistic")
+    comp = _crushing(components, "logistic") if kind == "crushing" else components[kind]
     with_grad = fitting.fit(comp, mech)
     monkeypatch.setattr(type(comp), "loglik_grad", lambda self, b, e, m: None)
     without = fitting.fit(comp, mech)
@@ -207,3 +208,17 @@ def test_crushing_gradient_is_none_for_fatigue_and_lognormal(components):
     assert comp.loglik_grad(comp.base_start(), np.array([0.1]), "fatigue") is None
     comp = _crushing(components, "lognormal")
     assert comp.loglik_grad(np.array([50.0, 0.5]), np.zeros(0), None) is None
+
+
+@pytest.mark.parametrize("mech, base, ext", [
+    (None, [2.3], []), (None, [3.0], []), ("bimodal_breakage", [2.3], [0.2, 0.7]),
+    ("bimodal_breakage", [1.5], [0.35, 3.0]),  # c_f - 4 = -1: the logarithmic integral
+])
+def test_fragments_gradient_equals_central_differences(components, mech, base, ext):
+    comp = components["fragments"]
+    base, ext = np.array(base), np.array(ext)
+    grad = comp.loglik_grad(base, ext, mech)
+    assert grad.shape == (comp.n_units, 1 + ext.size)
+    for k in range(1 + ext.size):
+        fd = _central(comp, base, ext, mech, k)
+        np.testing.assert_allclose(grad[:, k], fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())

@@ -57,6 +57,15 @@ def _power_integral(p: float, lo: np.ndarray) -> np.ndarray:
     return (1.0 - lo ** (p + 1.0)) / (p + 1.0)
 
 
+def _power_integral_dp(p: float, lo: np.ndarray) -> np.ndarray:
+    """``d/dp int_lo^1 x^p dx = int_lo^1 x^p ln x dx`` (vectorised in ``lo``)."""
+    log_lo = np.log(lo)
+    if abs(p + 1.0) < 1e-9:
+        return -0.5 * log_lo**2
+    q = lo ** (p + 1.0)
+    return -q * log_lo / (p + 1.0) - (1.0 - q) / (p + 1.0) ** 2
+
+
 def _poisson_logpmf(k: np.ndarray, mu: np.ndarray) -> np.ndarray:
     """``scipy.stats.poisson.logpmf(k, mu)`` for counts ``k >= 0`` (integers) and finite
     ``mu > 0``: the distribution's own ``_logpmf``, which the public method evaluates there,
@@ -161,6 +170,51 @@ class FragmentsComponent:
             return sizes
         mu = np.maximum(self.expected_count(base, ext, mechanism), 1e-12)
         return sizes + _poisson_logpmf(self.n_small, mu)
+
+    def _term_derivatives(self, base, ext, mechanism) -> list[tuple[float, float, list, list]]:
+        """Per term of :meth:`_terms`: ``(k_j, c_j, dk_j, dc_j)``, the derivatives in the
+        parameters ``(c, [w, c_f])``."""
+        (k1, c1), *rest = self._terms(base, ext, mechanism)
+        if not rest:
+            return [(k1, c1, [1.0], [1.0])]
+        c, w, cf = float(base[0]), float(ext[0]), float(ext[1])
+        (k2, c2), = rest
+        return [(k1, c1, [1.0 - w, -c, 0.0], [1.0, 0.0, 0.0]),
+                (k2, c2, [0.0, cf, w], [0.0, 0.0, 1.0])]
+
+    def loglik_grad(self, base, ext, mechanism) -> np.ndarray:
+        """Derivatives of :meth:`loglik` in ``(c, [w, c_f])``, shape (n_units, 1 or 3).
+
+        With ``b(x) = sum_j k_j x^(c_j - 4)`` and ``Z = sum_j k_j I(c_j - 4)``,
+        ``I(p) = int_{x_det}^1 x^p dx``: each fragment adds
+        ``d ln b - d ln Z``, ``d b = sum_j (dk_j + k_j ln x dc_j) x^(c_j - 4)``,
+        ``d Z = sum_j dk_j I + k_j I'(c_j - 4) dc_j``; the count term
+        ``(N / mu - 1) d mu``, ``mu = Z / r^3``.
+        """
+        terms = self._term_derivatives(base, ext, mechanism)
+        n_par = len(terms[0][2])
+        x, lo = self.x, self.x_det[self.unit]
+        log_x = np.log(x)
+        num = sum(k * x ** (cj - 4.0) for k, cj, _, _ in terms)
+        z = sum(k * _power_integral(cj - 4.0, lo) for k, cj, _, _ in terms)
+        out = np.empty((self.n_units, n_par))
+        for i in range(n_par):
+            d_num = sum((dk[i] + k * log_x * dc[i]) * x ** (cj - 4.0)
+                        for k, cj, dk, dc in terms)
+            d_z = sum(dk[i] * _power_integral(cj - 4.0, lo)
+                      + k * _power_integral_dp(cj - 4.0, lo) * dc[i] for k, cj, dk, dc in terms)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                out[:, i] = np.bincount(self.unit, weights=d_num / num - d_z / z,
+                                        minlength=self.n_units)
+            if self.use_counts:
+                z_u = sum(k * _power_integral(cj - 4.0, self.x_det) for k, cj, _, _ in terms)
+                dz_u = sum(dk[i] * _power_integral(cj - 4.0, self.x_det)
+                           + k * _power_integral_dp(cj - 4.0, self.x_det) * dc[i]
+                           for k, cj, dk, dc in terms)
+                mu = z_u / self.r3
+                out[:, i] += np.where(mu > 1e-12, (self.n_small / mu - 1.0) * dz_u / self.r3,
+                                      0.0)
+        return out
 
     def _cdf(self, base, ext, mechanism, x, x_det_unit) -> np.ndarray:
         """Number fraction of the small fragments below ``x`` (same shapes)."""
