@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 import xarray as xr
+from scipy import special
 
 from multiscale.comminution.strength import fit_strength, make_strength
 from multiscale.diagnose.covariates import Covariate, factor, family, is_covariate, parse, resolve
@@ -46,8 +47,10 @@ def _standard_logpdf_logsf(unit, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     With every ``t`` inside the open support this is the distribution's own ``_logpdf`` and
     ``_logsf`` - what the public methods compute there (``(t - 0) / 1`` is ``t``, and they
     subtract ``log 1 = 0``), bit for bit, without their argument checks, which cost more
-    than the evaluation. Any ``t`` at or beyond the support's ends (or nan) goes through the
-    public methods.
+    than the evaluation; for the log-logistic (``fisk``, scipy's ``burr`` with ``d = 1``)
+    and Weibull forms their formulas are written out here (the same operations on the same
+    arrays, without scipy's ``apply_where`` dispatch). Any ``t`` at or beyond the support's
+    ends (or nan) goes through the public methods.
     """
     t = np.asarray(t, dtype=float)
     if t.ndim != 1 or not np.all((t > 0.0) & (t < np.inf)):
@@ -56,6 +59,17 @@ def _standard_logpdf_logsf(unit, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     # scalar exponent would take numpy's scalar-power path: other last bits)
     shapes = [np.broadcast_to(np.asarray(v, dtype=float), t.shape).ravel()
               for v in unit.dist._parse_args(*unit.args, **unit.kwds)[0]]
+    name = unit.dist.name
+    if name == "fisk":  # burr._logpdf/_logsf with d = 1 at t > 0, without apply_where
+        (c,) = shapes
+        d = np.ones_like(c)  # apply_where broadcasts burr's d = 1.0 in the log density
+        logpdf = (np.log(c) + np.log(d) + special.xlogy(-c - 1, t)
+                  - special.xlog1py(d + 1, t ** (-c)))
+        return logpdf, np.log1p(-(1 + t ** (-c)) ** (-1.0))
+    if name == "weibull_min":
+        (c,) = shapes
+        power = pow(t, c)
+        return np.log(c) + special.xlogy(c - 1, t) - power, -power
     return unit.dist._logpdf(t, *shapes), unit.dist._logsf(t, *shapes)
 
 
