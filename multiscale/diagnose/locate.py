@@ -159,11 +159,15 @@ def dirichlet_multinomial_loglik(
     ndarray, shape (n,)
     """
     x = np.atleast_2d(np.asarray(counts, dtype=float))
-    pi = np.clip(np.broadcast_to(np.asarray(probs, dtype=float), x.shape), _FLOOR, None)
+    p = np.asarray(probs, dtype=float)
+    # np.maximum is np.clip's lower bound (the same values, nan included), without its
+    # wrapper; the broadcast only where the shapes differ
+    pi = np.maximum(p if p.shape == x.shape else np.broadcast_to(p, x.shape), _FLOOR)
     pi = pi / pi.sum(axis=1, keepdims=True)
     a = float(concentration) * pi
     n = x.sum(axis=1)
-    out = special.gammaln(a.sum(axis=1)) - special.gammaln(n + a.sum(axis=1))
+    sa = a.sum(axis=1)
+    out = special.gammaln(sa) - special.gammaln(n + sa)
     out += np.sum(special.gammaln(x + a) - special.gammaln(a), axis=1)
     out += dirichlet_counts_term(x) if counts_term is None else counts_term
     return out

@@ -150,20 +150,33 @@ class _GridSelection:
         """
         raw = stress[:, None] * (diameters[None, :] / self.d_ref) ** 2
         arg = np.log(np.maximum(raw, 1e-30))
-        p = self._at(b)
+        slope, dp = self._slopes(float(b))
         m = np.searchsorted(self.log_s, arg, side="right") - 1
         inside = (m >= 0) & (m < self.log_s.size - 1) & (raw > 1e-30)
         m = np.clip(m, 0, self.log_s.size - 2)
-        slope = np.diff(p) / np.diff(self.log_s)
         d_log = np.zeros((stress.size, diameters.size + 1))
         d_log[:, :-1] = np.where(inside, slope[m], 0.0)
         d_b = np.zeros_like(d_log)
-        j, _, b_inside = self._bracket(float(b))
-        if b_inside:
-            g = self._log_b_grid
-            dp = (self._table(j + 1) - self._table(j)) / (g[j + 1] - g[j]) / float(b)
+        if dp is not None:
             d_b[:, :-1] = np.interp(arg, self.log_s, dp, left=0.0, right=dp[-1])
         return d_log, d_b
+
+    def _slopes(self, b: float) -> tuple[np.ndarray, np.ndarray | None]:
+        """Per ``log_s`` interval the slope of the selection at ``b``, and its derivative
+        in ``b`` against ``log_s`` (None for ``b`` beyond the grid); the last few kept."""
+        memo = self.__dict__.setdefault("_slopes_at", {})
+        out = memo.get(b)
+        if out is None:
+            slope = np.diff(self._at(b)) / np.diff(self.log_s)
+            j, _, b_inside = self._bracket(b)
+            dp = None
+            if b_inside:
+                g = self._log_b_grid
+                dp = (self._table(j + 1) - self._table(j)) / (g[j + 1] - g[j]) / b
+            if len(memo) >= 8:
+                memo.pop(next(iter(memo)))
+            out = memo[b] = (slope, dp)
+        return out
 
 
 class SieveComponent:
