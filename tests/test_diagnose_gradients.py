@@ -1,11 +1,10 @@
-"""Analytic derivatives of the diagnosis's likelihoods, and the bootstrap's kept replicates.
+"""Analytic derivatives and batched evaluations of the diagnosis's likelihoods.
 
-The sieve's ``loglik_grad`` is compared with central differences of its ``loglik`` at
-points inside the parameter ranges (the table and the clip are piecewise linear: a central
-difference across a kink would be neither one-sided derivative, so the points sit away from
-the nodes); fits with and without the analytic gradient reach the same maximum; the
-bootstrap with kept scores of an unchanged component gives the other components' scores it
-would give without them.
+The components' ``loglik_grad`` is compared with central differences of their ``loglik``
+at points inside the parameter ranges (the sieve's table and clip are piecewise linear: a
+central difference across a kink would be neither one-sided derivative, so the points sit
+away from the nodes); fits with and without the analytic gradient reach the same maximum;
+the curves' ``loglik_many`` gives the bits of one evaluation at a time.
 """
 
 from __future__ import annotations
@@ -123,29 +122,6 @@ def test_fit_with_gradient_reaches_the_finite_difference_maximum(components, kin
     # flat ridge of a concentration at its bound (peppercorn, secondary breakage: 1.3e-3)
     assert with_grad.loglik >= without.loglik - 1e-9 * abs(without.loglik)
     assert with_grad.loglik - without.loglik <= 1e-4 * abs(without.loglik)
-
-
-def test_bootstrap_kept_scores_leave_the_other_draws_unchanged(components):
-    comps = [components["crushing"], components["fragments"]]
-    fits = [fitting.fit(c) for c in comps]
-    plain = fitting.bootstrap_max_score(comps, fits, np.random.default_rng(5), 4)
-    kept: dict = {}
-    first = fitting.bootstrap_max_score(comps, fits, np.random.default_rng(5), 4, kept=kept)
-    assert np.array_equal(first, plain)
-    crushing_scores = kept[(id(comps[0]), id(fits[0]))][2].copy()
-    # a new model of the fragments: the crushing scores are reused, the fragments' redrawn
-    # from the same stream as without kept scores
-    fits2 = [fits[0], fitting.fit(comps[1], "bimodal_breakage")]
-    rng_a, rng_b = np.random.default_rng(6), np.random.default_rng(6)
-    reused = fitting.bootstrap_max_score(comps, fits2, rng_a, 4, kept=kept)
-    fresh_kept: dict = {}
-    fresh = fitting.bootstrap_max_score(comps, fits2, rng_b, 4, kept=fresh_kept)
-    frag_fresh = fresh_kept[(id(comps[1]), id(fits2[1]))][2]
-    assert np.array_equal(kept[(id(comps[1]), id(fits2[1]))][2], frag_fresh)
-    assert np.array_equal(kept[(id(comps[0]), id(fits[0]))][2], crushing_scores)
-    assert np.array_equal(reused, np.maximum(crushing_scores, frag_fresh))
-    assert rng_a.random() == rng_b.random()  # the same draws consumed
-    assert fresh.shape == reused.shape
 
 
 def test_curves_many_yield_pressures_at_once_equal_one_at_a_time(components):

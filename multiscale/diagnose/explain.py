@@ -12,9 +12,7 @@ family of :mod:`multiscale.diagnose.covariates`):
 3. calibrate: parametric bootstrap of ``max T`` over every candidate under the current
    fitted models (:func:`multiscale.diagnose.fitting.bootstrap_max_score`); the threshold is
    its ``1 - alpha`` quantile (19 replicates, alpha = 0.05: an exact 5 % level test of the
-   whole family, recalibrated in every round; a component whose model did not change
-   since the last round contributes its last round's replicate scores, a draw of the same
-   null distribution, instead of being refitted);
+   whole family, recalibrated in every round);
 4. the candidates above the threshold get a K-fold held-out gain over whole units and the
    *consistency* check: the located mismatch of their component must fall (fewer located
    parts, or a smaller total |residual| over the parts located before). The best candidate
@@ -193,7 +191,6 @@ def run_catalogue(
     thresholds: list[float] = []
     first_boot, first_threshold, family_p = np.zeros(0), float("inf"), 1.0
     fits_made: dict = {}
-    boot_kept: dict = {}  # each component's bootstrap scores of the last calibration
     for rnd in range(1, max_mechanisms + 1):
         round_candidates: list[Candidate] = []
         located_of: dict[str, list] = {}  # each component's located parts, current model
@@ -235,8 +232,7 @@ def run_catalogue(
             all_candidates += round_candidates
             break
         boot = (fitting.bootstrap_max_score(components, [current[c.kind] for c in components],
-                                            rng, n_boot, candidates_of=_pending(current),
-                                            kept=boot_kept)
+                                            rng, n_boot, candidates_of=_pending(current))
                 if n_boot > 0 else np.zeros(0))
         threshold = float(np.quantile(boot, 1 - alpha, method="higher")) if boot.size \
             else float("inf")

@@ -427,7 +427,6 @@ def bootstrap_max_score(
     rng: np.random.Generator,
     n_boot: int = 39,
     candidates_of=None,
-    kept: dict | None = None,
 ) -> np.ndarray:
     """Parametric bootstrap of ``max_m T_m`` over all applicable candidates.
 
@@ -436,45 +435,27 @@ def bootstrap_max_score(
     it, and keeps the largest score. ``candidates_of(comp, fit)`` lists a component's
     candidates on top of its fit (default: every applicable one).
 
-    ``kept``: each component's largest score per replicate from an earlier calibration, by
-    (component, fit), read and updated here. A component whose fitted model is the same
-    object as then (forward selection changed another component's model) has the same null
-    distribution of its largest score, and replicate ``r``'s score of that earlier
-    calibration is a draw of it independent of the other components' new draws: it is
-    used again instead of refitting. Its data are still drawn (and dropped), so every
-    other draw of ``rng`` is the one it would be without ``kept``.
-
     Returns
     -------
     ndarray, shape (n_boot,)
     """
-    per_comp = np.zeros((len(components), n_boot))
-    earlier = []
-    for comp, bf in zip(components, base_fits, strict=True):
-        entry = None if kept is None else kept.get((id(comp), id(bf)))
-        earlier.append(entry[2] if entry is not None and entry[2].size == n_boot else None)
+    out = np.zeros(n_boot)
     for r in range(n_boot):
-        for i, (comp, bf) in enumerate(zip(components, base_fits, strict=True)):
+        best = 0.0
+        for comp, bf in zip(components, base_fits, strict=True):
             if bf.mechanism is None:
                 sim = comp.simulate(bf.base, rng)
             else:
                 sim = comp.simulate(bf.base, rng, bf.ext, bf.mechanism)
-            if earlier[i] is not None:
-                per_comp[i, r] = earlier[i][r]
-                continue
             f0 = fit(sim, bf.mechanism, start=bf.base, start_ext=bf.ext)
             mechs = (candidates_of(sim, f0) if candidates_of is not None else
                      [m for m, reason in sim.candidates().items() if reason is None])
-            best = 0.0
             for mech in mechs:
                 combined = mech if bf.mechanism is None else f"{bf.mechanism} + {mech}"
                 f1 = fit(sim, combined, start=f0.base, start_ext=f0.ext)
                 best = max(best, score(f0, f1)[1])
-            per_comp[i, r] = best
-    if kept is not None:  # the objects are kept with the scores, so their ids stay theirs
-        for i, (comp, bf) in enumerate(zip(components, base_fits, strict=True)):
-            kept[(id(comp), id(bf))] = (comp, bf, per_comp[i])
-    return per_comp.max(axis=0, initial=0.0)
+        out[r] = best
+    return out
 
 
 def profile_interval(
