@@ -385,7 +385,7 @@ def score(base_fit: Fit, ext_fit: Fit) -> tuple[float, float]:
     """Likelihood-ratio gain ``G`` and score ``T = -log p`` (nominal chi-square p-value)."""
     g = max(0.0, 2.0 * (ext_fit.loglik - base_fit.loglik))
     df = max(ext_fit.n_parameters - base_fit.n_parameters, 1)
-    t = float(-stats.chi2.logsf(g, df))
+    t = float(-stats.chi2.logsf(g, df)) + 0.0  # + 0.0: no -0.0 at G = 0
     return g, t if np.isfinite(t) else g / 2.0  # -log p ~ G/2 in the far tail
 
 
