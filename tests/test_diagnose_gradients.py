@@ -95,13 +95,15 @@ def test_dirichlet_gradient_equals_central_differences():
     rng = np.random.default_rng(4)
     counts = rng.dirichlet(np.ones(6), size=3) * 1000
     p0 = rng.dirichlet(np.ones(6), size=3)
-    direction = rng.normal(size=(1, 3, 6))
-    direction -= direction.mean(axis=-1, keepdims=True)  # keeps the rows summing to 1
-    d_theta, d_a = dirichlet_multinomial_grad(counts, p0, direction, 80.0)
-    h = 1e-6
-    fd = (dirichlet_multinomial_loglik(counts, p0 + h * direction[0], 80.0)
-          - dirichlet_multinomial_loglik(counts, p0 - h * direction[0], 80.0)) / (2 * h)
-    np.testing.assert_allclose(d_theta[0], fd, rtol=1e-6)
+    p0[1, 2] = 0.0  # below the floor: no derivative there
+    direction = rng.normal(size=(3, 6))
+    d_probs, d_a = dirichlet_multinomial_grad(counts, p0, 80.0)
+    assert d_probs[1, 2] == 0.0
+    direction[1, 2] = 0.0
+    h = 1e-7
+    fd = (dirichlet_multinomial_loglik(counts, p0 + h * direction, 80.0)
+          - dirichlet_multinomial_loglik(counts, p0 - h * direction, 80.0)) / (2 * h)
+    np.testing.assert_allclose(np.sum(d_probs * direction, axis=1), fd, rtol=1e-6)
     fd_a = (dirichlet_multinomial_loglik(counts, p0, 80.0 + 1e-4)
             - dirichlet_multinomial_loglik(counts, p0, 80.0 - 1e-4)) / 2e-4
     np.testing.assert_allclose(d_a, fd_a, rtol=1e-6)

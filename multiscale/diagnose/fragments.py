@@ -192,28 +192,35 @@ class FragmentsComponent:
         ``(N / mu - 1) d mu``, ``mu = Z / r^3``.
         """
         terms = self._term_derivatives(base, ext, mechanism)
-        n_par = len(terms[0][2])
         x, lo = self.x, self.x_det[self.unit]
         log_x = np.log(x)
-        num = sum(k * x ** (cj - 4.0) for k, cj, _, _ in terms)
-        z = sum(k * _power_integral(cj - 4.0, lo) for k, cj, _, _ in terms)
-        out = np.empty((self.n_units, n_par))
-        for i in range(n_par):
-            d_num = sum((dk[i] + k * log_x * dc[i]) * x ** (cj - 4.0)
-                        for k, cj, dk, dc in terms)
-            d_z = sum(dk[i] * _power_integral(cj - 4.0, lo)
-                      + k * _power_integral_dp(cj - 4.0, lo) * dc[i] for k, cj, dk, dc in terms)
+        # per term: x^(c_j - 4), and I, I' at each fragment's and each particle's limit
+        pw = [x ** (cj - 4.0) for _, cj, _, _ in terms]
+        i_f = [_power_integral(cj - 4.0, lo) for _, cj, _, _ in terms]
+        di_f = [_power_integral_dp(cj - 4.0, lo) for _, cj, _, _ in terms]
+        num = sum(k * w for (k, *_), w in zip(terms, pw, strict=True))
+        z = sum(k * i for (k, *_), i in zip(terms, i_f, strict=True))
+        if self.use_counts:
+            i_u = [_power_integral(cj - 4.0, self.x_det) for _, cj, _, _ in terms]
+            di_u = [_power_integral_dp(cj - 4.0, self.x_det) for _, cj, _, _ in terms]
+            mu = sum(k * i for (k, *_), i in zip(terms, i_u, strict=True)) / self.r3
+            count_weight = np.where(mu > 1e-12, (self.n_small / mu - 1.0) / self.r3, 0.0)
+        out = np.empty((self.n_units, len(terms[0][2])))
+        for i in range(out.shape[1]):
+            d_num = d_z = 0.0
+            d_zu = 0.0
+            for j, (k, _, dk, dc) in enumerate(terms):
+                if dk[i] == 0.0 and dc[i] == 0.0:
+                    continue
+                d_num = d_num + (dk[i] + k * dc[i] * log_x) * pw[j]
+                d_z = d_z + dk[i] * i_f[j] + k * dc[i] * di_f[j]
+                if self.use_counts:
+                    d_zu = d_zu + dk[i] * i_u[j] + k * dc[i] * di_u[j]
             with np.errstate(divide="ignore", invalid="ignore"):
                 out[:, i] = np.bincount(self.unit, weights=d_num / num - d_z / z,
                                         minlength=self.n_units)
             if self.use_counts:
-                z_u = sum(k * _power_integral(cj - 4.0, self.x_det) for k, cj, _, _ in terms)
-                dz_u = sum(dk[i] * _power_integral(cj - 4.0, self.x_det)
-                           + k * _power_integral_dp(cj - 4.0, self.x_det) * dc[i]
-                           for k, cj, dk, dc in terms)
-                mu = z_u / self.r3
-                out[:, i] += np.where(mu > 1e-12, (self.n_small / mu - 1.0) * dz_u / self.r3,
-                                      0.0)
+                out[:, i] += count_weight * d_zu
         return out
 
     def _cdf(self, base, ext, mechanism, x, x_det_unit) -> np.ndarray:

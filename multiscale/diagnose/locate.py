@@ -174,43 +174,40 @@ def dirichlet_multinomial_loglik(
 
 
 def dirichlet_multinomial_grad(
-    counts: np.ndarray, probs: np.ndarray, d_probs: np.ndarray, concentration: float
+    counts: np.ndarray, probs: np.ndarray, concentration: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Derivatives of :func:`dirichlet_multinomial_loglik` per unit.
+    """Derivatives of :func:`dirichlet_multinomial_loglik` of each unit in its ``probs``
+    (as given: before the floor and the renormalisation) and in the concentration.
 
     With ``pi = max(p, floor) / sum max(p, floor)``, ``a = A pi`` and
-    ``dl/da_k = psi(sum a) - psi(n + sum a) + psi(x_k + a_k) - psi(a_k)``:
-    ``dl/dtheta = A sum_k dl/da_k dpi_k/dtheta`` along each direction ``dp/dtheta`` and
-    ``dl/dA = sum_k dl/da_k pi_k``.
+    ``g_k = dl/da_k = psi(sum a) - psi(n + sum a) + psi(x_k + a_k) - psi(a_k)``:
+    ``dl/dA = sum_k g_k pi_k`` and, through the renormalisation,
+    ``dl/dp_k = [p_k > floor] A (g_k - sum_j g_j pi_j) / sum max(p, floor)``.
 
     Parameters
     ----------
-    counts : ndarray, shape (n, k)
-    probs : ndarray, shape (n, k)
-        Model class probabilities, rows summing to 1.
-    d_probs : ndarray, shape (m, n, k)
-        Derivatives of ``probs`` along ``m`` parameters.
+    counts, probs : ndarray, shape (n, k)
     concentration : float
 
     Returns
     -------
-    d_theta : ndarray, shape (m, n)
+    d_probs : ndarray, shape (n, k)
     d_concentration : ndarray, shape (n,)
     """
     x = np.atleast_2d(np.asarray(counts, dtype=float))
     p = np.asarray(probs, dtype=float)
-    raw = np.clip(p, _FLOOR, None)
+    raw = np.maximum(p, _FLOOR)
     total = raw.sum(axis=1, keepdims=True)
     pi = raw / total
-    d_raw = np.where(p > _FLOOR, d_probs, 0.0)
-    d_pi = d_raw / total - raw * d_raw.sum(axis=-1, keepdims=True) / total**2
     conc = float(concentration)
     a = conc * pi
     sa = a.sum(axis=1, keepdims=True)
     n = x.sum(axis=1, keepdims=True)
-    dl_da = (special.digamma(sa) - special.digamma(n + sa) + special.digamma(x + a)
-             - special.digamma(a))
-    return conc * np.sum(dl_da * d_pi, axis=-1), np.sum(dl_da * pi, axis=1)
+    g = (special.digamma(sa) - special.digamma(n + sa) + special.digamma(x + a)
+         - special.digamma(a))
+    d_conc = np.sum(g * pi, axis=1)
+    d_probs = np.where(p > _FLOOR, conc * (g - d_conc[:, None]) / total, 0.0)
+    return d_probs, d_conc
 
 
 def fit_concentration(

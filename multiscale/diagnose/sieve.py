@@ -489,12 +489,15 @@ class SieveComponent:
         ``d_max/d_p``, whose breakage matrix is rebuilt, the cut diameter, covariate
         exponents); None for a mechanism that makes breakage differ between tests.
 
-        Analytic through the one-stage balance ``m = f + (f T)(M^T - I)`` (and
-        ``+ s (f T M^T)_{pan 0} (M^T - I)`` with secondary breakage), the clipped and
-        renormalised fractions, and the Dirichlet-multinomial likelihood
-        (:func:`multiscale.diagnose.locate.dirichlet_multinomial_grad`), with the
-        selection's derivatives of :meth:`_GridSelection.derivatives`; the stress
-        multiplier and Janssen's coefficient act through ``ln sigma``.
+        Backwards through :meth:`predict` (each sample's likelihood depends on its own row
+        only): the Dirichlet-multinomial derivative in the predicted fractions
+        (:func:`multiscale.diagnose.locate.dirichlet_multinomial_grad`), the
+        renormalisation ``p = q / sum q``, the floored unaccounted mass, the clip and the
+        feed total give ``dl/dm``; the one-stage balance ``m = f + (f T)(M^T - I)`` (and
+        ``+ s (f T M^T)_{pan 0} (M^T - I)`` with secondary breakage) gives ``dl/dT`` and
+        ``dl/ds``; the selection's derivatives (:meth:`_GridSelection.derivatives`) the
+        stress multiplier's and shape's columns, Janssen's coefficient acting through
+        ``ln sigma`` as the stress multiplier does.
         """
         parts = self._parts(mechanism)
         if any(pp is not None and pp[1] != "bed_stress" for *_, pp in parts):
@@ -503,40 +506,43 @@ class SieveComponent:
                                                                             mechanism)
         _, _, lam, conc, _ = self._unpack(base)
         table = self._selection.table(diameters, stress, b)
-        d_log, d_b = self._selection.derivatives(diameters, stress, b)
         feed = self._feed(cut)
         mt = model.matrix.T
         gain = mt - np.eye(mt.shape[0])  # (f T) gain = mass change
-        dirs = {"stress_multiplier": d_log / lam, "strength_shape": d_b}
-        if "wall_friction" in named:
-            dirs["wall_friction"] = d_log * (-4.0 * self.depth / self.die)[:, None]
-        names = list(dirs)
-        d_table = np.stack([dirs[k] for k in names])  # (k, t, n + 1)
         broken = feed * table
         mass = feed + broken @ gain
-        d_mass = (feed * d_table) @ gain
-        if "secondary_breakage" in named:
-            s = float(named["secondary_breakage"][0])
-            fresh, d_fresh = broken @ mt, (feed * d_table) @ mt
-            fresh[:, -1] = 0.0
-            d_fresh[..., -1] = 0.0
-            mass = mass + s * fresh @ gain
-            d_mass = np.concatenate([d_mass + s * d_fresh @ gain, (fresh @ gain)[None]])
-            names.append("secondary_breakage")
-        if cut:
-            mass, d_mass = mass[:, :-1], d_mass[..., :-1]
+        s = float(named["secondary_breakage"][0]) if "secondary_breakage" in named else None
+        if s is not None:
+            fresh = broken @ mt
+            fresh[:, -1] = 0.0  # the pan is a sink
+            again = fresh @ gain
+            mass = mass + s * again
+        kept = mass[:, :-1] if cut else mass
         total = feed.sum(axis=1, keepdims=True)
-        out = np.clip(mass, 0.0, None) / total
-        d_out = np.where(mass > 0, d_mass, 0.0) / total
+        out = np.clip(kept, 0.0, None) / total
         lost_raw = 1.0 - out.sum(axis=1, keepdims=True)
-        lost = np.maximum(lost_raw, _LOST_FLOOR)
-        d_lost = np.where(lost_raw > _LOST_FLOOR, -d_out.sum(axis=-1, keepdims=True), 0.0)
-        q = np.concatenate([out, lost], axis=1)
-        d_q = np.concatenate([d_out, d_lost], axis=-1)
-        probs, d_probs = _normalised(q, d_q)
-        d_ll, d_conc = dirichlet_multinomial_grad(self.counts, probs, d_probs, conc)
-        by_name = dict(zip(names, d_ll, strict=True))
-        by_name["concentration"] = d_conc
+        q = np.concatenate([out, np.maximum(lost_raw, _LOST_FLOOR)], axis=1)
+        q_sum = q.sum(axis=1, keepdims=True)
+        probs = q / q_sum
+        g_p, g_conc = dirichlet_multinomial_grad(self.counts, probs, conc)
+        g_q = (g_p - np.sum(g_p * probs, axis=1, keepdims=True)) / q_sum
+        g_out = g_q[:, :-1] - np.where(lost_raw > _LOST_FLOOR, g_q[:, -1:], 0.0)
+        g_mass = np.zeros_like(mass)
+        g_mass[:, :kept.shape[1]] = np.where(kept > 0, g_out / total, 0.0)
+        g_broken = g_mass @ gain.T
+        by_name = {"concentration": g_conc}
+        if s is not None:
+            by_name["secondary_breakage"] = np.sum(g_mass * again, axis=1)
+            g_fresh = s * g_broken
+            g_fresh[:, -1] = 0.0
+            g_broken = g_broken + g_fresh @ mt.T
+        g_table = feed * g_broken
+        d_log, d_b = self._selection.derivatives(diameters, stress, b)
+        g_log = np.sum(g_table * d_log, axis=1)  # per unit change of ln sigma
+        by_name["stress_multiplier"] = g_log / lam
+        by_name["strength_shape"] = np.sum(g_table * d_b, axis=1)
+        if "wall_friction" in named:
+            by_name["wall_friction"] = g_log * (-4.0 * self.depth / self.die)
         nan = np.full(self.n_units, np.nan)
         cols = [by_name.get(p.name, nan) for p in self.base_parameters]
         for part, i, j, _ in parts:
@@ -693,13 +699,6 @@ def _test_matrices(grid: SizeGrid, c: np.ndarray, r: np.ndarray, parent_points: 
     out[:, n, :n] = np.maximum(1.0 - out[:, :n, :n].sum(axis=1), 0.0)  # the pan: residual
     out[:, n, n] = 1.0
     return out
-
-
-def _normalised(q: np.ndarray, d_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``q / sum(q)`` per row of ``q`` (t, k) and its derivatives along the directions
-    ``d_q`` (m, t, k): ``d_q / S - q (sum d_q) / S^2``."""
-    total = q.sum(axis=1, keepdims=True)
-    return q / total, d_q / total - q * d_q.sum(axis=-1, keepdims=True) / total**2
 
 
 def _one_stage(feed: np.ndarray, matrix: np.ndarray, table: np.ndarray) -> np.ndarray:
