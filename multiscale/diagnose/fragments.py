@@ -57,6 +57,15 @@ def _power_integral(p: float, lo: np.ndarray) -> np.ndarray:
     return (1.0 - lo ** (p + 1.0)) / (p + 1.0)
 
 
+def _power_integral_dp(p: float, lo: np.ndarray) -> np.ndarray:
+    """``d/dp int_lo^1 x^p dx = int_lo^1 x^p ln x dx`` (vectorised in ``lo``)."""
+    log_lo = np.log(lo)
+    if abs(p + 1.0) < 1e-9:
+        return -0.5 * log_lo**2
+    q = lo ** (p + 1.0)
+    return -q * log_lo / (p + 1.0) - (1.0 - q) / (p + 1.0) ** 2
+
+
 def _poisson_logpmf(k: np.ndarray, mu: np.ndarray) -> np.ndarray:
     """``scipy.stats.poisson.logpmf(k, mu)`` for counts ``k >= 0`` (integers) and finite
     ``mu > 0``: the distribution's own ``_logpmf``, which the public method evaluates there,
@@ -161,6 +170,58 @@ class FragmentsComponent:
             return sizes
         mu = np.maximum(self.expected_count(base, ext, mechanism), 1e-12)
         return sizes + _poisson_logpmf(self.n_small, mu)
+
+    def _term_derivatives(self, base, ext, mechanism) -> list[tuple[float, float, list, list]]:
+        """Per term of :meth:`_terms`: ``(k_j, c_j, dk_j, dc_j)``, the derivatives in the
+        parameters ``(c, [w, c_f])``."""
+        (k1, c1), *rest = self._terms(base, ext, mechanism)
+        if not rest:
+            return [(k1, c1, [1.0], [1.0])]
+        c, w, cf = float(base[0]), float(ext[0]), float(ext[1])
+        (k2, c2), = rest
+        return [(k1, c1, [1.0 - w, -c, 0.0], [1.0, 0.0, 0.0]),
+                (k2, c2, [0.0, cf, w], [0.0, 0.0, 1.0])]
+
+    def loglik_grad(self, base, ext, mechanism) -> np.ndarray:
+        """Derivatives of :meth:`loglik` in ``(c, [w, c_f])``, shape (n_units, 1 or 3).
+
+        With ``b(x) = sum_j k_j x^(c_j - 4)`` and ``Z = sum_j k_j I(c_j - 4)``,
+        ``I(p) = int_{x_det}^1 x^p dx``: each fragment adds
+        ``d ln b - d ln Z``, ``d b = sum_j (dk_j + k_j ln x dc_j) x^(c_j - 4)``,
+        ``d Z = sum_j dk_j I + k_j I'(c_j - 4) dc_j``; the count term
+        ``(N / mu - 1) d mu``, ``mu = Z / r^3``.
+        """
+        terms = self._term_derivatives(base, ext, mechanism)
+        x, lo = self.x, self.x_det[self.unit]
+        log_x = np.log(x)
+        # per term: x^(c_j - 4), and I, I' at each fragment's and each particle's limit
+        pw = [x ** (cj - 4.0) for _, cj, _, _ in terms]
+        i_f = [_power_integral(cj - 4.0, lo) for _, cj, _, _ in terms]
+        di_f = [_power_integral_dp(cj - 4.0, lo) for _, cj, _, _ in terms]
+        num = sum(k * w for (k, *_), w in zip(terms, pw, strict=True))
+        z = sum(k * i for (k, *_), i in zip(terms, i_f, strict=True))
+        if self.use_counts:
+            i_u = [_power_integral(cj - 4.0, self.x_det) for _, cj, _, _ in terms]
+            di_u = [_power_integral_dp(cj - 4.0, self.x_det) for _, cj, _, _ in terms]
+            mu = sum(k * i for (k, *_), i in zip(terms, i_u, strict=True)) / self.r3
+            count_weight = np.where(mu > 1e-12, (self.n_small / mu - 1.0) / self.r3, 0.0)
+        out = np.empty((self.n_units, len(terms[0][2])))
+        for i in range(out.shape[1]):
+            d_num = d_z = 0.0
+            d_zu = 0.0
+            for j, (k, _, dk, dc) in enumerate(terms):
+                if dk[i] == 0.0 and dc[i] == 0.0:
+                    continue
+                d_num = d_num + (dk[i] + k * dc[i] * log_x) * pw[j]
+                d_z = d_z + dk[i] * i_f[j] + k * dc[i] * di_f[j]
+                if self.use_counts:
+                    d_zu = d_zu + dk[i] * i_u[j] + k * dc[i] * di_u[j]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                out[:, i] = np.bincount(self.unit, weights=d_num / num - d_z / z,
+                                        minlength=self.n_units)
+            if self.use_counts:
+                out[:, i] += count_weight * d_zu
+        return out
 
     def _cdf(self, base, ext, mechanism, x, x_det_unit) -> np.ndarray:
         """Number fraction of the small fragments below ``x`` (same shapes)."""

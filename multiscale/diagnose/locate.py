@@ -159,14 +159,55 @@ def dirichlet_multinomial_loglik(
     ndarray, shape (n,)
     """
     x = np.atleast_2d(np.asarray(counts, dtype=float))
-    pi = np.clip(np.broadcast_to(np.asarray(probs, dtype=float), x.shape), _FLOOR, None)
+    p = np.asarray(probs, dtype=float)
+    # np.maximum is np.clip's lower bound (the same values, nan included), without its
+    # wrapper; the broadcast only where the shapes differ
+    pi = np.maximum(p if p.shape == x.shape else np.broadcast_to(p, x.shape), _FLOOR)
     pi = pi / pi.sum(axis=1, keepdims=True)
     a = float(concentration) * pi
     n = x.sum(axis=1)
-    out = special.gammaln(a.sum(axis=1)) - special.gammaln(n + a.sum(axis=1))
+    sa = a.sum(axis=1)
+    out = special.gammaln(sa) - special.gammaln(n + sa)
     out += np.sum(special.gammaln(x + a) - special.gammaln(a), axis=1)
     out += dirichlet_counts_term(x) if counts_term is None else counts_term
     return out
+
+
+def dirichlet_multinomial_grad(
+    counts: np.ndarray, probs: np.ndarray, concentration: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Derivatives of :func:`dirichlet_multinomial_loglik` of each unit in its ``probs``
+    (as given: before the floor and the renormalisation) and in the concentration.
+
+    With ``pi = max(p, floor) / sum max(p, floor)``, ``a = A pi`` and
+    ``g_k = dl/da_k = psi(sum a) - psi(n + sum a) + psi(x_k + a_k) - psi(a_k)``:
+    ``dl/dA = sum_k g_k pi_k`` and, through the renormalisation,
+    ``dl/dp_k = [p_k > floor] A (g_k - sum_j g_j pi_j) / sum max(p, floor)``.
+
+    Parameters
+    ----------
+    counts, probs : ndarray, shape (n, k)
+    concentration : float
+
+    Returns
+    -------
+    d_probs : ndarray, shape (n, k)
+    d_concentration : ndarray, shape (n,)
+    """
+    x = np.atleast_2d(np.asarray(counts, dtype=float))
+    p = np.asarray(probs, dtype=float)
+    raw = np.maximum(p, _FLOOR)
+    total = raw.sum(axis=1, keepdims=True)
+    pi = raw / total
+    conc = float(concentration)
+    a = conc * pi
+    sa = a.sum(axis=1, keepdims=True)
+    n = x.sum(axis=1, keepdims=True)
+    g = (special.digamma(sa) - special.digamma(n + sa) + special.digamma(x + a)
+         - special.digamma(a))
+    d_conc = np.sum(g * pi, axis=1)
+    d_probs = np.where(p > _FLOOR, conc * (g - d_conc[:, None]) / total, 0.0)
+    return d_probs, d_conc
 
 
 def fit_concentration(

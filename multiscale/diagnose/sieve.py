@@ -43,6 +43,7 @@ from multiscale.diagnose.locate import (
     Comparison,
     class_residuals,
     dirichlet_counts_term,
+    dirichlet_multinomial_grad,
     dirichlet_multinomial_loglik,
     trend_comparison,
 )
@@ -81,6 +82,15 @@ class _GridSelection:
                                          dtype=float)
         return self._tables[j]
 
+    def _bracket(self, b: float) -> tuple[int, float, bool]:
+        """``(j, t, inside)``: ``b`` lies at ``t`` of the way from ``B_GRID[j]`` to
+        ``B_GRID[j + 1]`` in log b, ``inside`` the grid (not clipped; an end counts)."""
+        # scalar clips (np.clip of a scalar costs more than the rest of the lookup)
+        lb = np.log(min(max(b, self.B_GRID[0]), self.B_GRID[-1]))
+        g = self.__dict__.setdefault("_log_b_grid", np.log(self.B_GRID))
+        j = min(max(int(np.searchsorted(g, lb)) - 1, 0), g.size - 2)
+        return j, (lb - g[j]) / (g[j + 1] - g[j]), self.B_GRID[0] <= b <= self.B_GRID[-1]
+
     def _at(self, b: float) -> np.ndarray:
         """The selection against ``log_s`` at shape ``b`` (interpolated in log b; the last
         few kept: a fit moves ``b`` in one of its parameters only)."""
@@ -88,11 +98,7 @@ class _GridSelection:
         memo = self.__dict__.setdefault("_at_b", {})
         p = memo.get(b)
         if p is None:
-            # scalar clips (np.clip of a scalar costs more than the rest of the lookup)
-            lb = np.log(min(max(b, self.B_GRID[0]), self.B_GRID[-1]))
-            g = self.__dict__.setdefault("_log_b_grid", np.log(self.B_GRID))
-            j = min(max(int(np.searchsorted(g, lb)) - 1, 0), g.size - 2)
-            t = (lb - g[j]) / (g[j + 1] - g[j])
+            j, t, _ = self._bracket(b)
             p = (1 - t) * self._table(j) + t * self._table(j + 1)
             if len(memo) >= 8:
                 memo.pop(next(iter(memo)))
@@ -114,13 +120,62 @@ class _GridSelection:
         memo = self.__dict__.setdefault("_tables_at", {})
         out = memo.get(key)
         if out is None:
-            arg = np.log(np.maximum(stress[:, None] * (diameters[None, :] / self.d_ref) ** 2,
-                                    1e-30))
+            arg = self._arg(diameters, stress)
             out = np.zeros((stress.size, diameters.size + 1))
             out[:, :-1] = self.probability(arg, b)
             if len(memo) >= 8:
                 memo.pop(next(iter(memo)))
             memo[key] = out
+        return out
+
+    def _arg(self, diameters: np.ndarray, stress: np.ndarray) -> np.ndarray:
+        """``ln(sigma d^2 / d_ref^2)`` of every (stress, class) pair, floored at ln 1e-30."""
+        return np.log(np.maximum(stress[:, None] * (diameters[None, :] / self.d_ref) ** 2,
+                                 1e-30))
+
+    def derivatives(self, diameters: np.ndarray, stress: np.ndarray, b: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """Derivatives of :meth:`table` in ``ln sigma`` and in ``b``, each ``(k, n + 1)``.
+
+        The table is piecewise linear in ``ln(sigma d^2)`` (``np.interp`` on ``log_s``) and
+        in ``ln b`` (between the tables at ``B_GRID[j]``, ``B_GRID[j + 1]``), so
+
+            dT/d ln sigma = (P_{m+1} - P_m) / (s_{m+1} - s_m),
+            dT/db = interp(arg, (P^{(j+1)} - P^{(j)}) / (g_{j+1} - g_j)) / b,
+
+        with ``m`` the ``log_s`` interval of the argument (0 outside the table and where the
+        argument is floored) and 0 for ``b`` beyond an end of ``B_GRID`` (at an end, the
+        derivative into the grid). At a node of ``log_s`` the derivative is the right-hand
+        one, at one of ``B_GRID`` the left-hand one. The pan column is 0.
+        """
+        raw = stress[:, None] * (diameters[None, :] / self.d_ref) ** 2
+        arg = np.log(np.maximum(raw, 1e-30))
+        slope, dp = self._slopes(float(b))
+        m = np.searchsorted(self.log_s, arg, side="right") - 1
+        inside = (m >= 0) & (m < self.log_s.size - 1) & (raw > 1e-30)
+        m = np.clip(m, 0, self.log_s.size - 2)
+        d_log = np.zeros((stress.size, diameters.size + 1))
+        d_log[:, :-1] = np.where(inside, slope[m], 0.0)
+        d_b = np.zeros_like(d_log)
+        if dp is not None:
+            d_b[:, :-1] = np.interp(arg, self.log_s, dp, left=0.0, right=dp[-1])
+        return d_log, d_b
+
+    def _slopes(self, b: float) -> tuple[np.ndarray, np.ndarray | None]:
+        """Per ``log_s`` interval the slope of the selection at ``b``, and its derivative
+        in ``b`` against ``log_s`` (None for ``b`` beyond the grid); the last few kept."""
+        memo = self.__dict__.setdefault("_slopes_at", {})
+        out = memo.get(b)
+        if out is None:
+            slope = np.diff(self._at(b)) / np.diff(self.log_s)
+            j, _, b_inside = self._bracket(b)
+            dp = None
+            if b_inside:
+                g = self._log_b_grid
+                dp = (self._table(j + 1) - self._table(j)) / (g[j + 1] - g[j]) / b
+            if len(memo) >= 8:
+                memo.pop(next(iter(memo)))
+            out = memo[b] = (slope, dp)
         return out
 
 
@@ -350,8 +405,12 @@ class SieveComponent:
             memo[mechanism] = out
         return out
 
-    def predict(self, base, ext, mechanism) -> np.ndarray:
-        """Predicted after-fractions per sample and the unaccounted mass, shape (t, a + 1)."""
+    def _inputs(self, base, ext, mechanism) -> tuple:
+        """What :meth:`predict` needs before the mass balance: the mechanism's parameters
+        by part ``named``, the PBM ``model``, its ``grid``, whether a cut class is added
+        (``cut``), the selection's ``diameters``, the bed ``stress`` per sample (Pa per N of
+        strength scale), the shape ``b``, and per-test breakage (``per_test``, ``c_t``,
+        ``r_t``, shapes (t,))."""
         c, r, lam, _, b = self._unpack(base)
         parts = self._parts(mechanism)
         named = {part: ext[i:j] for part, i, j, _ in parts}
@@ -366,6 +425,7 @@ class SieveComponent:
             stress = stress * np.exp(-4.0 * float(named["wall_friction"][0]) * self.depth /
                                      self.die)
         per_test = False
+        c_t = r_t = None
         if any(pp is not None and pp[1] != "bed_stress" for *_, pp in parts):
             c_t = np.full(self.n_units, c)
             r_t = np.full(self.n_units, r)
@@ -381,9 +441,19 @@ class SieveComponent:
                     r_t = np.clip(r_t * f, 0.05, 1.0)
                 per_test = per_test or parameter != "bed_stress"
         per_test = per_test and (np.ptp(c_t) > 0 or np.ptp(r_t) > 0)
-        table = self._selection.table(diameters, stress, b)
-        feed = np.concatenate([self.before, np.zeros((self.n_units, 1))], axis=1) if cut \
+        return named, model, grid, cut, diameters, stress, b, per_test, c_t, r_t
+
+    def _feed(self, cut: bool) -> np.ndarray:
+        """The feed per sample, with an empty class below the cut when there is one."""
+        return np.concatenate([self.before, np.zeros((self.n_units, 1))], axis=1) if cut \
             else self.before
+
+    def predict(self, base, ext, mechanism) -> np.ndarray:
+        """Predicted after-fractions per sample and the unaccounted mass, shape (t, a + 1)."""
+        named, model, grid, cut, diameters, stress, b, per_test, c_t, r_t = self._inputs(
+            base, ext, mechanism)
+        table = self._selection.table(diameters, stress, b)
+        feed = self._feed(cut)
         if per_test:  # one breakage matrix per test (breakage varying with a covariate)
             matrix = _test_matrices(grid, np.clip(c_t, 0.05, 200.0), r_t,
                                     model.parent_points)
@@ -412,6 +482,72 @@ class SieveComponent:
             self._counts_term_of = self.counts
         return dirichlet_multinomial_loglik(self.counts, self.predict(base, ext, mechanism),
                                             self._unpack(base)[3], self._counts_term)
+
+    def loglik_grad(self, base, ext, mechanism) -> np.ndarray | None:
+        """Derivatives of :meth:`loglik` in the parameters ``(base, ext)``, shape
+        (t, n_base + n_ext); a column of NaN where the derivative is not analytic (``c`` and
+        ``d_max/d_p``, whose breakage matrix is rebuilt, the cut diameter, covariate
+        exponents); None for a mechanism that makes breakage differ between tests.
+
+        Backwards through :meth:`predict` (each sample's likelihood depends on its own row
+        only): the Dirichlet-multinomial derivative in the predicted fractions
+        (:func:`multiscale.diagnose.locate.dirichlet_multinomial_grad`), the
+        renormalisation ``p = q / sum q``, the floored unaccounted mass, the clip and the
+        feed total give ``dl/dm``; the one-stage balance ``m = f + (f T)(M^T - I)`` (and
+        ``+ s (f T M^T)_{pan 0} (M^T - I)`` with secondary breakage) gives ``dl/dT`` and
+        ``dl/ds``; the selection's derivatives (:meth:`_GridSelection.derivatives`) the
+        stress multiplier's and shape's columns, Janssen's coefficient acting through
+        ``ln sigma`` as the stress multiplier does.
+        """
+        parts = self._parts(mechanism)
+        if any(pp is not None and pp[1] != "bed_stress" for *_, pp in parts):
+            return None
+        named, model, _, cut, diameters, stress, b, _, _, _ = self._inputs(base, ext,
+                                                                            mechanism)
+        _, _, lam, conc, _ = self._unpack(base)
+        table = self._selection.table(diameters, stress, b)
+        feed = self._feed(cut)
+        mt = model.matrix.T
+        gain = mt - np.eye(mt.shape[0])  # (f T) gain = mass change
+        broken = feed * table
+        mass = feed + broken @ gain
+        s = float(named["secondary_breakage"][0]) if "secondary_breakage" in named else None
+        if s is not None:
+            fresh = broken @ mt
+            fresh[:, -1] = 0.0  # the pan is a sink
+            again = fresh @ gain
+            mass = mass + s * again
+        kept = mass[:, :-1] if cut else mass
+        total = feed.sum(axis=1, keepdims=True)
+        out = np.clip(kept, 0.0, None) / total
+        lost_raw = 1.0 - out.sum(axis=1, keepdims=True)
+        q = np.concatenate([out, np.maximum(lost_raw, _LOST_FLOOR)], axis=1)
+        q_sum = q.sum(axis=1, keepdims=True)
+        probs = q / q_sum
+        g_p, g_conc = dirichlet_multinomial_grad(self.counts, probs, conc)
+        g_q = (g_p - np.sum(g_p * probs, axis=1, keepdims=True)) / q_sum
+        g_out = g_q[:, :-1] - np.where(lost_raw > _LOST_FLOOR, g_q[:, -1:], 0.0)
+        g_mass = np.zeros_like(mass)
+        g_mass[:, :kept.shape[1]] = np.where(kept > 0, g_out / total, 0.0)
+        g_broken = g_mass @ gain.T
+        by_name = {"concentration": g_conc}
+        if s is not None:
+            by_name["secondary_breakage"] = np.sum(g_mass * again, axis=1)
+            g_fresh = s * g_broken
+            g_fresh[:, -1] = 0.0
+            g_broken = g_broken + g_fresh @ mt.T
+        g_table = feed * g_broken
+        d_log, d_b = self._selection.derivatives(diameters, stress, b)
+        g_log = np.sum(g_table * d_log, axis=1)  # per unit change of ln sigma
+        by_name["stress_multiplier"] = g_log / lam
+        by_name["strength_shape"] = np.sum(g_table * d_b, axis=1)
+        if "wall_friction" in named:
+            by_name["wall_friction"] = g_log * (-4.0 * self.depth / self.die)
+        nan = np.full(self.n_units, np.nan)
+        cols = [by_name.get(p.name, nan) for p in self.base_parameters]
+        for part, i, j, _ in parts:
+            cols += [by_name[part]] if part in by_name else [nan] * (j - i)
+        return np.stack(cols, axis=1)
 
     def simulate(self, base, rng: np.random.Generator, ext=None, mechanism=None
                  ) -> SieveComponent:
