@@ -168,18 +168,20 @@ def platen_phase(sim, z: float = TILES30K_PLATEN_Z, speed: float = 0.05) -> None
 
 
 def scaling(tiles=(1, 3, 6, 10), steps=2000, threads=(1,)) -> list[dict]:
-    """Cost per particle-step (kernel wall-clock time) for k x k tiles of the settled
-    packing under a platen, for each thread count."""
+    """Cost per particle-step (kernel wall-clock time) for k x k tiles of the settled packing
+    in ``tiles30k.in``'s set-up (its contact constants, the platen pressing at 0.05 m/s), for
+    each thread count (a call uses one thread per ``PARTICLES_PER_THREAD`` particles at most)."""
     out = []
     for k in tiles:
         for t in threads:
-            sim = tiles_simulation(k, t)
-            sim.run(1e-4, progress=False)  # build lists, first steps
+            sim = tiles_simulation(k, t, liggghts_contact=True)
+            platen_phase(sim)
+            sim.run(sim.time + 50 * sim.dt, progress=False)  # lists, first steps, compilation
             c0, s0 = sim.kernel_wall_seconds, sim.particle_steps
             sim.run(sim.time + steps * sim.dt, progress=False)
             ns = (sim.kernel_wall_seconds - c0) / (sim.particle_steps - s0) * 1e9
-            out.append({"n_particles": sim.n, "threads": t, "ns_per_particle_step": ns,
-                        "particle_steps_per_s": 1e9 / ns})
+            out.append({"n_particles": sim.n, "threads": t, "kernel_threads": sim.kernel_threads,
+                        "ns_per_particle_step": ns, "particle_steps_per_s": 1e9 / ns})
     return out
 
 
@@ -298,22 +300,28 @@ def plot_scaling(rows: list[dict], liggghts: dict, path) -> None:
     and LIGGGHTS tiles30k per MPI rank count (markers)."""
     import matplotlib
 
+    from dem.simulation import PARTICLES_PER_THREAD
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.0, 4.2))
     for t in sorted({r["threads"] for r in rows}):
         sel = [r for r in rows if r["threads"] == t]
+        label = f"ours, {t} thread{'s' if t > 1 else ''}"
+        if t > 1:
+            label += f" (one below {2 * PARTICLES_PER_THREAD} particles)"
         ax.plot([r["n_particles"] for r in sel], [r["particle_steps_per_s"] for r in sel], "o-",
-                label=f"ours, {t} thread{'s' if t > 1 else ''}")
+                label=label)
     for ranks, lg in sorted(liggghts.items()):
         ax.plot([30000], [lg["platen_particle_steps_per_s"]], "s", ms=8,
-                label=f"LIGGGHTS 3.8 tiles30k, {ranks} rank{'s' if ranks > 1 else ''}")
+                label=f"LIGGGHTS 3.8 tiles30k.in, {ranks} MPI rank{'s' if ranks > 1 else ''}")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("particles")
     ax.set_ylabel("particle-steps per second (wall clock)")
-    ax.set_title("DEM throughput: tiles of the settled bed under a platen")
+    ax.set_title("DEM throughput, 2-core machine: tiles of the settled bed\n"
+                 "under the platen of tiles30k.in (same contact constants)", fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
