@@ -110,6 +110,38 @@ def _incidence(n, pair_j, n_pairs, rev_start, rev_k):
 
 
 @njit
+def _add_buffered(p, k, sign, f, tq, radius, max_fn, sum_fn, n_fn, want_mean, mu_roll, pbuf,
+                  proll):
+    """Add buffered pair k to particle p: ``sign`` 1.0 if p is its first particle, -1.0 if
+    its second. ``a + (-1.0) b`` is ``a - b`` exactly, so these are the operations of the
+    one-thread scatter."""
+    fn = pbuf[k, 0]
+    e0 = pbuf[k, 1]
+    e1 = pbuf[k, 2]
+    e2 = pbuf[k, 3]
+    ft0 = pbuf[k, 4]
+    ft1 = pbuf[k, 5]
+    ft2 = pbuf[k, 6]
+    rp = radius[p]
+    f[p, 0] += sign * (fn * e0 + ft0)
+    f[p, 1] += sign * (fn * e1 + ft1)
+    f[p, 2] += sign * (fn * e2 + ft2)
+    tq[p, 0] -= rp * (e1 * ft2 - e2 * ft1)
+    tq[p, 1] -= rp * (e2 * ft0 - e0 * ft2)
+    tq[p, 2] -= rp * (e0 * ft1 - e1 * ft0)
+    if mu_roll > 0.0:
+        tq[p, 0] += sign * proll[k, 0]
+        tq[p, 1] += sign * proll[k, 1]
+        tq[p, 2] += sign * proll[k, 2]
+    if fn > 0.0:
+        if fn > max_fn[p]:
+            max_fn[p] = fn
+        if want_mean:
+            sum_fn[p] += fn
+            n_fn[p] += 1
+
+
+@njit
 def _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean, pair_i,
                 rev_start, rev_k, mu_roll, pcode, pbuf, proll, gx, gy, gz):
     """Gravity, zero torque and contact statistics of particles p0 <= p < p1, then (for
@@ -128,7 +160,6 @@ def _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mea
         sib[p] = 0
         if p0 == 0:
             continue
-        rp = radius[p]
         for q in range(rev_start[p], rev_start[p + 1]):  # pairs (i, p), increasing i
             k = rev_k[q]
             if pair_i[k] >= p0:
@@ -139,36 +170,16 @@ def _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mea
             if code == 2:
                 sib[p] = 1
                 continue
-            fn = pbuf[k, 0]
-            e0 = pbuf[k, 1]
-            e1 = pbuf[k, 2]
-            e2 = pbuf[k, 3]
-            ft0 = pbuf[k, 4]
-            ft1 = pbuf[k, 5]
-            ft2 = pbuf[k, 6]
-            f[p, 0] -= fn * e0 + ft0
-            f[p, 1] -= fn * e1 + ft1
-            f[p, 2] -= fn * e2 + ft2
-            tq[p, 0] -= rp * (e1 * ft2 - e2 * ft1)
-            tq[p, 1] -= rp * (e2 * ft0 - e0 * ft2)
-            tq[p, 2] -= rp * (e0 * ft1 - e1 * ft0)
-            if mu_roll > 0.0:
-                tq[p, 0] -= proll[k, 0]
-                tq[p, 1] -= proll[k, 1]
-                tq[p, 2] -= proll[k, 2]
-            if fn > 0.0:
-                if fn > max_fn[p]:
-                    max_fn[p] = fn
-                if want_mean:
-                    sum_fn[p] += fn
-                    n_fn[p] += 1
+            _add_buffered(p, k, -1.0, f, tq, radius, max_fn, sum_fn, n_fn, want_mean, mu_roll,
+                          pbuf, proll)
 
 
 @njit
-def _pair_loop(p0, p1, boundary, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
+def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
                want_mean, pair_i, pair_j, pair_c, pair_h, pair_start, use_family, mu_roll,
                hist_dt, pcode, pbuf, proll):
-    """The pairs (i, j) of particles p0 <= i < p1, in pair order; updates shear histories.
+    """The pairs (i, j) of particles p0 <= i < p1 (of n), in pair order; updates shear
+    histories.
 
     ``boundary``: only the pairs with j >= p1 (j in a later range), their contacts written to
     the pair buffer. Otherwise the others, each adding its force, torques and statistics to
@@ -177,10 +188,11 @@ def _pair_loop(p0, p1, boundary, x, v, w, f, tq, radius, family, sib, max_fn, su
     Returns the last k with an overlap above its ``delta_max`` (``pair_c[k, 6]``), or -1.
     """
     last = -1
+    crossing = boundary or p1 < n  # pairs may reach past p1 (LLVM unswitches the loop on it)
     for k in range(pair_start[p0], pair_start[p1]):
         i = pair_i[k]
         j = pair_j[k]
-        outside = j >= p1
+        outside = crossing and j >= p1
         if outside != boundary:
             if not outside:
                 continue
@@ -191,30 +203,8 @@ def _pair_loop(p0, p1, boundary, x, v, w, f, tq, radius, family, sib, max_fn, su
             if code == 2:
                 sib[i] = 1
                 continue
-            fn = pbuf[k, 0]
-            e0 = pbuf[k, 1]
-            e1 = pbuf[k, 2]
-            e2 = pbuf[k, 3]
-            ft0 = pbuf[k, 4]
-            ft1 = pbuf[k, 5]
-            ft2 = pbuf[k, 6]
-            ri = radius[i]
-            f[i, 0] += fn * e0 + ft0
-            f[i, 1] += fn * e1 + ft1
-            f[i, 2] += fn * e2 + ft2
-            tq[i, 0] -= ri * (e1 * ft2 - e2 * ft1)
-            tq[i, 1] -= ri * (e2 * ft0 - e0 * ft2)
-            tq[i, 2] -= ri * (e0 * ft1 - e1 * ft0)
-            if mu_roll > 0.0:
-                tq[i, 0] += proll[k, 0]
-                tq[i, 1] += proll[k, 1]
-                tq[i, 2] += proll[k, 2]
-            if fn > 0.0:
-                if fn > max_fn[i]:
-                    max_fn[i] = fn
-                if want_mean:
-                    sum_fn[i] += fn
-                    n_fn[i] += 1
+            _add_buffered(i, k, 1.0, f, tq, radius, max_fn, sum_fn, n_fn, want_mean, mu_roll,
+                          pbuf, proll)
             continue
         d0 = x[i, 0] - x[j, 0]
         d1 = x[i, 1] - x[j, 1]

@@ -93,7 +93,7 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
     _init_range(0, n, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean, pair_i,
                 rev_start, rev_k, consts[0, 5], pcode, pbuf, proll, fparams[F_GX],
                 fparams[F_GY], fparams[F_GZ])
-    last_pair_over = _pair_loop(0, n, False, x, v, w, f, tq, radius, family, sib, max_fn,
+    last_pair_over = _pair_loop(0, n, n, False, x, v, w, f, tq, radius, family, sib, max_fn,
                                 sum_fn, n_fn, want_mean, pair_i, pair_j, pair_c, pair_h,
                                 pair_start, use_family, consts[0, 5], hist_dt, pcode, pbuf,
                                 proll)

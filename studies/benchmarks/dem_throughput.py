@@ -192,14 +192,16 @@ def large_worker(threads: int, steps: int) -> dict:
     sim = tiles_simulation(10, threads, liggghts_contact=True)
     sim.run(10 * sim.dt, progress=False)  # compiles (or loads) the threaded kernel: not timed
     out = {"n_particles": sim.n, "threads": threads}
+    seconds = 0.0
     for phase in ("gravity", "platen"):
         if phase == "platen":
             platen_phase(sim)
         w0, s0 = sim.kernel_wall_seconds, sim.particle_steps
         sim.run(sim.time + steps * sim.dt, progress=False)
+        seconds += sim.kernel_wall_seconds - w0
         out[f"{phase}_particle_steps_per_s"] = ((sim.particle_steps - s0)
                                                 / (sim.kernel_wall_seconds - w0))
-    out["particle_steps_per_s"] = 2 * steps * sim.n / sim.kernel_wall_seconds
+    out["particle_steps_per_s"] = 2 * steps * sim.n / seconds
     out["platen_force_N"] = float(sim.wall_force_on("platen")[2])  # upward, on the platen
     return out
 
