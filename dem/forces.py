@@ -110,35 +110,12 @@ def _incidence(n, pair_j, n_pairs, rev_start, rev_k):
 
 
 @njit
-def _add_buffered(p, k, sign, f, tq, radius, max_fn, sum_fn, n_fn, want_mean, mu_roll, pbuf,
-                  proll):
-    """Add buffered pair k to particle p: ``sign`` 1.0 if p is its first particle, -1.0 if
-    its second. ``a + (-1.0) b`` is ``a - b`` exactly, so these are the operations of the
-    one-thread scatter."""
-    fn = pbuf[k, 0]
-    e0 = pbuf[k, 1]
-    e1 = pbuf[k, 2]
-    e2 = pbuf[k, 3]
-    ft0 = pbuf[k, 4]
-    ft1 = pbuf[k, 5]
-    ft2 = pbuf[k, 6]
-    rp = radius[p]
-    f[p, 0] += sign * (fn * e0 + ft0)
-    f[p, 1] += sign * (fn * e1 + ft1)
-    f[p, 2] += sign * (fn * e2 + ft2)
-    tq[p, 0] -= rp * (e1 * ft2 - e2 * ft1)
-    tq[p, 1] -= rp * (e2 * ft0 - e0 * ft2)
-    tq[p, 2] -= rp * (e0 * ft1 - e1 * ft0)
-    if mu_roll > 0.0:
-        tq[p, 0] += sign * proll[k, 0]
-        tq[p, 1] += sign * proll[k, 1]
-        tq[p, 2] += sign * proll[k, 2]
-    if fn > 0.0:
-        if fn > max_fn[p]:
-            max_fn[p] = fn
-        if want_mean:
-            sum_fn[p] += fn
-            n_fn[p] += 1
+def _buffered_force(fn, e0, e1, e2, ft0, ft1, ft2, rp):
+    """Force on i and tangential torque basis ``r_p (e x F_t)`` (subtracted from p's torque)
+    of a buffered contact, as the one-thread scatter forms them. Scalars only: a helper with
+    array arguments called per pair costs reference counting."""
+    return (fn * e0 + ft0, fn * e1 + ft1, fn * e2 + ft2, rp * (e1 * ft2 - e2 * ft1),
+            rp * (e2 * ft0 - e0 * ft2), rp * (e0 * ft1 - e1 * ft0))
 
 
 @njit
@@ -170,8 +147,24 @@ def _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mea
             if code == 2:
                 sib[p] = 1
                 continue
-            _add_buffered(p, k, -1.0, f, tq, radius, max_fn, sum_fn, n_fn, want_mean, mu_roll,
-                          pbuf, proll)
+            fn = pbuf[k, 0]
+            fx, fy, fz, c0, c1, c2 = _buffered_force(fn, pbuf[k, 1], pbuf[k, 2], pbuf[k, 3],
+                                                     pbuf[k, 4], pbuf[k, 5], pbuf[k, 6], radius[p])
+            f[p, 0] -= fx
+            f[p, 1] -= fy
+            f[p, 2] -= fz
+            tq[p, 0] -= c0
+            tq[p, 1] -= c1
+            tq[p, 2] -= c2
+            if mu_roll > 0.0:
+                tq[p, 0] -= proll[k, 0]
+                tq[p, 1] -= proll[k, 1]
+                tq[p, 2] -= proll[k, 2]
+            if fn > 0.0:
+                max_fn[p] = max(max_fn[p], fn)
+                if want_mean:
+                    sum_fn[p] += fn
+                    n_fn[p] += 1
 
 
 @njit
@@ -203,8 +196,24 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn,
             if code == 2:
                 sib[i] = 1
                 continue
-            _add_buffered(i, k, 1.0, f, tq, radius, max_fn, sum_fn, n_fn, want_mean, mu_roll,
-                          pbuf, proll)
+            fn = pbuf[k, 0]
+            fx, fy, fz, c0, c1, c2 = _buffered_force(fn, pbuf[k, 1], pbuf[k, 2], pbuf[k, 3],
+                                                     pbuf[k, 4], pbuf[k, 5], pbuf[k, 6], radius[i])
+            f[i, 0] += fx
+            f[i, 1] += fy
+            f[i, 2] += fz
+            tq[i, 0] -= c0
+            tq[i, 1] -= c1
+            tq[i, 2] -= c2
+            if mu_roll > 0.0:
+                tq[i, 0] += proll[k, 0]
+                tq[i, 1] += proll[k, 1]
+                tq[i, 2] += proll[k, 2]
+            if fn > 0.0:
+                max_fn[i] = max(max_fn[i], fn)
+                if want_mean:
+                    sum_fn[i] += fn
+                    n_fn[i] += 1
             continue
         d0 = x[i, 0] - x[j, 0]
         d1 = x[i, 1] - x[j, 1]

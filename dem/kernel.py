@@ -152,15 +152,17 @@ def _kick_drift(p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, dt):
 
 
 @njit
-def _breaks(i, mode, strength, damage, max_fn, sum_fn, n_fn):
-    """Break criterion of particle i (module docstring)."""
+def _breaks(mode, max_fn, sum_fn, n_fn, strength, damage):
+    """Break criterion of one particle (module docstring). Scalars only: with array arguments
+    this call per particle and step cost reference counting (the bed with breakage ran at
+    0.6x the rate of the bed without)."""
     if mode == 1:
-        crit = max_fn[i]
-    elif n_fn[i] > 0:
-        crit = sum_fn[i] / n_fn[i]
+        crit = max_fn
+    elif n_fn > 0:
+        crit = sum_fn / n_fn
     else:
         crit = 0.0
-    return crit >= strength[i] * (1.0 - damage[i])
+    return crit >= strength * (1.0 - damage)
 
 
 @njit
@@ -184,7 +186,7 @@ def _kick(p0, p1, v, w, f, tq, inv_mass, inv_inertia, hdt, mode, strength, damag
             imax = i
         if bad < 0 and not (s - s == 0.0):  # NaN or Inf (inf - inf is NaN)
             bad = i
-        if mode > 0 and _breaks(i, mode, strength, damage, max_fn, sum_fn, n_fn):
+        if mode > 0 and _breaks(mode, max_fn[i], sum_fn[i], n_fn[i], strength[i], damage[i]):
             n_break += 1
     return vmax2, imax, bad, n_break
 
@@ -243,7 +245,7 @@ def _end_step(n, vmax2, imax, bad, n_break, force_status, strength, damage, max_
         mode = iparams[I_BREAK_MODE]
         nb = 0
         for i in range(n):
-            if _breaks(i, mode, strength, damage, max_fn, sum_fn, n_fn):
+            if _breaks(mode, max_fn[i], sum_fn[i], n_fn[i], strength[i], damage[i]):
                 break_idx[nb] = i
                 nb += 1
         iparams[I_NBREAK] = nb
