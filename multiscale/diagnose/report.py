@@ -5,9 +5,12 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import xarray as xr
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 __all__ = ["DiagnosisReport"]
 
@@ -110,6 +113,8 @@ class DiagnosisReport:
 
     def to_dataset(self) -> xr.Dataset:
         """The report as an xarray Dataset (comparisons and candidates as dimensions)."""
+        import xarray as xr  # here, not at import: a diagnosis without an archive needs none
+
         comp = self.comparisons_before
         after = {(c["data"], c["axis"], c["where"]): c for c in self.comparisons_after}
         ds = xr.Dataset(
