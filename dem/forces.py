@@ -182,128 +182,139 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn,
     """
     last = -1
     crossing = boundary or p1 < n  # pairs may reach past p1 (LLVM unswitches the loop on it)
-    for k in range(pair_start[p0], pair_start[p1]):
-        i = pair_i[k]
-        j = pair_j[k]
-        outside = crossing and j >= p1
-        if outside != boundary:
-            if not outside:
+    for i in range(p0, p1):  # the pair list is grouped by i: pairs of i are one slice
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2]
+        vi0 = v[i, 0]
+        vi1 = v[i, 1]
+        vi2 = v[i, 2]
+        wi0 = w[i, 0]
+        wi1 = w[i, 1]
+        wi2 = w[i, 2]
+        ri = radius[i]
+        fam_i = family[i]
+        for k in range(pair_start[i], pair_start[i + 1]):
+            j = pair_j[k]
+            outside = crossing and j >= p1
+            if outside != boundary:
+                if not outside:
+                    continue
+                # a buffered pair: add it to i (as the scatter below would)
+                code = pcode[k]
+                if code == 0:
+                    continue
+                if code == 2:
+                    sib[i] = 1
+                    continue
+                fn = pbuf[k, 0]
+                fx, fy, fz, c0, c1, c2 = _buffered_force(fn, pbuf[k, 1], pbuf[k, 2], pbuf[k, 3],
+                                                         pbuf[k, 4], pbuf[k, 5], pbuf[k, 6], ri)
+                f[i, 0] += fx
+                f[i, 1] += fy
+                f[i, 2] += fz
+                tq[i, 0] -= c0
+                tq[i, 1] -= c1
+                tq[i, 2] -= c2
+                if mu_roll > 0.0:
+                    tq[i, 0] += proll[k, 0]
+                    tq[i, 1] += proll[k, 1]
+                    tq[i, 2] += proll[k, 2]
+                if fn > 0.0:
+                    max_fn[i] = max(max_fn[i], fn)
+                    if want_mean:
+                        sum_fn[i] += fn
+                        n_fn[i] += 1
                 continue
-            # a buffered pair: add it to i (as the scatter below would)
-            code = pcode[k]
-            if code == 0:
+            d0 = xi0 - x[j, 0]
+            d1 = xi1 - x[j, 1]
+            d2 = xi2 - x[j, 2]
+            rsum = pair_c[k, 0]
+            dd = d0 * d0 + d1 * d1 + d2 * d2
+            if dd >= rsum * rsum or (use_family and fam_i >= 0 and fam_i == family[j]):
+                pair_h[k, 0] = 0.0
+                pair_h[k, 1] = 0.0
+                pair_h[k, 2] = 0.0
+                code = 0 if dd >= rsum * rsum else 2
+                if boundary:
+                    pcode[k] = code
+                elif code == 2:
+                    sib[i] = 1
+                    sib[j] = 1
                 continue
-            if code == 2:
-                sib[i] = 1
+            d = math.sqrt(dd)
+            delta = rsum - d
+            if delta > pair_c[k, 6]:
+                last = k
+            inv = 1.0 / d
+            e0 = d0 * inv
+            e1 = d1 * inv
+            e2 = d2 * inv
+            ri = radius[i]
+            rj = radius[j]
+            fn, ft0, ft1, ft2, s0, s1, s2 = _contact_force(
+                delta, e0, e1, e2, vi0 - v[j, 0], vi1 - v[j, 1], vi2 - v[j, 2],
+                ri * wi0 + rj * w[j, 0], ri * wi1 + rj * w[j, 1],
+                ri * wi2 + rj * w[j, 2], pair_c[k, 1], pair_c[k, 2], pair_c[k, 3],
+                pair_c[k, 4], pair_c[k, 5], pair_h[k, 0], pair_h[k, 1], pair_h[k, 2], hist_dt)
+            pair_h[k, 0] = s0
+            pair_h[k, 1] = s1
+            pair_h[k, 2] = s2
+            m0 = 0.0
+            m1 = 0.0
+            m2 = 0.0
+            if mu_roll > 0.0:
+                m0, m1, m2 = _rolling_torque(wi0 - w[j, 0], wi1 - w[j, 1],
+                                             wi2 - w[j, 2], fn, pair_c[k, 7], mu_roll)
+            if boundary:
+                pcode[k] = 1
+                pbuf[k, 0] = fn
+                pbuf[k, 1] = e0
+                pbuf[k, 2] = e1
+                pbuf[k, 3] = e2
+                pbuf[k, 4] = ft0
+                pbuf[k, 5] = ft1
+                pbuf[k, 6] = ft2
+                if mu_roll > 0.0:
+                    proll[k, 0] = m0
+                    proll[k, 1] = m1
+                    proll[k, 2] = m2
                 continue
-            fn = pbuf[k, 0]
-            fx, fy, fz, c0, c1, c2 = _buffered_force(fn, pbuf[k, 1], pbuf[k, 2], pbuf[k, 3],
-                                                     pbuf[k, 4], pbuf[k, 5], pbuf[k, 6], radius[i])
+            fx = fn * e0 + ft0
+            fy = fn * e1 + ft1
+            fz = fn * e2 + ft2
             f[i, 0] += fx
             f[i, 1] += fy
             f[i, 2] += fz
-            tq[i, 0] -= c0
-            tq[i, 1] -= c1
-            tq[i, 2] -= c2
+            f[j, 0] -= fx
+            f[j, 1] -= fy
+            f[j, 2] -= fz
+            t0 = e1 * ft2 - e2 * ft1
+            t1 = e2 * ft0 - e0 * ft2
+            t2 = e0 * ft1 - e1 * ft0
+            tq[i, 0] -= ri * t0
+            tq[i, 1] -= ri * t1
+            tq[i, 2] -= ri * t2
+            tq[j, 0] -= rj * t0
+            tq[j, 1] -= rj * t1
+            tq[j, 2] -= rj * t2
             if mu_roll > 0.0:
-                tq[i, 0] += proll[k, 0]
-                tq[i, 1] += proll[k, 1]
-                tq[i, 2] += proll[k, 2]
+                tq[i, 0] += m0
+                tq[i, 1] += m1
+                tq[i, 2] += m2
+                tq[j, 0] -= m0
+                tq[j, 1] -= m1
+                tq[j, 2] -= m2
             if fn > 0.0:
-                max_fn[i] = max(max_fn[i], fn)
+                if fn > max_fn[i]:
+                    max_fn[i] = fn
+                if fn > max_fn[j]:
+                    max_fn[j] = fn
                 if want_mean:
                     sum_fn[i] += fn
+                    sum_fn[j] += fn
                     n_fn[i] += 1
-            continue
-        d0 = x[i, 0] - x[j, 0]
-        d1 = x[i, 1] - x[j, 1]
-        d2 = x[i, 2] - x[j, 2]
-        rsum = pair_c[k, 0]
-        dd = d0 * d0 + d1 * d1 + d2 * d2
-        if dd >= rsum * rsum or (use_family and family[i] >= 0 and family[i] == family[j]):
-            pair_h[k, 0] = 0.0
-            pair_h[k, 1] = 0.0
-            pair_h[k, 2] = 0.0
-            code = 0 if dd >= rsum * rsum else 2
-            if boundary:
-                pcode[k] = code
-            elif code == 2:
-                sib[i] = 1
-                sib[j] = 1
-            continue
-        d = math.sqrt(dd)
-        delta = rsum - d
-        if delta > pair_c[k, 6]:
-            last = k
-        inv = 1.0 / d
-        e0 = d0 * inv
-        e1 = d1 * inv
-        e2 = d2 * inv
-        ri = radius[i]
-        rj = radius[j]
-        fn, ft0, ft1, ft2, s0, s1, s2 = _contact_force(
-            delta, e0, e1, e2, v[i, 0] - v[j, 0], v[i, 1] - v[j, 1], v[i, 2] - v[j, 2],
-            ri * w[i, 0] + rj * w[j, 0], ri * w[i, 1] + rj * w[j, 1],
-            ri * w[i, 2] + rj * w[j, 2], pair_c[k, 1], pair_c[k, 2], pair_c[k, 3],
-            pair_c[k, 4], pair_c[k, 5], pair_h[k, 0], pair_h[k, 1], pair_h[k, 2], hist_dt)
-        pair_h[k, 0] = s0
-        pair_h[k, 1] = s1
-        pair_h[k, 2] = s2
-        m0 = 0.0
-        m1 = 0.0
-        m2 = 0.0
-        if mu_roll > 0.0:
-            m0, m1, m2 = _rolling_torque(w[i, 0] - w[j, 0], w[i, 1] - w[j, 1],
-                                         w[i, 2] - w[j, 2], fn, pair_c[k, 7], mu_roll)
-        if boundary:
-            pcode[k] = 1
-            pbuf[k, 0] = fn
-            pbuf[k, 1] = e0
-            pbuf[k, 2] = e1
-            pbuf[k, 3] = e2
-            pbuf[k, 4] = ft0
-            pbuf[k, 5] = ft1
-            pbuf[k, 6] = ft2
-            if mu_roll > 0.0:
-                proll[k, 0] = m0
-                proll[k, 1] = m1
-                proll[k, 2] = m2
-            continue
-        fx = fn * e0 + ft0
-        fy = fn * e1 + ft1
-        fz = fn * e2 + ft2
-        f[i, 0] += fx
-        f[i, 1] += fy
-        f[i, 2] += fz
-        f[j, 0] -= fx
-        f[j, 1] -= fy
-        f[j, 2] -= fz
-        t0 = e1 * ft2 - e2 * ft1
-        t1 = e2 * ft0 - e0 * ft2
-        t2 = e0 * ft1 - e1 * ft0
-        tq[i, 0] -= ri * t0
-        tq[i, 1] -= ri * t1
-        tq[i, 2] -= ri * t2
-        tq[j, 0] -= rj * t0
-        tq[j, 1] -= rj * t1
-        tq[j, 2] -= rj * t2
-        if mu_roll > 0.0:
-            tq[i, 0] += m0
-            tq[i, 1] += m1
-            tq[i, 2] += m2
-            tq[j, 0] -= m0
-            tq[j, 1] -= m1
-            tq[j, 2] -= m2
-        if fn > 0.0:
-            if fn > max_fn[i]:
-                max_fn[i] = fn
-            if fn > max_fn[j]:
-                max_fn[j] = fn
-            if want_mean:
-                sum_fn[i] += fn
-                sum_fn[j] += fn
-                n_fn[i] += 1
-                n_fn[j] += 1
+                    n_fn[j] += 1
     return last
 
 
