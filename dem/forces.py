@@ -64,8 +64,9 @@ def _near_walls(n, x, radius, wall_kind, wall_geom, margin, wall_h, wall_n, wall
     """The walls each particle may touch before the lists are built again: those closer than
     ``margin`` now (:func:`dem.kernel._advance` builds them with every pair list and when a
     wall has moved skin/2, with margin 1.5 skin: a particle moves at most a skin, a wall skin/2
-    in between). In wall order, so skipping the others adds nothing and changes no bit; their
-    shear histories were zeroed when their contacts opened. wall_n (n,), wall_list (n, W)."""
+    in between). In wall order, so skipping the others adds nothing and changes no bit. Their
+    shear histories are zeroed here, as evaluating an open contact zeroes it (in a run they are
+    zero already). wall_n (n,), wall_list (n, W); wall_h (n * W, 3)."""
     nw = wall_kind.shape[0]
     for p in range(n):
         rp = radius[p]
@@ -169,7 +170,7 @@ def _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mea
 
 @njit
 def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
-               want_mean, pair_i, pair_j, pair_c, pair_h, pair_start, use_family, mu_roll,
+               want_mean, pair_j, pair_c, pair_h, pair_start, use_family, mu_roll,
                hist_dt, pcode, pbuf, proll):
     """The pairs (i, j) of particles p0 <= i < p1 (of n), in pair order; updates shear
     histories.
@@ -181,7 +182,7 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn,
     Returns the last k with an overlap above its ``delta_max`` (``pair_c[k, 6]``), or -1.
     """
     last = -1
-    crossing = boundary or p1 < n  # pairs may reach past p1 (LLVM unswitches the loop on it)
+    crossing = boundary or p1 < n  # pairs may reach past p1: one thread never tests j
     for i in range(p0, p1):  # the pair list is grouped by i: pairs of i are one slice
         xi0 = x[i, 0]
         xi1 = x[i, 1]

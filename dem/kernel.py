@@ -94,8 +94,8 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
                 rev_start, rev_k, consts[0, 5], pcode, pbuf, proll, fparams[F_GX],
                 fparams[F_GY], fparams[F_GZ])
     last_pair_over = _pair_loop(0, n, n, False, x, v, w, f, tq, radius, family, sib, max_fn,
-                                sum_fn, n_fn, want_mean, pair_i, pair_j, pair_c, pair_h,
-                                pair_start, use_family, consts[0, 5], hist_dt, pcode, pbuf,
+                                sum_fn, n_fn, want_mean, pair_j, pair_c, pair_h, pair_start,
+                                use_family, consts[0, 5], hist_dt, pcode, pbuf,
                                 proll)
     escaped, wall_over, n_family = _wall_range(
         0, n, True, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c, wall_kind,
@@ -124,11 +124,20 @@ def _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h, pa
     iparams[I_NBUILT] = n
     iparams[I_NREBUILD] += 1
     iparams[I_REBUILD] = 0
+    _derived_lists(n, x, radius, pair_j, wall_kind, wall_geom, wall_h, fparams, iparams,
+                   scratch, threaded)
+    return 0
+
+
+@njit
+def _derived_lists(n, x, radius, pair_j, wall_kind, wall_geom, wall_h, fparams, iparams,
+                   scratch, threaded):
+    """What a kernel call derives from the pair list and the walls: the near walls and, for
+    threads, the incidence list (in ``scratch``, :func:`dem.forces._scratch`)."""
     if threaded:
-        _incidence(n, pair_j, np_new, scratch[3], scratch[4])
+        _incidence(n, pair_j, iparams[I_NPAIRS], scratch[3], scratch[4])
     _near_walls(n, x, radius, wall_kind, wall_geom, WALL_MARGIN * fparams[F_SKIN], wall_h,
                 scratch[7], scratch[8])
-    return 0
 
 
 @njit
@@ -268,10 +277,8 @@ def _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x
         if st != 0:
             return st
     else:
-        if threaded:
-            _incidence(n, pair_j, iparams[I_NPAIRS], scratch[3], scratch[4])
-        _near_walls(n, x, radius, wall_kind, wall_geom, WALL_MARGIN * fparams[F_SKIN],
-                    wall_h, scratch[7], scratch[8])
+        _derived_lists(n, x, radius, pair_j, wall_kind, wall_geom, wall_h, fparams, iparams,
+                       scratch, threaded)
     if iparams[I_FORCES_VALID] == 0:
         st = _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
                              n_fn, pw_c, pair_i, pair_j, pair_c, pair_h, pair_start,

@@ -67,7 +67,7 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
     for c in prange(n_chunks):  # pairs reaching into a later range, into the pair buffer
         chunk_out[c, 0] = _pair_loop(n * c // n_chunks, n * (c + 1) // n_chunks, n, True, x, v,
                                      w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
-                                     want_mean, pair_i, pair_j, pair_c, pair_h, pair_start,
+                                     want_mean, pair_j, pair_c, pair_h, pair_start,
                                      use_family, consts[0, 5], hist_dt, pcode, pbuf, proll)
     for c in prange(n_chunks):  # each range in the one-thread order, then its walls
         p0 = n * c // n_chunks
@@ -76,7 +76,7 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
                     rev_start, rev_k, consts[0, 5], pcode, pbuf, proll, fparams[F_GX],
                     fparams[F_GY], fparams[F_GZ])
         last = _pair_loop(p0, p1, n, False, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn,
-                          n_fn, want_mean, pair_i, pair_j, pair_c, pair_h, pair_start,
+                          n_fn, want_mean, pair_j, pair_c, pair_h, pair_start,
                           use_family, consts[0, 5], hist_dt, pcode, pbuf, proll)
         chunk_out[c, 0] = max(chunk_out[c, 0], last)
         escaped, wall_over, n_family = _wall_range(
