@@ -38,6 +38,10 @@ from dem._jit import njit
 from dem.contact import _contact_force, _rolling_torque
 from dem.walls import PLANE, _wall_gap
 
+#: Unsigned offsets into flat views: an unsigned index needs no wraparound test in numba
+#: (:func:`_pair_loop`).
+U1, U2, U3, U4, U5, U6, U7, U8 = (np.uint64(c) for c in range(1, 9))
+
 #: Columns of the pair buffer (module docstring).
 N_PAIR_BUFFER = 7
 
@@ -180,23 +184,40 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn,
     both particles, and the buffered ones adding theirs to i (j's range adds them to j).
 
     Returns the last k with an overlap above its ``delta_max`` (``pair_c[k, 6]``), or -1.
+
+    The (n, 3) particle arrays and the (P, 8) / (P, 3) pair arrays are read through flat
+    views at unsigned offsets (3 i + a, 8 k + c): numba then emits no negative-index test and
+    no row-stride multiply per access, and LLVM shares 3 j among x, v, w, f and tq. Same
+    arithmetic, so the same bits. With the kicks done alike (:mod:`dem.kernel`) a step of
+    2700 spheres ran 600 instructions per particle-step instead of 677 (valgrind).
     """
     last = -1
+    xf = x.reshape(x.size)
+    vf = v.reshape(v.size)
+    wf = w.reshape(w.size)
+    ff = f.reshape(f.size)
+    tf = tq.reshape(tq.size)
+    cf = pair_c.reshape(pair_c.size)
+    hf = pair_h.reshape(pair_h.size)
     crossing = boundary or p1 < n  # pairs may reach past p1: one thread never tests j
     for i in range(p0, p1):  # the pair list is grouped by i: pairs of i are one slice
-        xi0 = x[i, 0]
-        xi1 = x[i, 1]
-        xi2 = x[i, 2]
-        vi0 = v[i, 0]
-        vi1 = v[i, 1]
-        vi2 = v[i, 2]
-        wi0 = w[i, 0]
-        wi1 = w[i, 1]
-        wi2 = w[i, 2]
+        bi = U3 * np.uint64(i)
+        xi0 = xf[bi]
+        xi1 = xf[bi + U1]
+        xi2 = xf[bi + U2]
+        vi0 = vf[bi]
+        vi1 = vf[bi + U1]
+        vi2 = vf[bi + U2]
+        wi0 = wf[bi]
+        wi1 = wf[bi + U1]
+        wi2 = wf[bi + U2]
         ri = radius[i]
         fam_i = family[i]
         for k in range(pair_start[i], pair_start[i + 1]):
             j = pair_j[k]
+            ju = np.uint64(j)
+            bj = U3 * ju
+            hk = U3 * np.uint64(k)
             outside = crossing and j >= p1
             if outside != boundary:
                 if not outside:
@@ -211,62 +232,62 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn,
                 fn = pbuf[k, 0]
                 fx, fy, fz, c0, c1, c2 = _buffered_force(fn, pbuf[k, 1], pbuf[k, 2], pbuf[k, 3],
                                                          pbuf[k, 4], pbuf[k, 5], pbuf[k, 6], ri)
-                f[i, 0] += fx
-                f[i, 1] += fy
-                f[i, 2] += fz
-                tq[i, 0] -= c0
-                tq[i, 1] -= c1
-                tq[i, 2] -= c2
+                ff[bi] += fx
+                ff[bi + U1] += fy
+                ff[bi + U2] += fz
+                tf[bi] -= c0
+                tf[bi + U1] -= c1
+                tf[bi + U2] -= c2
                 if mu_roll > 0.0:
-                    tq[i, 0] += proll[k, 0]
-                    tq[i, 1] += proll[k, 1]
-                    tq[i, 2] += proll[k, 2]
+                    tf[bi] += proll[k, 0]
+                    tf[bi + U1] += proll[k, 1]
+                    tf[bi + U2] += proll[k, 2]
                 if fn > 0.0:
                     max_fn[i] = max(max_fn[i], fn)
                     if want_mean:
                         sum_fn[i] += fn
                         n_fn[i] += 1
                 continue
-            d0 = xi0 - x[j, 0]
-            d1 = xi1 - x[j, 1]
-            d2 = xi2 - x[j, 2]
-            rsum = pair_c[k, 0]
+            d0 = xi0 - xf[bj]
+            d1 = xi1 - xf[bj + U1]
+            d2 = xi2 - xf[bj + U2]
+            ck = U8 * np.uint64(k)
+            rsum = cf[ck]
             dd = d0 * d0 + d1 * d1 + d2 * d2
-            if dd >= rsum * rsum or (use_family and fam_i >= 0 and fam_i == family[j]):
-                pair_h[k, 0] = 0.0
-                pair_h[k, 1] = 0.0
-                pair_h[k, 2] = 0.0
+            if dd >= rsum * rsum or (use_family and fam_i >= 0 and fam_i == family[ju]):
+                hf[hk] = 0.0
+                hf[hk + U1] = 0.0
+                hf[hk + U2] = 0.0
                 code = 0 if dd >= rsum * rsum else 2
                 if boundary:
                     pcode[k] = code
                 elif code == 2:
                     sib[i] = 1
-                    sib[j] = 1
+                    sib[ju] = 1
                 continue
             d = math.sqrt(dd)
             delta = rsum - d
-            if delta > pair_c[k, 6]:
+            if delta > cf[ck + U6]:
                 last = k
             inv = 1.0 / d
             e0 = d0 * inv
             e1 = d1 * inv
             e2 = d2 * inv
-            ri = radius[i]
-            rj = radius[j]
+            rj = radius[ju]
             fn, ft0, ft1, ft2, s0, s1, s2 = _contact_force(
-                delta, e0, e1, e2, vi0 - v[j, 0], vi1 - v[j, 1], vi2 - v[j, 2],
-                ri * wi0 + rj * w[j, 0], ri * wi1 + rj * w[j, 1],
-                ri * wi2 + rj * w[j, 2], pair_c[k, 1], pair_c[k, 2], pair_c[k, 3],
-                pair_c[k, 4], pair_c[k, 5], pair_h[k, 0], pair_h[k, 1], pair_h[k, 2], hist_dt)
-            pair_h[k, 0] = s0
-            pair_h[k, 1] = s1
-            pair_h[k, 2] = s2
+                delta, e0, e1, e2, vi0 - vf[bj], vi1 - vf[bj + U1], vi2 - vf[bj + U2],
+                ri * wi0 + rj * wf[bj], ri * wi1 + rj * wf[bj + U1],
+                ri * wi2 + rj * wf[bj + U2], cf[ck + U1], cf[ck + U2], cf[ck + U3],
+                cf[ck + U4], cf[ck + U5], hf[hk], hf[hk + U1], hf[hk + U2], hist_dt)
+            hf[hk] = s0
+            hf[hk + U1] = s1
+            hf[hk + U2] = s2
             m0 = 0.0
             m1 = 0.0
             m2 = 0.0
             if mu_roll > 0.0:
-                m0, m1, m2 = _rolling_torque(wi0 - w[j, 0], wi1 - w[j, 1],
-                                             wi2 - w[j, 2], fn, pair_c[k, 7], mu_roll)
+                m0, m1, m2 = _rolling_torque(wi0 - wf[bj], wi1 - wf[bj + U1],
+                                             wi2 - wf[bj + U2], fn, cf[ck + U7], mu_roll)
             if boundary:
                 pcode[k] = 1
                 pbuf[k, 0] = fn
@@ -284,38 +305,38 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn,
             fx = fn * e0 + ft0
             fy = fn * e1 + ft1
             fz = fn * e2 + ft2
-            f[i, 0] += fx
-            f[i, 1] += fy
-            f[i, 2] += fz
-            f[j, 0] -= fx
-            f[j, 1] -= fy
-            f[j, 2] -= fz
+            ff[bi] += fx
+            ff[bi + U1] += fy
+            ff[bi + U2] += fz
+            ff[bj] -= fx
+            ff[bj + U1] -= fy
+            ff[bj + U2] -= fz
             t0 = e1 * ft2 - e2 * ft1
             t1 = e2 * ft0 - e0 * ft2
             t2 = e0 * ft1 - e1 * ft0
-            tq[i, 0] -= ri * t0
-            tq[i, 1] -= ri * t1
-            tq[i, 2] -= ri * t2
-            tq[j, 0] -= rj * t0
-            tq[j, 1] -= rj * t1
-            tq[j, 2] -= rj * t2
+            tf[bi] -= ri * t0
+            tf[bi + U1] -= ri * t1
+            tf[bi + U2] -= ri * t2
+            tf[bj] -= rj * t0
+            tf[bj + U1] -= rj * t1
+            tf[bj + U2] -= rj * t2
             if mu_roll > 0.0:
-                tq[i, 0] += m0
-                tq[i, 1] += m1
-                tq[i, 2] += m2
-                tq[j, 0] -= m0
-                tq[j, 1] -= m1
-                tq[j, 2] -= m2
+                tf[bi] += m0
+                tf[bi + U1] += m1
+                tf[bi + U2] += m2
+                tf[bj] -= m0
+                tf[bj + U1] -= m1
+                tf[bj + U2] -= m2
             if fn > 0.0:
                 if fn > max_fn[i]:
                     max_fn[i] = fn
-                if fn > max_fn[j]:
-                    max_fn[j] = fn
+                if fn > max_fn[ju]:
+                    max_fn[ju] = fn
                 if want_mean:
                     sum_fn[i] += fn
-                    sum_fn[j] += fn
+                    sum_fn[ju] += fn
                     n_fn[i] += 1
-                    n_fn[j] += 1
+                    n_fn[ju] += 1
     return last
 
 

@@ -37,6 +37,9 @@ import numpy as np
 
 from dem._jit import njit
 from dem.forces import (
+    U1,
+    U2,
+    U3,
     _force_status,
     _incidence,
     _init_range,
@@ -142,18 +145,27 @@ def _derived_lists(n, x, radius, pair_j, wall_kind, wall_geom, wall_h, fparams, 
 
 @njit
 def _kick_drift(p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, dt):
-    """First half kick and drift of particles p0 <= i < p1; returns max |x - x_ref|^2."""
+    """First half kick and drift of particles p0 <= i < p1; returns max |x - x_ref|^2.
+    (Flat views at unsigned offsets, as in :func:`dem.forces._pair_loop`.)"""
+    xf = x.reshape(x.size)
+    vf = v.reshape(v.size)
+    wf = w.reshape(w.size)
+    ff = f.reshape(f.size)
+    tf = tq.reshape(tq.size)
+    rf = x_ref.reshape(x_ref.size)
     maxd2 = 0.0
     for i in range(p0, p1):
         im = inv_mass[i]
         ii = inv_inertia[i]
+        b = U3 * np.uint64(i)
         for a in range(3):
-            v[i, a] += hdt * f[i, a] * im
-            w[i, a] += hdt * tq[i, a] * ii
-            x[i, a] += dt * v[i, a]
-        q0 = x[i, 0] - x_ref[i, 0]
-        q1 = x[i, 1] - x_ref[i, 1]
-        q2 = x[i, 2] - x_ref[i, 2]
+            q = b + np.uint64(a)
+            vf[q] += hdt * ff[q] * im
+            wf[q] += hdt * tf[q] * ii
+            xf[q] += dt * vf[q]
+        q0 = xf[b] - rf[b]
+        q1 = xf[b + U1] - rf[b + U1]
+        q2 = xf[b + U2] - rf[b + U2]
         dq = q0 * q0 + q1 * q1 + q2 * q2
         if dq > maxd2:
             maxd2 = dq
@@ -183,13 +195,19 @@ def _kick(p0, p1, v, w, f, tq, inv_mass, inv_inertia, hdt, mode, strength, damag
     imax = p0
     bad = -1
     n_break = 0
+    vf = v.reshape(v.size)
+    wf = w.reshape(w.size)
+    ff = f.reshape(f.size)
+    tf = tq.reshape(tq.size)
     for i in range(p0, p1):
         im = inv_mass[i]
         ii = inv_inertia[i]
+        b = U3 * np.uint64(i)
         for a in range(3):
-            v[i, a] += hdt * f[i, a] * im
-            w[i, a] += hdt * tq[i, a] * ii
-        s = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
+            q = b + np.uint64(a)
+            vf[q] += hdt * ff[q] * im
+            wf[q] += hdt * tf[q] * ii
+        s = vf[b] * vf[b] + vf[b + U1] * vf[b + U1] + vf[b + U2] * vf[b + U2]
         if s > vmax2:
             vmax2 = s
             imax = i
