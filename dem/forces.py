@@ -36,7 +36,7 @@ import numpy as np
 
 from dem._jit import njit
 from dem.contact import _contact_force, _rolling_torque
-from dem.walls import PLANE, _wall_gap
+from dem.walls import _wall_gap
 
 #: Unsigned offsets into flat views: an unsigned index needs no wraparound test in numba
 #: (:func:`_pair_loop`).
@@ -73,18 +73,14 @@ def _near_walls(n, x, radius, wall_kind, wall_geom, margin, wall_h, wall_n, wall
     zero already). wall_n (n,), wall_list (n, W); wall_h (n * W, 3)."""
     nw = wall_kind.shape[0]
     for p in range(n):
-        rp = radius[p]
+        reach = radius[p] + margin  # near: the sphere grown by the margin overlaps the wall
         c = 0
         for kw in range(nw):
-            if wall_kind[kw] == PLANE:
-                gap = ((x[p, 0] - wall_geom[kw, 0]) * wall_geom[kw, 3]
-                       + (x[p, 1] - wall_geom[kw, 1]) * wall_geom[kw, 4]
-                       + (x[p, 2] - wall_geom[kw, 2]) * wall_geom[kw, 5]) - rp
-            else:
-                px = x[p, 0] - wall_geom[kw, 0]
-                py = x[p, 1] - wall_geom[kw, 1]
-                gap = wall_geom[kw, 6] - math.sqrt(px * px + py * py) - rp
-            if not gap >= margin:  # NaN positions keep every wall
+            delta = _wall_gap(wall_kind[kw], wall_geom[kw, 0], wall_geom[kw, 1],
+                              wall_geom[kw, 2], wall_geom[kw, 3], wall_geom[kw, 4],
+                              wall_geom[kw, 5], wall_geom[kw, 6], x[p, 0], x[p, 1], x[p, 2],
+                              reach)[0]
+            if not delta <= 0.0:  # NaN positions keep every wall
                 wall_list[p, c] = kw
                 c += 1
             else:
