@@ -49,7 +49,8 @@ N_PAIR_BUFFER = 7
 @njit
 def _scratch(n, n_pair_capacity, n_walls, rolling):
     """Work arrays of one kernel call: (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany,
-    wall_n, wall_list). The pair buffers are only needed by threads: (1, ...) for one."""
+    wall_n, wall_list, j_last). The pair buffers are only needed by threads: (1, ...) for
+    one."""
     nw = max(n_walls, 1)
     np_buf = n_pair_capacity if n_pair_capacity > 0 else 1
     return (np.zeros(np_buf, dtype=np.int8),
@@ -60,7 +61,8 @@ def _scratch(n, n_pair_capacity, n_walls, rolling):
             np.empty((n * nw, 3)),
             np.zeros(n, dtype=np.int64),
             np.zeros(n, dtype=np.int8),
-            np.zeros((n, nw), dtype=np.int8))
+            np.zeros((n, nw), dtype=np.int8),
+            np.full(n, -1, dtype=np.int64))
 
 
 @njit
@@ -92,9 +94,12 @@ def _near_walls(n, x, radius, wall_kind, wall_geom, margin, wall_h, wall_n, wall
 
 
 @njit
-def _incidence(n, pair_j, n_pairs, rev_start, rev_k):
+def _incidence(n, pair_j, pair_start, n_pairs, rev_start, rev_k, j_last):
     """Pairs in which each particle is the second, by a stable counting sort over pair_j:
-    ``rev_k[rev_start[p]:rev_start[p + 1]]`` in increasing pair index. (n + 1,), (P,)."""
+    ``rev_k[rev_start[p]:rev_start[p + 1]]`` in increasing pair index, and the largest
+    second particle of each particle's own pairs, ``j_last[p]`` (-1 if none: a range's
+    boundary pass skips the particles whose pairs all stay before its end). (n + 1,), (P,),
+    (n,)."""
     for p in range(n + 1):
         rev_start[p] = 0
     for k in range(n_pairs):
@@ -108,6 +113,11 @@ def _incidence(n, pair_j, n_pairs, rev_start, rev_k):
     for p in range(n, 0, -1):
         rev_start[p] = rev_start[p - 1]
     rev_start[0] = 0
+    for p in range(n):
+        last = -1
+        for k in range(pair_start[p], pair_start[p + 1]):
+            last = max(last, pair_j[k])
+        j_last[p] = last
 
 
 @njit
@@ -171,13 +181,15 @@ def _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mea
 @njit
 def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
                want_mean, pair_j, pair_c, pair_h, pair_start, use_family, mu_roll,
-               hist_dt, pcode, pbuf, proll):
+               hist_dt, pcode, pbuf, proll, j_last):
     """The pairs (i, j) of particles p0 <= i < p1 (of n), in pair order; updates shear
     histories.
 
     ``boundary``: only the pairs with j >= p1 (j in a later range), their contacts written to
-    the pair buffer. Otherwise the others, each adding its force, torques and statistics to
-    both particles, and the buffered ones adding theirs to i (j's range adds them to j).
+    the pair buffer; particles with ``j_last < p1`` (:func:`_incidence`) have none and are
+    skipped (one thread never reads ``j_last``). Otherwise the others, each adding its force,
+    torques and statistics to both particles, and the buffered ones adding theirs to i (j's
+    range adds them to j).
 
     Returns the last k with an overlap above its ``delta_max`` (``pair_c[k, 6]``), or -1.
 
@@ -197,6 +209,8 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn,
     hf = pair_h.reshape(pair_h.size)
     crossing = boundary or p1 < n  # pairs may reach past p1: one thread never tests j
     for i in range(p0, p1):  # the pair list is grouped by i: pairs of i are one slice
+        if boundary and j_last[i] < p1:
+            continue
         bi = U3 * np.uint64(i)
         xi0 = xf[bi]
         xi1 = xf[bi + U1]

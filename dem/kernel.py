@@ -90,7 +90,7 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
     """Gravity + all contact forces and torques at the current positions, one thread
     (:mod:`dem.forces`; ``scratch`` from :func:`dem.forces._scratch`). Returns a status
     (0, 3 or 4)."""
-    pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list = scratch
+    pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, j_last = scratch
     use_family = iparams[I_NFAMILY] > 0
     want_mean = iparams[I_BREAK_MODE] == 2
     _init_range(0, n, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean, pair_i,
@@ -99,7 +99,7 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
     last_pair_over = _pair_loop(0, n, n, False, x, v, w, f, tq, radius, family, sib, max_fn,
                                 sum_fn, n_fn, want_mean, pair_j, pair_c, pair_h, pair_start,
                                 use_family, consts[0, 5], hist_dt, pcode, pbuf,
-                                proll)
+                                proll, j_last)
     escaped, wall_over, n_family = _wall_range(
         0, n, True, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c, wall_kind,
         wall_geom, wall_vel, wall_h, wall_force, consts[1, 4], consts[1, 5], hist_dt,
@@ -127,18 +127,20 @@ def _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h, pa
     iparams[I_NBUILT] = n
     iparams[I_NREBUILD] += 1
     iparams[I_REBUILD] = 0
-    _derived_lists(n, x, radius, pair_j, wall_kind, wall_geom, wall_h, fparams, iparams,
-                   scratch, threaded)
+    _derived_lists(n, x, radius, pair_j, pair_start, wall_kind, wall_geom, wall_h, fparams,
+                   iparams, scratch, threaded)
     return 0
 
 
 @njit
-def _derived_lists(n, x, radius, pair_j, wall_kind, wall_geom, wall_h, fparams, iparams,
-                   scratch, threaded):
+def _derived_lists(n, x, radius, pair_j, pair_start, wall_kind, wall_geom, wall_h, fparams,
+                   iparams, scratch, threaded):
     """What a kernel call derives from the pair list and the walls: the near walls and, for
-    threads, the incidence list (in ``scratch``, :func:`dem.forces._scratch`)."""
+    threads, the incidence list and each particle's last pair partner (in ``scratch``,
+    :func:`dem.forces._scratch`)."""
     if threaded:
-        _incidence(n, pair_j, iparams[I_NPAIRS], scratch[3], scratch[4])
+        _incidence(n, pair_j, pair_start, iparams[I_NPAIRS], scratch[3], scratch[4],
+                   scratch[9])
     _near_walls(n, x, radius, wall_kind, wall_geom, WALL_MARGIN * fparams[F_SKIN], wall_h,
                 scratch[7], scratch[8])
 
@@ -295,8 +297,8 @@ def _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x
         if st != 0:
             return st
     else:
-        _derived_lists(n, x, radius, pair_j, wall_kind, wall_geom, wall_h, fparams, iparams,
-                       scratch, threaded)
+        _derived_lists(n, x, radius, pair_j, pair_start, wall_kind, wall_geom, wall_h,
+                       fparams, iparams, scratch, threaded)
     if iparams[I_FORCES_VALID] == 0:
         st = _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
                              n_fn, pw_c, pair_i, pair_j, pair_c, pair_h, pair_start,

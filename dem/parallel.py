@@ -60,7 +60,7 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
                             fparams, iparams, hist_dt, err, scratch, chunk_out):
     """:func:`dem.kernel._compute_forces` in ``chunk_out.shape[0]`` ranges (module docstring).
     chunk_out (C, 4) int64: work space for the per-range results."""
-    pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list = scratch
+    pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, j_last = scratch
     use_family = iparams[I_NFAMILY] > 0
     want_mean = iparams[I_BREAK_MODE] == 2
     n_chunks = chunk_out.shape[0]
@@ -68,7 +68,8 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
         chunk_out[c, 0] = _pair_loop(n * c // n_chunks, n * (c + 1) // n_chunks, n, True, x, v,
                                      w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
                                      want_mean, pair_j, pair_c, pair_h, pair_start,
-                                     use_family, consts[0, 5], hist_dt, pcode, pbuf, proll)
+                                     use_family, consts[0, 5], hist_dt, pcode, pbuf, proll,
+                                     j_last)
     for c in prange(n_chunks):  # each range in the one-thread order, then its walls
         p0 = n * c // n_chunks
         p1 = n * (c + 1) // n_chunks
@@ -77,7 +78,8 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
                     fparams[F_GY], fparams[F_GZ])
         last = _pair_loop(p0, p1, n, False, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn,
                           n_fn, want_mean, pair_j, pair_c, pair_h, pair_start,
-                          use_family, consts[0, 5], hist_dt, pcode, pbuf, proll)
+                          use_family, consts[0, 5], hist_dt, pcode, pbuf, proll,
+                          j_last)
         chunk_out[c, 0] = max(chunk_out[c, 0], last)
         escaped, wall_over, n_family = _wall_range(
             p0, p1, False, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c,

@@ -140,7 +140,7 @@ def test_forces_match_numpy_reference(seed, threads):
     if threads == 1:
         st_ = K._compute_forces(*args)
     else:
-        _incidence(n, sim.pair_j, npairs, scratch[3], scratch[4])
+        _incidence(n, sim.pair_j, sim.pair_start, npairs, scratch[3], scratch[4], scratch[9])
         set_threads(min(threads, max_threads()))
         st_ = _compute_forces_threads(*args, np.zeros((threads, 4), dtype=np.int64))
     assert st_ == 0
