@@ -51,6 +51,8 @@ def test_mass_and_momentum_conserved_over_events(a, b, c, dmax, d_min, d_lo, n, 
                           release_speed=math.inf)
     h = BreakageHandler(model).attach(sim)
     m0 = h.initial_mass
+    initial = dict(zip(sim.particles.id[: n].tolist(), sim.particles.radius[: n].tolist(),
+                       strict=True))
     for _ in range(rounds):
         p = sim.particles
         if p.n == 0:
@@ -68,8 +70,13 @@ def test_mass_and_momentum_conserved_over_events(a, b, c, dmax, d_min, d_lo, n, 
     assert np.all(np.asarray(h.events["fines_mass"]) >= 0)
     assert math.isclose(sum(h.events["fines_mass"]), h.fines_mass, rel_tol=1e-12, abs_tol=0)
     p = sim.particles
-    assert np.all(2 * p.radius[: p.n] >= d_min * (1 - 1e-12))
-    assert len(set(p.id[: p.n].tolist())) == p.n  # ids unique
+    ids = p.id[: p.n].tolist()
+    # fragments are never below d_min; an initial particle smaller than d_min (d_lo may be
+    # below it) stays as it was until it breaks, when all of it goes to the fines
+    fragment = np.array([i not in initial for i in ids], dtype=bool)
+    assert np.all(2 * p.radius[: p.n][fragment] >= d_min * (1 - 1e-12))
+    assert all(p.radius[q] == initial[i] for q, i in enumerate(ids) if i in initial)
+    assert len(set(ids)) == p.n  # ids unique
 
 
 def test_fragments_inherit_family_generation_and_get_strengths():
