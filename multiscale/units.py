@@ -13,10 +13,12 @@ three the same way:
 The unit text is handed to `pint <https://pint.readthedocs.io>`_, which knows prefixes,
 products, quotients, powers and offsets (``°C``); a hand-written table would need a row for
 every new header (``kN/mm``, ``mm/min``, ``1/s``). pint costs ~0.4 s on first use (import
-and registry), paid only by the readers. Only the *suffix* form is restricted to a short
-list of unit symbols (:data:`SUFFIX_SYMBOLS`), because a word after an underscore is far
-more often part of a name (``preload_cycles``, ``sample_count``) than a unit; in brackets
-any pint unit is accepted.
+and registry), paid only by the readers, and only for a unit outside the commonest ones
+(:data:`_KNOWN`, pint's answers written down: ``mm``, ``kN``, ``mm/s``, ``°C``, ...).
+Only the *suffix* form is restricted to a short list of unit symbols
+(:data:`SUFFIX_SYMBOLS`), because a word after an underscore is far more often part of a
+name (``preload_cycles``, ``sample_count``) than a unit; in brackets any pint unit is
+accepted.
 
 Every value is converted as ``si = scale * value + offset`` (``offset`` is non-zero only
 for temperatures); :class:`Unit` carries both and the SI unit's name.
@@ -104,6 +106,71 @@ class Unit:
 DIMENSIONLESS = Unit("1", "dimensionless", 1.0, 0.0, "1")
 
 
+#: pint's answers (dimension, scale, offset, SI unit) for the commonest unit texts, keyed by
+#: the normalised text (:func:`_normalise`): every suffix symbol and a few quotients. A
+#: recording whose units are all here does not import pint (its import and registry cost
+#: ~0.5 s, most of reading a small folder). Written down once from pint; ``tests/test_units.py``
+#: checks every row against pint, so they cannot drift apart.
+_KNOWN: dict[str, tuple[str, float, float, str]] = {
+    "1/min": ("rate", 0.016666666666666666, 0.0, "s-1"),
+    "1/s": ("rate", 1.0, 0.0, "s-1"),
+    "GPa": ("stress", 1000000000.0, 0.0, "Pa"),
+    "Hz": ("rate", 1.0, 0.0, "s-1"),
+    "J": ("energy", 1.0, 0.0, "J"),
+    "K": ("temperature", 1.0, 0.0, "K"),
+    "MN": ("force", 1000000.0, 0.0, "N"),
+    "MPa": ("stress", 1000000.0, 0.0, "Pa"),
+    "N": ("force", 1.0, 0.0, "N"),
+    "N/m": ("stiffness", 1.0, 0.0, "N m-1"),
+    "N/mm": ("stiffness", 1000.0, 0.0, "N m-1"),
+    "Pa": ("stress", 1.0, 0.0, "Pa"),
+    "bar": ("stress", 100000.0, 0.0, "Pa"),
+    "cm": ("length", 0.01, 0.0, "m"),
+    "degC": ("temperature", 1.0, 273.15, "K"),
+    "degree": ("angle", 0.017453292519943295, 0.0, "rad"),
+    "g": ("mass", 0.001, 0.0, "kg"),
+    "g/cm**3": ("density", 999.9999999999999, 0.0, "kg m-3"),
+    "h": ("time", 3600.0, 0.0, "s"),
+    "in": ("length", 0.0254, 0.0, "m"),
+    "kHz": ("rate", 1000.0, 0.0, "s-1"),
+    "kJ": ("energy", 1000.0, 0.0, "J"),
+    "kN": ("force", 1000.0, 0.0, "N"),
+    "kN/mm": ("stiffness", 1000000.0, 0.0, "N m-1"),
+    "kPa": ("stress", 1000.0, 0.0, "Pa"),
+    "kg": ("mass", 1.0, 0.0, "kg"),
+    "kg/m**3": ("density", 1.0, 0.0, "kg m-3"),
+    "km": ("length", 1000.0, 0.0, "m"),
+    "l": ("[length] ** 3", 0.0010000000000000002, 0.0, "meter ** 3"),
+    "lbf": ("force", 4.4482216152605005, 0.0, "N"),
+    "m": ("length", 1.0, 0.0, "m"),
+    "m**2": ("area", 1.0, 0.0, "m2"),
+    "m/s": ("speed", 1.0, 0.0, "m s-1"),
+    "m/s**2": ("acceleration", 1.0, 0.0, "m s-2"),
+    "mJ": ("energy", 0.001, 0.0, "J"),
+    "mL": ("[length] ** 3", 1.0000000000000002e-06, 0.0, "meter ** 3"),
+    "mN": ("force", 0.001, 0.0, "N"),
+    "mbar": ("stress", 100.0, 0.0, "Pa"),
+    "mg": ("mass", 1e-06, 0.0, "kg"),
+    "min": ("time", 60.0, 0.0, "s"),
+    "ml": ("[length] ** 3", 1.0000000000000002e-06, 0.0, "meter ** 3"),
+    "mm": ("length", 0.001, 0.0, "m"),
+    "mm**2": ("area", 1e-06, 0.0, "m2"),
+    "mm/min": ("speed", 1.6666666666666667e-05, 0.0, "m s-1"),
+    "mm/s": ("speed", 0.001, 0.0, "m s-1"),
+    "ms": ("time", 0.001, 0.0, "s"),
+    "nm": ("length", 1e-09, 0.0, "m"),
+    "percent": ("fraction", 0.01, 0.0, "1"),
+    "psi": ("stress", 6894.7572931683635, 0.0, "Pa"),
+    "rad": ("angle", 1.0, 0.0, "rad"),
+    "rpm": ("rate", 0.10471975511965977, 0.0, "s-1"),
+    "s": ("time", 1.0, 0.0, "s"),
+    "ug": ("mass", 1e-09, 0.0, "kg"),
+    "um": ("length", 1e-06, 0.0, "m"),
+    "um/s": ("speed", 1e-06, 0.0, "m s-1"),
+    "us": ("time", 1e-06, 0.0, "s"),
+}
+
+
 @functools.cache
 def _registry():
     import pint
@@ -143,6 +210,14 @@ def parse_unit(text: str) -> Unit | None:
     t = _normalise(text)
     if not t:
         return DIMENSIONLESS if text.strip().strip("()[]{}").strip() in ("", "1", "-") else None
+    known = _KNOWN.get(t)
+    if known is not None:
+        return Unit(text.strip().strip("()[]{}").strip(), *known)
+    return _pint_unit(t, text)
+
+
+def _pint_unit(t: str, text: str) -> Unit | None:
+    """:func:`parse_unit` of the normalised text ``t`` (written ``text``) by pint."""
     ureg = _registry()
     try:
         units = ureg.parse_units(t)
