@@ -34,7 +34,9 @@ with ``T[k, i] = P(d_i, sigma_k)`` tabulated once (one vectorised call of the se
 and ``B`` the class-integrated breakage matrix (columns sum to one, so the total mass is
 kept to rounding).  A monotone path keeps a single pool: a loop of ``k`` stages with a
 handful of length-``n`` vector operations and one ``(n+1) x (n+1)`` mat-vec each.
-The loop runs compiled (:func:`pbm._kernels.staged`, numba options in :mod:`pbm._jit`);
+The loop runs compiled (:func:`pbm._kernels.staged`, numba options in :mod:`pbm._jit`;
+imported at the first solve, so that building a model, as the diagnosis does for its
+one-stage balance, imports no numba);
 ``_solve_reference`` is the same scheme in NumPy, kept as the readable reference that the
 tests and ``studies/benchmarks/pbm_speed.py`` compare it with.
 
@@ -50,7 +52,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pbm._kernels import staged
 from pbm.errors import PBMError
 from pbm.grid import SizeGrid
 from pbm.matrix import breakage_matrix
@@ -133,6 +134,8 @@ def _solve(
     the mat-vec ``B @ broken`` sums in another order (see :mod:`pbm._kernels`).
     ``kernel_matrix`` is :func:`_kernel_matrix` of ``b`` when the caller keeps it.
     """
+    from pbm._kernels import staged
+
     n_stages, n1 = table.shape
     mass = np.empty((n_stages, n1))
     broken = np.empty((n_stages, n1))
@@ -283,8 +286,9 @@ class CompressionModel:
         self.memory = bool(memory)
         self.parent_points = int(parent_points)
         self.matrix = breakage_matrix(grid, breakage, parent_points)
-        self.matrix.setflags(write=False)  # the kernel's copy below must not go stale
-        self._kernel_matrix = (self.matrix, *_kernel_matrix(self.matrix))
+        self.matrix.setflags(write=False)  # the kernel's copy must not go stale
+        #: (matrix, B.T, first) of :func:`_kernel_matrix`, prepared at the first predict
+        self._kernel_matrix: tuple | None = None
 
     def table(self, path: StressPath) -> np.ndarray:
         """Cumulative selection table ``(k, n + 1)`` for the stages of ``path``."""
@@ -308,7 +312,8 @@ class CompressionModel:
         if t.shape != (path.n_stages, self.grid.n_classes + 1):
             raise PBMError(f"selection table has shape {t.shape}, expected "
                            f"{(path.n_stages, self.grid.n_classes + 1)}")
-        if self._kernel_matrix[0] is not self.matrix:  # matrix replaced: prepare it again
+        if self._kernel_matrix is None or self._kernel_matrix[0] is not self.matrix:
+            # the first predict, or the matrix was replaced: prepare it (again)
             self._kernel_matrix = (self.matrix, *_kernel_matrix(self.matrix))
         mass, broken = _solve(f, self.matrix, t, path.stress, self.memory,
                               self._kernel_matrix[1:])

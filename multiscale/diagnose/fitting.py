@@ -19,6 +19,7 @@ that are the same for all of them:
 
 from __future__ import annotations
 
+import math
 import weakref
 from dataclasses import dataclass
 from typing import Protocol
@@ -241,6 +242,7 @@ def fit(
     fixed = fixed or {}
     allp = bparams + eparams
     m = np.ones(comp.n_units, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    m_sum = None if m.all() else m  # the likelihood's mask, None for every unit
     b0 = comp.base_start() if start is None else np.asarray(start, dtype=float)
     nb = len(bparams)
     free_idx = [i for i in range(len(allp)) if (i - nb) not in fixed]
@@ -263,12 +265,12 @@ def fit(
 
     def nll(u_free: np.ndarray) -> float:
         b, e = unpack(u_free)
-        val = _nll_value(loglik(comp, b, e, mechanism), m)
+        val = _nll_value(loglik(comp, b, e, mechanism), m_sum)
         last[0], last[1] = u_free.tobytes(), val
         return val
 
     def nll_many(us: list[np.ndarray]) -> list[float]:
-        return [_nll_value(ll, m) for ll in _loglik_many(comp, [unpack(u) for u in us],
+        return [_nll_value(ll, m_sum) for ll in _loglik_many(comp, [unpack(u) for u in us],
                                                           mechanism)]
 
     grad_of = getattr(comp, "loglik_grad", None)
@@ -282,7 +284,7 @@ def fit(
         differences where it gives none (NaN), as SLSQP's own."""
         u_free = np.asarray(u_free, dtype=float)
         b, e = unpack(u_free)
-        g = -np.sum(np.asarray(grad_of(b, e, mechanism))[m], axis=0)[free_idx]
+        g = -np.asarray(grad_of(b, e, mechanism))[m].sum(axis=0)[free_idx]
         x = np.concatenate([b, e])[free_idx]
         g = np.where(log_free, g * x, g)
         missing = np.flatnonzero(~np.isfinite(g))
@@ -341,10 +343,14 @@ def fit(
     return Fit(mechanism, b, e, -float(best.fun), k, int(m.sum()))
 
 
-def _nll_value(ll: np.ndarray, mask: np.ndarray) -> float:
-    """``-sum(ll[mask])``, 1e300 where it is not finite."""
-    val = -float(np.sum(ll[mask]))
-    return val if np.isfinite(val) else 1e300
+def _nll_value(ll: np.ndarray, mask: np.ndarray | None) -> float:
+    """``-sum(ll[mask])`` (``mask`` None: every unit), 1e300 where it is not finite.
+
+    The same sum of the same values whichever way it is written: ``ll[mask]`` with every
+    unit in the mask is a copy of ``ll``, which the method sums as ``np.sum`` does."""
+    ll = np.asarray(ll)
+    val = -float(ll.sum() if mask is None else ll[mask].sum())
+    return val if math.isfinite(val) else 1e300
 
 
 def _forward_difference(f, u: np.ndarray, f0: float, i: int, lower: float, upper: float

@@ -32,6 +32,8 @@ Extensions:
 
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
 
 from multiscale.comminution.breakage import BreakageFunction
@@ -68,11 +70,16 @@ class _GridSelection:
     """
 
     B_GRID = np.geomspace(0.8, 40.0, 61)
+    #: ``ln B_GRID``, and as a list for :func:`bisect.bisect_left` (``np.searchsorted`` of one
+    #: scalar costs more than the rest of a lookup)
+    _LOG_B_GRID = np.log(B_GRID)
+    _LOG_B_LIST = _LOG_B_GRID.tolist()
 
     def __init__(self, d_ref: float, form: str = "logistic"):
         self.d_ref = d_ref
         self.form = form
         self.log_s = np.linspace(np.log(1e-4), np.log(1e8), 1200)
+        self._d_log_s = np.diff(self.log_s)
         self._tables: dict[int, np.ndarray] = {}
 
     def _table(self, j: int) -> np.ndarray:
@@ -87,8 +94,10 @@ class _GridSelection:
         ``B_GRID[j + 1]`` in log b, ``inside`` the grid (not clipped; an end counts)."""
         # scalar clips (np.clip of a scalar costs more than the rest of the lookup)
         lb = np.log(min(max(b, self.B_GRID[0]), self.B_GRID[-1]))
-        g = self.__dict__.setdefault("_log_b_grid", np.log(self.B_GRID))
-        j = min(max(int(np.searchsorted(g, lb)) - 1, 0), g.size - 2)
+        g = self._LOG_B_GRID
+        # np.searchsorted(g, lb) (side left), which puts NaN after every value
+        at = bisect.bisect_left(self._LOG_B_LIST, lb) if lb == lb else g.size
+        j = min(max(at - 1, 0), g.size - 2)
         return j, (lb - g[j]) / (g[j + 1] - g[j]), self.B_GRID[0] <= b <= self.B_GRID[-1]
 
     def _at(self, b: float) -> np.ndarray:
@@ -153,7 +162,7 @@ class _GridSelection:
         slope, dp = self._slopes(float(b))
         m = np.searchsorted(self.log_s, arg, side="right") - 1
         inside = (m >= 0) & (m < self.log_s.size - 1) & (raw > 1e-30)
-        m = np.clip(m, 0, self.log_s.size - 2)
+        m = np.minimum(np.maximum(m, 0), self.log_s.size - 2)  # np.clip of integers
         d_log = np.zeros((stress.size, diameters.size + 1))
         d_log[:, :-1] = np.where(inside, slope[m], 0.0)
         d_b = np.zeros_like(d_log)
@@ -167,11 +176,11 @@ class _GridSelection:
         memo = self.__dict__.setdefault("_slopes_at", {})
         out = memo.get(b)
         if out is None:
-            slope = np.diff(self._at(b)) / np.diff(self.log_s)
+            slope = np.diff(self._at(b)) / self._d_log_s
             j, _, b_inside = self._bracket(b)
             dp = None
             if b_inside:
-                g = self._log_b_grid
+                g = self._LOG_B_GRID
                 dp = (self._table(j + 1) - self._table(j)) / (g[j + 1] - g[j]) / b
             if len(memo) >= 8:
                 memo.pop(next(iter(memo)))
@@ -471,7 +480,7 @@ class SieveComponent:
                                    np.einsum("tij,tj->ti", matrix, again))
         if cut:  # mass below d_cut is lost; [d_cut, finest aperture) is the recorded pan
             mass = mass[:, :-1]
-        out = np.clip(mass, 0.0, None) / feed.sum(axis=1, keepdims=True)
+        out = np.maximum(mass, 0.0) / feed.sum(axis=1, keepdims=True)  # np.clip(mass, 0, None)
         lost = np.maximum(1.0 - out.sum(axis=1, keepdims=True), _LOST_FLOOR)
         out = np.concatenate([out, lost], axis=1)
         return out / out.sum(axis=1, keepdims=True)
@@ -519,7 +528,7 @@ class SieveComponent:
             mass = mass + s * again
         kept = mass[:, :-1] if cut else mass
         total = feed.sum(axis=1, keepdims=True)
-        out = np.clip(kept, 0.0, None) / total
+        out = np.maximum(kept, 0.0) / total  # np.clip(kept, 0.0, None)
         lost_raw = 1.0 - out.sum(axis=1, keepdims=True)
         q = np.concatenate([out, np.maximum(lost_raw, _LOST_FLOOR)], axis=1)
         q_sum = q.sum(axis=1, keepdims=True)
