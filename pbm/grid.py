@@ -25,9 +25,10 @@ def _as_descending_edges(edges, what: str) -> np.ndarray:
     e = np.asarray(edges, dtype=float)
     if e.ndim != 1 or e.size < 2:
         raise PBMError(f"{what}: need at least two edges (top size and one aperture), got {e!r}")
-    if not np.all(np.isfinite(e)) or np.any(e <= 0):
+    # the array methods: np.all / np.any cost more than the checks on a few edges
+    if not np.isfinite(e).all() or (e <= 0).any():
         raise PBMError(f"{what}: edges must be finite and > 0 m (the pan is implicit), got {e!r}")
-    if np.any(np.diff(e) >= 0):
+    if (e[1:] >= e[:-1]).any():  # np.diff(e) >= 0
         raise PBMError(f"{what}: edges must be strictly descending, got {e!r}")
     return e
 

@@ -73,7 +73,7 @@ def _class_averaged_cumulative(
         x = np.divide(edges[None, None, :], dmax[j:j + step, :, None])  # > 0: clip to 1 only
         np.minimum(x, 1.0, out=x)
         cum = np.asarray(breakage.cumulative(x), dtype=float)
-        if cum.shape != x.shape or not np.all(np.isfinite(cum)):
+        if cum.shape != x.shape or not np.isfinite(cum).all():
             raise PBMError("breakage.cumulative(x) must return finite values of the shape of x")
         np.einsum("jqe,q->je", cum, w, out=out[j:j + step])  # averaged over the parent class
     return out
@@ -119,7 +119,7 @@ def breakage_matrix(
     if abs(ends[0]) > 1e-9 or abs(ends[1] - 1.0) > 1e-9:
         raise PBMError(f"breakage.cumulative must be 0 at x = 0 and 1 at x = 1, got {ends}")
     frac = cum[:, :-1] - cum[:, 1:]  # (parent j, receiving class i < n)
-    if np.any(frac < -MONOTONE_TOL):
+    if (frac < -MONOTONE_TOL).any():
         raise PBMError("breakage.cumulative(x) must be non-decreasing in x")
     frac = np.maximum(frac, 0.0)
     b = np.zeros((n + 1, n + 1))
@@ -127,7 +127,7 @@ def breakage_matrix(
     # residual to the pan, from the exactly rounded sum of the column: the column's exact sum
     # is one to half an ulp of each of the two roundings (a pairwise sum would leave a few ulps)
     b[n, :n] = [1.0 - math.fsum(col) for col in frac.tolist()]  # frac[j] = column j
-    if np.any(b[n, :n] < -MONOTONE_TOL):
+    if (b[n, :n] < -MONOTONE_TOL).any():
         raise PBMError("breakage.cumulative must not exceed 1")
     b[n, :n] = np.maximum(b[n, :n], 0.0)
     b[n, n] = 1.0

@@ -253,12 +253,22 @@ def fit(
     fixed_idx = np.array([nb + j for j in fixed], dtype=int)
     fixed_u = np.array([_to_free(np.array([val]), (eparams[j],))[0]
                         for j, val in fixed.items()])
+    free_arr = np.array(free_idx, dtype=np.intp)
+
+    def natural(u_free: np.ndarray) -> np.ndarray:
+        """All parameters (natural scale) at the free point ``u_free``."""
+        if fixed:
+            x = np.empty(len(allp))
+            x[free_arr] = u_free
+            x[fixed_idx] = fixed_u
+        else:  # every parameter free: x[free_idx] = u_free is a copy
+            x = np.array(u_free, dtype=float)
+        if log_idx.size:
+            x[log_idx] = np.exp(x[log_idx])
+        return x
 
     def unpack(u_free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        x = np.empty(len(allp))
-        x[free_idx] = u_free
-        x[fixed_idx] = fixed_u
-        x[log_idx] = np.exp(x[log_idx])
+        x = natural(u_free)
         return x[:nb], x[nb:]
 
     last: list = [None, 0.0]  # the last point nll evaluated and its value
@@ -283,9 +293,12 @@ def fit(
         (natural scale, chain rule ``d/du = x d/dx`` on log-scaled parameters), forward
         differences where it gives none (NaN), as SLSQP's own."""
         u_free = np.asarray(u_free, dtype=float)
-        b, e = unpack(u_free)
-        g = -np.asarray(grad_of(b, e, mechanism))[m].sum(axis=0)[free_idx]
-        x = np.concatenate([b, e])[free_idx]
+        x = natural(u_free)
+        grad = np.asarray(grad_of(x[:nb], x[nb:], mechanism))
+        # every unit: the array as its mask copy would be (C order), without the copy
+        g = -(grad if m_sum is None and grad.flags.c_contiguous else grad[m]).sum(axis=0)
+        g = g[free_arr]
+        x = x[free_arr]
         g = np.where(log_free, g * x, g)
         missing = np.flatnonzero(~np.isfinite(g))
         if missing.size:

@@ -137,6 +137,14 @@ def dirichlet_counts_term(counts: np.ndarray) -> np.ndarray:
     return special.gammaln(x.sum(axis=1) + 1.0) - np.sum(special.gammaln(x + 1.0), axis=1)
 
 
+def _as_counts(counts) -> np.ndarray:
+    """``np.atleast_2d(np.asarray(counts, dtype=float))``, the array itself when it is one
+    already (a likelihood's counts, thousands of calls)."""
+    if type(counts) is np.ndarray and counts.ndim == 2 and counts.dtype == np.float64:
+        return counts
+    return np.atleast_2d(np.asarray(counts, dtype=float))
+
+
 def dirichlet_multinomial_loglik(
     counts: np.ndarray, probs: np.ndarray, concentration: float,
     counts_term: np.ndarray | None = None,
@@ -158,7 +166,7 @@ def dirichlet_multinomial_loglik(
     -------
     ndarray, shape (n,)
     """
-    x = np.atleast_2d(np.asarray(counts, dtype=float))
+    x = _as_counts(counts)
     p = np.asarray(probs, dtype=float)
     # np.maximum is np.clip's lower bound (the same values, nan included), without its
     # wrapper; the broadcast only where the shapes differ
@@ -168,7 +176,7 @@ def dirichlet_multinomial_loglik(
     n = x.sum(axis=1)
     sa = a.sum(axis=1)
     out = special.gammaln(sa) - special.gammaln(n + sa)
-    out += np.sum(special.gammaln(x + a) - special.gammaln(a), axis=1)
+    out += (special.gammaln(x + a) - special.gammaln(a)).sum(axis=1)
     out += dirichlet_counts_term(x) if counts_term is None else counts_term
     return out
 
@@ -194,7 +202,7 @@ def dirichlet_multinomial_grad(
     d_probs : ndarray, shape (n, k)
     d_concentration : ndarray, shape (n,)
     """
-    x = np.atleast_2d(np.asarray(counts, dtype=float))
+    x = _as_counts(counts)
     p = np.asarray(probs, dtype=float)
     raw = np.maximum(p, _FLOOR)
     total = raw.sum(axis=1, keepdims=True)
@@ -205,7 +213,7 @@ def dirichlet_multinomial_grad(
     n = x.sum(axis=1, keepdims=True)
     g = (special.digamma(sa) - special.digamma(n + sa) + special.digamma(x + a)
          - special.digamma(a))
-    d_conc = np.sum(g * pi, axis=1)
+    d_conc = (g * pi).sum(axis=1)
     d_probs = np.where(p > _FLOOR, conc * (g - d_conc[:, None]) / total, 0.0)
     return d_probs, d_conc
 

@@ -517,7 +517,7 @@ class SieveComponent:
         table = self._selection.table(diameters, stress, b)
         feed = self._feed(cut)
         mt = model.matrix.T
-        gain = mt - np.eye(mt.shape[0])  # (f T) gain = mass change
+        gain = self._gain(model)  # (f T) gain = mass change
         broken = feed * table
         mass = feed + broken @ gain
         s = float(named["secondary_breakage"][0]) if "secondary_breakage" in named else None
@@ -552,11 +552,27 @@ class SieveComponent:
         by_name["strength_shape"] = np.sum(g_table * d_b, axis=1)
         if "wall_friction" in named:
             by_name["wall_friction"] = g_log * (-4.0 * self.depth / self.die)
-        nan = np.full(self.n_units, np.nan)
-        cols = [by_name.get(p.name, nan) for p in self.base_parameters]
+        names = [p.name for p in self.base_parameters]
         for part, i, j, _ in parts:
-            cols += [by_name[part]] if part in by_name else [nan] * (j - i)
-        return np.stack(cols, axis=1)
+            names += [part] if part in by_name else [None] * (j - i)
+        # np.stack of the columns (NaN where not analytic), filled in place
+        out = np.full((self.n_units, len(names)), np.nan)
+        for k, name in enumerate(names):
+            if name in by_name:
+                out[:, k] = by_name[name]
+        return out
+
+    def _gain(self, model: CompressionModel) -> np.ndarray:
+        """``B^T - I`` of a model's breakage matrix ``B`` (the mass change per unit of broken
+        mass, classes in columns), kept per model: the gradient asks for it every call."""
+        memo = self.__dict__.setdefault("_gains", {})
+        hit = memo.get(id(model))
+        if hit is None or hit[0] is not model:
+            mt = model.matrix.T
+            if len(memo) > 64:
+                memo.clear()
+            hit = memo[id(model)] = (model, mt - np.eye(mt.shape[0]))
+        return hit[1]
 
     def simulate(self, base, rng: np.random.Generator, ext=None, mechanism=None
                  ) -> SieveComponent:
