@@ -125,6 +125,13 @@ def _decode(path: Path, raw: bytes) -> str:
 
 
 def _split(line: str, delimiter: str) -> list[str] | None:
+    """The stripped fields of one line as :mod:`csv` reads them (strict), None when it cannot.
+
+    A line without a quote character and shorter than csv's field size limit is what csv
+    makes of it, the text between delimiters: split directly (a csv reader per line cost
+    more than the rest of reading a table)."""
+    if line and '"' not in line and len(line) <= csv.field_size_limit():
+        return [f.strip() for f in line.split(delimiter)]
     try:
         return [f.strip() for f in next(csv.reader(io.StringIO(line), delimiter=delimiter,
                                                    strict=True))]
@@ -315,12 +322,13 @@ def _read_text_table(path: Path, options: dict) -> _Table:
         body.append((number, line))
     plain = [(n, t) for n, t in body if not t.strip().startswith("#")]
     delimiter = _sniff_delimiter(path, plain, options.get("delimiter"))
-    mode, _ = _modal([len(f) for _, t in plain if (f := _split(t, delimiter)) is not None])
+    split = {n: _split(t, delimiter) for n, t in body}  # every line split once
+    mode, _ = _modal([len(f) for n, _ in plain if (f := split[n]) is not None])
     first_plain = plain[0][0] if plain else None
     entries = []
     for number, line in body:
         stripped = line.strip()
-        fields = _split(line, delimiter)
+        fields = split[number]
         if stripped.startswith("#"):
             # after the header, a '#' line as wide as the table is a data row ('#N/A')
             if (first_plain is None or number < first_plain or mode < 2 or fields is None
@@ -434,23 +442,37 @@ class _Column:
 
 
 def _floats(table: _Table, col: _Column, *, allow_empty: bool = False) -> np.ndarray:
-    out = np.empty(len(table.rows))
+    """The column's values in SI (``value * factor + offset``), NaN for a missing value
+    where ``allow_empty``; the first faulty cell (not a finite number, or overflowing in SI)
+    is reported."""
+    values = np.empty(len(table.rows))
     for i, row in enumerate(table.rows):
         cell = row[col.index]
         if cell == "" and allow_empty:
-            out[i] = np.nan
+            values[i] = np.nan
             continue
         value = _parse_float(cell)
         if allow_empty and value is not None and math.isnan(value):
-            out[i] = np.nan  # "nan" is a missing value, as an empty cell
+            values[i] = np.nan  # "nan" is a missing value, as an empty cell
             continue
         if value is None or not math.isfinite(value):
+            _overflow(table, col, values[:i])  # an earlier cell's fault first
             what = "empty" if cell == "" else f"{cell[:40]!r} is not a finite number"
             raise table.error(table.lines[i], f"{col.file_column}: {what}")
-        out[i] = value * col.factor + col.offset
-        if not math.isfinite(out[i]):
-            raise table.error(table.lines[i], f"{col.file_column}: {cell[:40]!r} overflows in SI")
-    return out
+        values[i] = value
+    # the conversion of the whole column: the same two roundings per value as one by one
+    _overflow(table, col, values)
+    return values * col.factor + col.offset
+
+
+def _overflow(table: _Table, col: _Column, values: np.ndarray) -> None:
+    """Raise at the first of ``values`` (rows from the first) that is finite but not in SI."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        bad = np.flatnonzero(~np.isfinite(values * col.factor + col.offset) & ~np.isnan(values))
+    if bad.size:
+        i = int(bad[0])
+        cell = table.rows[i][col.index]
+        raise table.error(table.lines[i], f"{col.file_column}: {cell[:40]!r} overflows in SI")
 
 
 def _labels(table: _Table, col: _Column) -> np.ndarray:
