@@ -53,7 +53,7 @@ def _standard_logpdf_logsf(unit, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     ends (or nan) goes through the public methods.
     """
     t = np.asarray(t, dtype=float)
-    if t.ndim != 1 or not np.all((t > 0.0) & (t < np.inf)):
+    if t.ndim != 1 or not ((t > 0.0) & (t < np.inf)).all():
         return unit.logpdf(t), unit.logsf(t)
     # the shapes broadcast to the arguments' shape, as scipy's argsreduce passes them (a
     # scalar exponent would take numpy's scalar-power path: other last bits)

@@ -284,7 +284,12 @@ def fit(
                                                           mechanism)]
 
     grad_of = getattr(comp, "loglik_grad", None)
-    log_free = np.isin(free_idx, log_idx)
+    log_set = set(log_idx.tolist())
+    log_free = np.array([i in log_set for i in free_idx], dtype=bool)  # np.isin, without
+    # its cost (80 us a fit)
+    #: the gradient at the first start, from the check of ``use_jac`` below: SLSQP's first
+    #: gradient is asked for at that point (a pure component's is the same array again)
+    first_grad: list = [None]
     lower_free = np.array([bounds_all[i][0] for i in free_idx])
     upper_free = np.array([bounds_all[i][1] for i in free_idx])
 
@@ -294,7 +299,11 @@ def fit(
         differences where it gives none (NaN), as SLSQP's own."""
         u_free = np.asarray(u_free, dtype=float)
         x = natural(u_free)
-        grad = np.asarray(grad_of(x[:nb], x[nb:], mechanism))
+        kept, first_grad[0] = first_grad[0], None
+        if kept is not None and kept[0] == u_free.tobytes():
+            grad = kept[1]
+        else:
+            grad = np.asarray(grad_of(x[:nb], x[nb:], mechanism))
         # every unit: the array as its mask copy would be (C order), without the copy
         g = -(grad if m_sum is None and grad.flags.c_contiguous else grad[m]).sum(axis=0)
         g = g[free_arr]
@@ -342,7 +351,10 @@ def fit(
             unique.append(u0)
     # analytic derivatives where the component has them for this mechanism (else None:
     # SLSQP's forward differences)
-    use_jac = grad_of is not None and grad_of(*unpack(unique[0]), mechanism) is not None
+    g0 = None if grad_of is None else grad_of(*unpack(unique[0]), mechanism)
+    use_jac = g0 is not None
+    if use_jac and getattr(comp, "pure_loglik", True):
+        first_grad[0] = (np.asarray(unique[0], dtype=float).tobytes(), np.asarray(g0))
     for u0 in unique:
         u0 = np.clip(u0, [b[0] for b in bnds], [b[1] for b in bnds])
         # SLSQP: L-BFGS-B stalled on the first line search of badly scaled problems
