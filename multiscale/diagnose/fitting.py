@@ -19,6 +19,7 @@ that are the same for all of them:
 
 from __future__ import annotations
 
+import math
 import weakref
 from dataclasses import dataclass
 from typing import Protocol
@@ -241,6 +242,7 @@ def fit(
     fixed = fixed or {}
     allp = bparams + eparams
     m = np.ones(comp.n_units, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    m_sum = None if m.all() else m  # the likelihood's mask, None for every unit
     b0 = comp.base_start() if start is None else np.asarray(start, dtype=float)
     nb = len(bparams)
     free_idx = [i for i in range(len(allp)) if (i - nb) not in fixed]
@@ -251,28 +253,43 @@ def fit(
     fixed_idx = np.array([nb + j for j in fixed], dtype=int)
     fixed_u = np.array([_to_free(np.array([val]), (eparams[j],))[0]
                         for j, val in fixed.items()])
+    free_arr = np.array(free_idx, dtype=np.intp)
+
+    def natural(u_free: np.ndarray) -> np.ndarray:
+        """All parameters (natural scale) at the free point ``u_free``."""
+        if fixed:
+            x = np.empty(len(allp))
+            x[free_arr] = u_free
+            x[fixed_idx] = fixed_u
+        else:  # every parameter free: x[free_idx] = u_free is a copy
+            x = np.array(u_free, dtype=float)
+        if log_idx.size:
+            x[log_idx] = np.exp(x[log_idx])
+        return x
 
     def unpack(u_free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        x = np.empty(len(allp))
-        x[free_idx] = u_free
-        x[fixed_idx] = fixed_u
-        x[log_idx] = np.exp(x[log_idx])
+        x = natural(u_free)
         return x[:nb], x[nb:]
 
     last: list = [None, 0.0]  # the last point nll evaluated and its value
 
     def nll(u_free: np.ndarray) -> float:
         b, e = unpack(u_free)
-        val = _nll_value(loglik(comp, b, e, mechanism), m)
+        val = _nll_value(loglik(comp, b, e, mechanism), m_sum)
         last[0], last[1] = u_free.tobytes(), val
         return val
 
     def nll_many(us: list[np.ndarray]) -> list[float]:
-        return [_nll_value(ll, m) for ll in _loglik_many(comp, [unpack(u) for u in us],
+        return [_nll_value(ll, m_sum) for ll in _loglik_many(comp, [unpack(u) for u in us],
                                                           mechanism)]
 
     grad_of = getattr(comp, "loglik_grad", None)
-    log_free = np.isin(free_idx, log_idx)
+    log_set = set(log_idx.tolist())
+    log_free = np.array([i in log_set for i in free_idx], dtype=bool)  # np.isin, without
+    # its cost (80 us a fit)
+    #: the gradient at the first start, from the check of ``use_jac`` below: SLSQP's first
+    #: gradient is asked for at that point (a pure component's is the same array again)
+    first_grad: list = [None]
     lower_free = np.array([bounds_all[i][0] for i in free_idx])
     upper_free = np.array([bounds_all[i][1] for i in free_idx])
 
@@ -281,9 +298,16 @@ def fit(
         (natural scale, chain rule ``d/du = x d/dx`` on log-scaled parameters), forward
         differences where it gives none (NaN), as SLSQP's own."""
         u_free = np.asarray(u_free, dtype=float)
-        b, e = unpack(u_free)
-        g = -np.sum(np.asarray(grad_of(b, e, mechanism))[m], axis=0)[free_idx]
-        x = np.concatenate([b, e])[free_idx]
+        x = natural(u_free)
+        kept, first_grad[0] = first_grad[0], None
+        if kept is not None and kept[0] == u_free.tobytes():
+            grad = kept[1]
+        else:
+            grad = np.asarray(grad_of(x[:nb], x[nb:], mechanism))
+        # every unit: the array as its mask copy would be (C order), without the copy
+        g = -(grad if m_sum is None and grad.flags.c_contiguous else grad[m]).sum(axis=0)
+        g = g[free_arr]
+        x = x[free_arr]
         g = np.where(log_free, g * x, g)
         missing = np.flatnonzero(~np.isfinite(g))
         if missing.size:
@@ -327,7 +351,10 @@ def fit(
             unique.append(u0)
     # analytic derivatives where the component has them for this mechanism (else None:
     # SLSQP's forward differences)
-    use_jac = grad_of is not None and grad_of(*unpack(unique[0]), mechanism) is not None
+    g0 = None if grad_of is None else grad_of(*unpack(unique[0]), mechanism)
+    use_jac = g0 is not None
+    if use_jac and getattr(comp, "pure_loglik", True):
+        first_grad[0] = (np.asarray(unique[0], dtype=float).tobytes(), np.asarray(g0))
     for u0 in unique:
         u0 = np.clip(u0, [b[0] for b in bnds], [b[1] for b in bnds])
         # SLSQP: L-BFGS-B stalled on the first line search of badly scaled problems
@@ -341,10 +368,14 @@ def fit(
     return Fit(mechanism, b, e, -float(best.fun), k, int(m.sum()))
 
 
-def _nll_value(ll: np.ndarray, mask: np.ndarray) -> float:
-    """``-sum(ll[mask])``, 1e300 where it is not finite."""
-    val = -float(np.sum(ll[mask]))
-    return val if np.isfinite(val) else 1e300
+def _nll_value(ll: np.ndarray, mask: np.ndarray | None) -> float:
+    """``-sum(ll[mask])`` (``mask`` None: every unit), 1e300 where it is not finite.
+
+    The same sum of the same values whichever way it is written: ``ll[mask]`` with every
+    unit in the mask is a copy of ``ll``, which the method sums as ``np.sum`` does."""
+    ll = np.asarray(ll)
+    val = -float(ll.sum() if mask is None else ll[mask].sum())
+    return val if math.isfinite(val) else 1e300
 
 
 def _forward_difference(f, u: np.ndarray, f0: float, i: int, lower: float, upper: float
