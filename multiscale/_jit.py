@@ -15,14 +15,46 @@ calls compiled functions of *another* file. The kernels of this layer,
 ``multiscale.comminution.selection._interpolate_in_place``, call none, so numba's own check of
 their file's modification time and size is enough. A kernel added here that calls compiled code of
 another module must bring that invalidation with it.
+
+:func:`njit` compiles at the first call (numba is imported then, see :class:`_Kernel`), so a
+kernel of this layer is a Python object until then: compiled code cannot call it.
 """
 
 from __future__ import annotations
 
-import numba
+import functools
 
 #: Options of every compiled kernel of :mod:`multiscale` (equal to ``dem._jit.JIT_OPTIONS``).
 JIT_OPTIONS: dict = {"cache": True, "nogil": True, "error_model": "numpy", "fastmath": False}
 
-njit = numba.njit(**JIT_OPTIONS)
-"""Decorator: ``@njit`` compiles a function with :data:`JIT_OPTIONS`."""
+
+class _Kernel:
+    """A function compiled with :data:`JIT_OPTIONS` at its first call.
+
+    numba is imported then, not when the module defining the kernel is: its import and
+    the first dispatch of any compiled function (~0.3 s each on one core) are paid only by
+    a run that calls a kernel (the diagnosis of a small folder calls none). The compiled
+    dispatcher (numba's, with its on-disk cache) is :attr:`dispatcher`.
+    """
+
+    def __init__(self, py_func) -> None:
+        functools.update_wrapper(self, py_func)
+        self.py_func = py_func
+        self._dispatcher = None
+
+    @property
+    def dispatcher(self):
+        """numba's dispatcher of the kernel (compiled, or loaded from cache, on first use)."""
+        if self._dispatcher is None:
+            import numba
+
+            self._dispatcher = numba.njit(**JIT_OPTIONS)(self.py_func)
+        return self._dispatcher
+
+    def __call__(self, *args):
+        return self.dispatcher(*args)
+
+
+def njit(py_func) -> _Kernel:
+    """Decorator: ``@njit`` compiles a function with :data:`JIT_OPTIONS` (at its first call)."""
+    return _Kernel(py_func)

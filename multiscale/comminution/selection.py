@@ -111,6 +111,22 @@ def _interpolate_in_place(lt, u0, inv_h, big_h):
         lt[m] = big_h[i] + (j - i) * (big_h[i + 1] - big_h[i])
 
 
+#: Largest argument interpolated by :func:`_interpolate_numpy` rather than the compiled
+#: kernel: the same bits, and a run that only tabulates small selections (the diagnosis)
+#: imports no numba
+_NUMPY_INTERPOLATION_MAX = 4096
+
+
+def _interpolate_numpy(lt, u0, inv_h, big_h):
+    """:func:`_interpolate_in_place` in NumPy: the same operations on whole arrays."""
+    nan = np.isnan(lt)
+    j = (lt - u0) * inv_h
+    j = np.where(j < 0.0, 0.0, j)
+    i = np.minimum(np.where(nan, 0.0, j).astype(np.int64), big_h.size - 2)
+    lt[:] = big_h[i] + (j - i) * (big_h[i + 1] - big_h[i])
+    lt[nan] = 0.0
+
+
 @dataclass(frozen=True)
 class ExponentialForce:
     """Exponential distribution of the normalised largest contact force, ``P(X > x) = e^-x``.
@@ -378,7 +394,11 @@ class Selection:
         # linear interpolation on the uniform grid u_j = u0 + j h, compiled: the index is
         # computed, not searched (np.interp's binary search was a fifth of a PBM prediction);
         # j >= 1 for every positive force by the choice of u0, so truncation is the floor
-        _interpolate_in_place(lt.reshape(-1), u0, 1.0 / h, big_h)  # lt is C-contiguous
+        flat = lt.reshape(-1)  # lt is C-contiguous
+        if flat.size <= _NUMPY_INTERPOLATION_MAX:
+            _interpolate_numpy(flat, u0, 1.0 / h, big_h)
+        else:
+            _interpolate_in_place(flat, u0, 1.0 / h, big_h)
         return lt[()]  # a scalar for scalar inputs
 
     def _steps(self, n: int) -> np.ndarray:
