@@ -3,7 +3,8 @@
 :func:`_advance_threads` is :func:`dem.kernel._advance` with its particle and pair loops cut
 into ``n_chunks`` ranges run by numba's ``prange`` (OpenMP first, :mod:`dem._jit`):
 
-* kicks and drift are per particle; the largest displacement, the largest speed (first
+* kicks and drift are per particle (the second half kick of a range right after its forces,
+  in the same parallel loop); the largest displacement, the largest speed (first
   particle with it), the first non-finite speed and the break count are combined over the
   ranges in range order, which gives what one loop finds;
 * forces take the two passes of :mod:`dem.forces`: the pairs that cross from one range into
@@ -57,9 +58,15 @@ from dem.kernel import (
 def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
                             n_fn, pw_c, pair_i, pair_j, pair_c, pair_h, pair_start, n_pairs,
                             wall_kind, wall_geom, wall_vel, wall_h, wall_force, consts,
-                            fparams, iparams, hist_dt, err, scratch, chunk_out):
+                            fparams, iparams, hist_dt, err, scratch, chunk_out, kick, inv_mass,
+                            inv_inertia, hdt, strength, damage, chunk_max, chunk_idx):
     """:func:`dem.kernel._compute_forces` in ``chunk_out.shape[0]`` ranges (module docstring).
-    chunk_out (C, 4) int64: work space for the per-range results."""
+    chunk_out (C, 4) int64: work space for the per-range results.
+
+    With ``kick`` each range then gives its particles the second half kick
+    (:func:`dem.kernel._kick`; their forces are complete once their range is done), its
+    results in ``chunk_max[:, 1]`` and ``chunk_idx`` (C, 3): one parallel loop fewer per step.
+    """
     pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, j_last = scratch
     use_family = iparams[I_NFAMILY] > 0
     want_mean = iparams[I_BREAK_MODE] == 2
@@ -88,6 +95,14 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
         chunk_out[c, 1] = escaped
         chunk_out[c, 2] = wall_over
         chunk_out[c, 3] = n_family
+        if kick:
+            vmax2_c, imax_c, bad_c, n_break_c = _kick(
+                p0, p1, v, w, f, tq, inv_mass, inv_inertia, hdt, iparams[I_BREAK_MODE],
+                strength, damage, max_fn, sum_fn, n_fn)
+            chunk_max[c, 1] = vmax2_c
+            chunk_idx[c, 0] = imax_c
+            chunk_idx[c, 1] = bad_c
+            chunk_idx[c, 2] = n_break_c
     _wall_sum(n, wall_force, wbuf, wany)
     last_pair_over = -1
     escaped = -1
@@ -117,7 +132,6 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
     hdt = 0.5 * dt
     skin = fparams[F_SKIN]
     half_skin2 = (0.5 * skin) ** 2
-    mode = iparams[I_BREAK_MODE]
     travel = 0.0
     scratch = _scratch(n, pair_i.shape[0], wall_kind.shape[0], consts[0, 5] > 0.0)
     chunk_out = np.zeros((n_chunks, 4), dtype=np.int64)
@@ -153,15 +167,8 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
                                      sum_fn, n_fn, pw_c, pair_i, pair_j, pair_c, pair_h,
                                      pair_start, iparams[I_NPAIRS], wall_kind, wall_geom,
                                      wall_vel, wall_h, wall_force, consts, fparams, iparams,
-                                     dt, err, scratch, chunk_out)
-        for c in prange(n_chunks):
-            vmax2_c, imax_c, bad_c, n_break_c = _kick(
-                n * c // n_chunks, n * (c + 1) // n_chunks, v, w, f, tq, inv_mass, inv_inertia,
-                hdt, mode, strength, damage, max_fn, sum_fn, n_fn)
-            chunk_max[c, 1] = vmax2_c
-            chunk_idx[c, 0] = imax_c
-            chunk_idx[c, 1] = bad_c
-            chunk_idx[c, 2] = n_break_c
+                                     dt, err, scratch, chunk_out, True, inv_mass, inv_inertia,
+                                     hdt, strength, damage, chunk_max, chunk_idx)
         vmax2 = 0.0
         imax = 0
         bad = -1
