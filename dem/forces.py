@@ -66,6 +66,14 @@ def _scratch(n, n_pair_capacity, n_walls, rolling):
 
 
 @njit
+def _flat_state(x, v, w, f, tq):
+    """Flat views of the (n, 3) particle arrays x, v, w, f, tq (C-contiguous): index 3 i + a
+    at an unsigned offset (:func:`_pair_loop`)."""
+    return (x.reshape(x.size), v.reshape(v.size), w.reshape(w.size), f.reshape(f.size),
+            tq.reshape(tq.size))
+
+
+@njit
 def _near_walls(n, x, radius, wall_kind, wall_geom, margin, wall_h, wall_n, wall_list):
     """The walls each particle may touch before the lists are built again: those closer than
     ``margin`` now (:func:`dem.kernel._advance` builds them with every pair list and when a
@@ -200,11 +208,7 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn,
     2700 spheres ran 600 instructions per particle-step instead of 677 (valgrind).
     """
     last = -1
-    xf = x.reshape(x.size)
-    vf = v.reshape(v.size)
-    wf = w.reshape(w.size)
-    ff = f.reshape(f.size)
-    tf = tq.reshape(tq.size)
+    xf, vf, wf, ff, tf = _flat_state(x, v, w, f, tq)
     cf = pair_c.reshape(pair_c.size)
     hf = pair_h.reshape(pair_h.size)
     crossing = boundary or p1 < n  # pairs may reach past p1: one thread never tests j

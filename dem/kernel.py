@@ -40,6 +40,7 @@ from dem.forces import (
     U1,
     U2,
     U3,
+    _flat_state,
     _force_status,
     _incidence,
     _init_range,
@@ -149,11 +150,7 @@ def _derived_lists(n, x, radius, pair_j, pair_start, wall_kind, wall_geom, wall_
 def _kick_drift(p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, dt):
     """First half kick and drift of particles p0 <= i < p1; returns max |x - x_ref|^2.
     (Flat views at unsigned offsets, as in :func:`dem.forces._pair_loop`.)"""
-    xf = x.reshape(x.size)
-    vf = v.reshape(v.size)
-    wf = w.reshape(w.size)
-    ff = f.reshape(f.size)
-    tf = tq.reshape(tq.size)
+    xf, vf, wf, ff, tf = _flat_state(x, v, w, f, tq)
     rf = x_ref.reshape(x_ref.size)
     maxd2 = 0.0
     for i in range(p0, p1):
