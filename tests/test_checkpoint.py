@@ -23,6 +23,7 @@ from dem.checkpoint import (
 from dem.contact import ContactModel
 from dem.errors import CheckpointError, RunInterrupted
 from dem.scenarios import bed
+from multiscale.comminution.strength import Logistic
 from multiscale.materials import get_material
 
 MAT = get_material("peppercorn")
@@ -38,8 +39,15 @@ run_bed(Checkpointer(sys.argv[1], interval={INTERVAL}))
 """
 
 
+#: Peppercorn's strength distribution at half its median: this small bed's platen force peaks
+#: at ~25 N, close to peppercorn's weakest spheres, so with the full strengths whether any
+#: sphere breaks hung on the last bits of the run (none did on one machine); at half, the
+#: break comes at ~16 N
+STRENGTH = Logistic(0.5 * MAT.strength().a, MAT.strength().b)
+
+
 def run_bed(checkpoint=None, resume=None, **over):
-    model = BreakageModel(MAT.strength(), MAT.breakage(), d_min=1e-3, criterion="max", seed=5,
+    model = BreakageModel(STRENGTH, MAT.breakage(), d_min=1e-3, criterion="max", seed=5,
                           secondary=True, fragment_size_exponent=2.0)
     kw = dict(BED, contact=ContactModel(particle=MAT.elastic()), **over)
     return bed(breakage=model, checkpoint=checkpoint, resume=resume, progress=False, **kw)

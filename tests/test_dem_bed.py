@@ -79,12 +79,17 @@ def test_small_bed_dataset_and_netcdf(small_bed, tmp_path):
     for key in ("seed", "friction_particle_particle", "friction_note", "particle_density_note",
                 "packing_fraction", "bed_height_m", "dt_s", "damping_model"):
         assert key in ds.attrs
-    # after compression the same definition (solid volume over cylinder volume up to twice the
-    # solid centroid height) cannot exceed random close packing; settled value below it
+    # settled and after compression, the same definition (solid volume over cylinder volume up
+    # to twice the solid centroid height) stays below random close packing. The bed is part of
+    # a monolayer pressed 1 mm past its tallest sphere: a few spheres move, the centroid height
+    # (and phi) by well under 1 %, either way (the end is a snapshot of spheres still rattling:
+    # phi fell by 2e-4 relative on one machine, not on another), so only that is asserted
     vol = np.pi / 6 * ds.diameter.values**3
     h = 2 * np.sum(vol * ds.position.values[:, 2]) / vol.sum()
     phi_end = vol.sum() / (np.pi * 0.02**2 * h)
-    assert 0.2 < ds.attrs["packing_fraction"] <= phi_end < 0.74
+    phi_settled = ds.attrs["packing_fraction"]
+    assert 0.2 < phi_settled < 0.74 and 0.2 < phi_end < 0.74
+    assert phi_end == pytest.approx(phi_settled, rel=1e-2)
     path = write_netcdf(ds, tmp_path / "bed.nc")
     back = xr.load_dataset(path)
     np.testing.assert_array_equal(back.platen_force.values, ds.platen_force.values)

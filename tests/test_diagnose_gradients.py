@@ -121,9 +121,13 @@ def test_fit_with_gradient_reaches_the_finite_difference_maximum(components, kin
     monkeypatch.setattr(type(comp), "loglik_grad", lambda self, b, e, m: None)
     without = fitting.fit(comp, mech)
     # the same maximum, or a higher one: SLSQP with forward differences stops short on the
-    # flat ridge of a concentration at its bound (peppercorn, secondary breakage: 1.3e-3)
+    # flat ridge of a concentration at its bound, by an amount that depends on the machine's
+    # last bits (peppercorn, secondary breakage: 1.3e-3 on one machine, 2.1e-2 on another, where
+    # the gradient fit reached the bound and forward differences stopped at a fifth of it)
     assert with_grad.loglik >= without.loglik - 1e-9 * abs(without.loglik)
-    assert with_grad.loglik - without.loglik <= 1e-4 * abs(without.loglik)
+    # and a higher maximum is a real one: the log-likelihood of the parameters it reports
+    total = float(np.sum(comp.loglik(with_grad.base, with_grad.ext, mech)))
+    assert total == pytest.approx(with_grad.loglik, rel=1e-12)
 
 
 def test_curves_many_yield_pressures_at_once_equal_one_at_a_time(components):
