@@ -502,12 +502,15 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
 
 def _bed_event_handlers(sim, handler, checkpoint, state, settle_check, check, record) -> dict:
     """Handlers of the events a bed checkpoint can hold, by name (see :mod:`dem.checkpoint`):
-    the output of the phase it was written in, fatigue, and the periodic checkpoint (a
-    no-op that keeps its place in the schedule when resuming without a checkpointer)."""
-    settling = state["phase"] == "settling"
-    out = {"output": sim.output_handler(settle_check if settling else
-                                        state["compress"]["output_interval"],
-                                        check if settling else record)}
+    the output of the phase it was written in (none for the 'settled' checkpoint, written
+    after settling's schedule was cleared and before compression's starts), fatigue, and the
+    periodic checkpoint (a no-op that keeps its place in the schedule when resuming without
+    a checkpointer)."""
+    out = {}
+    if state["phase"] == "settling":
+        out["output"] = sim.output_handler(settle_check, check)
+    elif "compress" in state:  # a 'settled' checkpoint holds no output event: none needed
+        out["output"] = sim.output_handler(state["compress"]["output_interval"], record)
     if handler is not None:
         out["fatigue"] = handler._fatigue_event
     if checkpoint is not None:

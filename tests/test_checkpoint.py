@@ -108,6 +108,18 @@ def test_stop_request_then_resume_is_bit_identical(reference, tmp_path, when):
     assert_same_run(reference[0], resumed)
 
 
+def test_resume_from_the_settled_checkpoint_is_bit_identical(reference, tmp_path):
+    """The checkpoint written between settling and compression (phase 'settled', no output
+    event pending) resumes: it raised KeyError 'compress' until 2026-12-20, found when a
+    machine's timing made it the newest checkpoint of a killed study."""
+    run_bed(Checkpointer(tmp_path, interval=INTERVAL, keep=1000))
+    settled = [load_checkpoint(f) for f in checkpoint_files(tmp_path)]
+    settled = [c for c in settled if c.phase == "settled"]
+    assert len(settled) == 1
+    resumed = run_bed(Checkpointer(tmp_path / "resumed", interval=INTERVAL), resume=settled[0])
+    assert_same_run(reference[0], resumed)
+
+
 def _kill_when(directory: Path, n_files: int, proc) -> None:
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
