@@ -231,7 +231,6 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn,
             j = pair_j[k]
             ju = np.uint64(j)
             bj = U3 * ju
-            hk = U3 * np.uint64(k)
             outside = crossing and j >= p1
             if outside != boundary:
                 if not outside:
@@ -266,6 +265,7 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn,
             d1 = xi1 - xf[bj + U1]
             d2 = xi2 - xf[bj + U2]
             ck = U8 * np.uint64(k)
+            hk = U3 * np.uint64(k)
             rsum = cf[ck]
             dd = d0 * d0 + d1 * d1 + d2 * d2
             if dd >= rsum * rsum or (use_family and fam_i >= 0 and fam_i == family[ju]):
