@@ -31,7 +31,7 @@ from dem.results import atomic_write  # numpy-only module: no import cycle with 
 JIT_OPTIONS: dict = {"cache": True, "nogil": True, "error_model": "numpy", "fastmath": False}
 
 #: Sources whose kernels inline kernels of other files (and this file, which sets options).
-LINKED_SOURCES = ("_jit.py", "contact.py", "forces.py", "grid.py", "kernel.py",
+LINKED_SOURCES = ("_jit.py", "contact.py", "contact_block.py", "forces.py", "grid.py", "kernel.py",
                   "parallel.py", "walls.py")
 
 _HERE = Path(__file__).resolve().parent

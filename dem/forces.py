@@ -21,8 +21,10 @@ Finding a particle's pairs with earlier ranges uses the incidence list built wit
 list (:func:`_incidence`). With particles numbered in space (a packing built tile by tile, a
 bed inserted layer by layer) few pairs cross a range, so threads add little work.
 
-The contact of a pair or a wall is :func:`dem.contact._contact_force` (scalars in and out:
-a call with many array arguments costs reference counting per contact). Pair buffer
+The contact law is :func:`dem.contact._contact_force` (scalars in and out: a call with many
+array arguments costs reference counting per contact). Pairs run it a block of contacts at a
+time, vectorised (:mod:`dem.contact_block`), walls one contact at a time (a block gained
+nothing there: a sphere has few wall contacts, and finding them is most of the cost). Pair buffer
 (``pbuf``, (P, 7)): ``fn``, the unit normal e (towards i), the tangential force on i;
 ``proll`` (P, 3): the rolling torque on i (j gets minus it). ``pcode`` (P,): 0 apart,
 1 touching, 2 overlapping siblings (no force).
@@ -30,27 +32,41 @@ a call with many array arguments costs reference counting per contact). Pair buf
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from dem._jit import njit
 from dem.contact import _contact_force, _rolling_torque
+from dem.contact_block import (
+    _D0,
+    _D1,
+    _D2,
+    _RSUM,
+    BLOCK,
+    N_BLOCK_ROWS,
+    ROW,
+    _block_contacts,
+    _buffered_force,
+    _gather,
+    _scatter,
+)
 from dem.walls import _wall_gap
 
 #: Unsigned offsets into flat views: an unsigned index needs no wraparound test in numba
 #: (:func:`_pair_loop`).
 U1, U2, U3, U4, U5, U6, U7, U8 = (np.uint64(c) for c in range(1, 9))
 
+BLOCK_U = np.uint64(BLOCK)
+
 #: Columns of the pair buffer (module docstring).
 N_PAIR_BUFFER = 7
 
 
 @njit
-def _scratch(n, n_pair_capacity, n_walls, rolling):
+def _scratch(n, n_pair_capacity, n_walls, rolling, n_ranges):
     """Work arrays of one kernel call: (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany,
-    wall_n, wall_list, j_last). The pair buffers are only needed by threads: (1, ...) for
-    one."""
+    wall_n, wall_list, j_last, blk_n, blk). The pair buffers are only needed by threads:
+    (1, ...) for one; each of ``n_ranges`` ranges has its own contact block (blk_n, blk:
+    (n_ranges, 2 BLOCK) int64 and (n_ranges, N_BLOCK_ROWS BLOCK), :func:`_pair_loop`)."""
     nw = max(n_walls, 1)
     np_buf = n_pair_capacity if n_pair_capacity > 0 else 1
     return (np.zeros(np_buf, dtype=np.int8),
@@ -62,7 +78,9 @@ def _scratch(n, n_pair_capacity, n_walls, rolling):
             np.zeros(n, dtype=np.int64),
             np.zeros(n, dtype=np.int8),
             np.zeros((n, nw), dtype=np.int8),
-            np.full(n, -1, dtype=np.int64))
+            np.full(n, -1, dtype=np.int64),
+            np.zeros((n_ranges, 2 * BLOCK), dtype=np.int64),
+            np.zeros((n_ranges, N_BLOCK_ROWS * ROW)))
 
 
 @njit
@@ -129,15 +147,6 @@ def _incidence(n, pair_j, pair_start, n_pairs, rev_start, rev_k, j_last):
 
 
 @njit
-def _buffered_force(fn, e0, e1, e2, ft0, ft1, ft2, rp):
-    """Force on i and tangential torque basis ``r_p (e x F_t)`` (subtracted from p's torque)
-    of a buffered contact, as the one-thread scatter forms them. Scalars only: a helper with
-    array arguments called per pair costs reference counting."""
-    return (fn * e0 + ft0, fn * e1 + ft1, fn * e2 + ft2, rp * (e1 * ft2 - e2 * ft1),
-            rp * (e2 * ft0 - e0 * ft2), rp * (e0 * ft1 - e1 * ft0))
-
-
-@njit
 def _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean, pair_i,
                 rev_start, rev_k, mu_roll, pcode, pbuf, proll, gx, gy, gz):
     """Gravity, zero torque and contact statistics of particles p0 <= p < p1, then (for
@@ -189,7 +198,7 @@ def _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mea
 @njit
 def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
                want_mean, pair_j, pair_c, pair_h, pair_start, use_family, mu_roll,
-               hist_dt, pcode, pbuf, proll, j_last):
+               hist_dt, pcode, pbuf, proll, j_last, blk_n, blk):
     """The pairs (i, j) of particles p0 <= i < p1 (of n), in pair order; updates shear
     histories.
 
@@ -199,19 +208,23 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn,
     torques and statistics to both particles, and the buffered ones adding theirs to i (j's
     range adds them to j).
 
+    This loop sorts the pairs: apart (history zeroed, without a branch), overlapping siblings
+    (no force), touching or buffered. The touching and buffered ones go, in pair order, into
+    a block (``blk_n`` (2 BLOCK,) int64, ``blk`` (N_BLOCK_ROWS BLOCK,)), which is computed
+    in SIMD lanes and scattered in pair order when full (:mod:`dem.contact_block`).
+
     Returns the last k with an overlap above its ``delta_max`` (``pair_c[k, 6]``), or -1.
 
     The (n, 3) particle arrays and the (P, 8) / (P, 3) pair arrays are read through flat
     views at unsigned offsets (3 i + a, 8 k + c): numba then emits no negative-index test and
-    no row-stride multiply per access, and LLVM shares 3 j among x, v, w, f and tq. Same
-    arithmetic, so the same bits. With the kicks done alike (:mod:`dem.kernel`) a step of
-    2700 spheres ran 600 instructions per particle-step instead of 677 (valgrind).
+    no row-stride multiply per access.
     """
     last = -1
     xf, vf, wf, ff, tf = _flat_state(x, v, w, f, tq)
     cf = pair_c.reshape(pair_c.size)
     hf = pair_h.reshape(pair_h.size)
     crossing = boundary or p1 < n  # pairs may reach past p1: one thread never tests j
+    c = 0
     for i in range(p0, p1):  # the pair list is grouped by i: pairs of i are one slice
         if boundary and j_last[i] < p1:
             continue
@@ -219,139 +232,67 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn,
         xi0 = xf[bi]
         xi1 = xf[bi + U1]
         xi2 = xf[bi + U2]
-        vi0 = vf[bi]
-        vi1 = vf[bi + U1]
-        vi2 = vf[bi + U2]
-        wi0 = wf[bi]
-        wi1 = wf[bi + U1]
-        wi2 = wf[bi + U2]
         ri = radius[i]
         fam_i = family[i]
         for k in range(pair_start[i], pair_start[i + 1]):
             j = pair_j[k]
             ju = np.uint64(j)
-            bj = U3 * ju
             outside = crossing and j >= p1
             if outside != boundary:
                 if not outside:
                     continue
-                # a buffered pair: add it to i (as the scatter below would)
-                code = pcode[k]
-                if code == 0:
-                    continue
+                code = pcode[k]  # a buffered pair: add it to i in its place
                 if code == 2:
                     sib[i] = 1
+                if code != 1:
                     continue
-                fn = pbuf[k, 0]
-                fx, fy, fz, c0, c1, c2 = _buffered_force(fn, pbuf[k, 1], pbuf[k, 2], pbuf[k, 3],
-                                                         pbuf[k, 4], pbuf[k, 5], pbuf[k, 6], ri)
-                ff[bi] += fx
-                ff[bi + U1] += fy
-                ff[bi + U2] += fz
-                tf[bi] -= c0
-                tf[bi + U1] -= c1
-                tf[bi + U2] -= c2
-                if mu_roll > 0.0:
-                    tf[bi] += proll[k, 0]
-                    tf[bi + U1] += proll[k, 1]
-                    tf[bi + U2] += proll[k, 2]
-                if fn > 0.0:
-                    max_fn[i] = max(max_fn[i], fn)
-                    if want_mean:
-                        sum_fn[i] += fn
-                        n_fn[i] += 1
-                continue
-            d0 = xi0 - xf[bj]
-            d1 = xi1 - xf[bj + U1]
-            d2 = xi2 - xf[bj + U2]
-            ck = U8 * np.uint64(k)
-            hk = U3 * np.uint64(k)
-            rsum = cf[ck]
-            dd = d0 * d0 + d1 * d1 + d2 * d2
-            if dd >= rsum * rsum or (use_family and fam_i >= 0 and fam_i == family[ju]):
-                hf[hk] = 0.0
-                hf[hk + U1] = 0.0
-                hf[hk + U2] = 0.0
-                code = 0 if dd >= rsum * rsum else 2
-                if boundary:
-                    pcode[k] = code
-                elif code == 2:
-                    sib[i] = 1
-                    sib[ju] = 1
-                continue
-            d = math.sqrt(dd)
-            delta = rsum - d
-            if delta > cf[ck + U6]:
-                last = k
-            inv = 1.0 / d
-            e0 = d0 * inv
-            e1 = d1 * inv
-            e2 = d2 * inv
-            rj = radius[ju]
-            fn, ft0, ft1, ft2, s0, s1, s2 = _contact_force(
-                delta, e0, e1, e2, vi0 - vf[bj], vi1 - vf[bj + U1], vi2 - vf[bj + U2],
-                ri * wi0 + rj * wf[bj], ri * wi1 + rj * wf[bj + U1],
-                ri * wi2 + rj * wf[bj + U2], cf[ck + U1], cf[ck + U2], cf[ck + U3],
-                cf[ck + U4], cf[ck + U5], hf[hk], hf[hk + U1], hf[hk + U2], hist_dt)
-            hf[hk] = s0
-            hf[hk + U1] = s1
-            hf[hk + U2] = s2
-            m0 = 0.0
-            m1 = 0.0
-            m2 = 0.0
-            if mu_roll > 0.0:
-                m0, m1, m2 = _rolling_torque(wi0 - wf[bj], wi1 - wf[bj + U1],
-                                             wi2 - wf[bj + U2], fn, cf[ck + U7], mu_roll)
-            if boundary:
-                pcode[k] = 1
-                pbuf[k, 0] = fn
-                pbuf[k, 1] = e0
-                pbuf[k, 2] = e1
-                pbuf[k, 3] = e2
-                pbuf[k, 4] = ft0
-                pbuf[k, 5] = ft1
-                pbuf[k, 6] = ft2
-                if mu_roll > 0.0:
-                    proll[k, 0] = m0
-                    proll[k, 1] = m1
-                    proll[k, 2] = m2
-                continue
-            fx = fn * e0 + ft0
-            fy = fn * e1 + ft1
-            fz = fn * e2 + ft2
-            ff[bi] += fx
-            ff[bi + U1] += fy
-            ff[bi + U2] += fz
-            ff[bj] -= fx
-            ff[bj + U1] -= fy
-            ff[bj + U2] -= fz
-            t0 = e1 * ft2 - e2 * ft1
-            t1 = e2 * ft0 - e0 * ft2
-            t2 = e0 * ft1 - e1 * ft0
-            tf[bi] -= ri * t0
-            tf[bi + U1] -= ri * t1
-            tf[bi + U2] -= ri * t2
-            tf[bj] -= rj * t0
-            tf[bj + U1] -= rj * t1
-            tf[bj + U2] -= rj * t2
-            if mu_roll > 0.0:
-                tf[bi] += m0
-                tf[bi + U1] += m1
-                tf[bi + U2] += m2
-                tf[bj] -= m0
-                tf[bj + U1] -= m1
-                tf[bj + U2] -= m2
-            if fn > 0.0:
-                if fn > max_fn[i]:
-                    max_fn[i] = fn
-                if fn > max_fn[ju]:
-                    max_fn[ju] = fn
-                if want_mean:
-                    sum_fn[i] += fn
-                    sum_fn[ju] += fn
-                    n_fn[i] += 1
-                    n_fn[ju] += 1
-    return last
+                blk_n[c] = -1 - k
+                touch = True
+            else:
+                bj = U3 * ju
+                d0 = xi0 - xf[bj]
+                d1 = xi1 - xf[bj + U1]
+                d2 = xi2 - xf[bj + U2]
+                rsum = ri + radius[ju]  # = pair_c[k, 0]
+                touch = not d0 * d0 + d1 * d1 + d2 * d2 >= rsum * rsum  # NaN: touching
+                cu = np.uint64(c)
+                blk[_D0 + cu] = d0
+                blk[_D1 + cu] = d1
+                blk[_D2 + cu] = d2
+                blk[_RSUM + cu] = rsum
+                if use_family and touch and fam_i >= 0 and fam_i == family[ju]:
+                    touch = False  # overlapping siblings: no force
+                    if boundary:
+                        pcode[k] = 2
+                    else:
+                        sib[i] = 1
+                        sib[ju] = 1
+                elif boundary and not touch:
+                    pcode[k] = 0
+                hk = U3 * np.uint64(k)
+                hf[hk] = hf[hk] if touch else 0.0
+                hf[hk + U1] = hf[hk + U1] if touch else 0.0
+                hf[hk + U2] = hf[hk + U2] if touch else 0.0
+                blk_n[c] = k
+            blk_n[BLOCK_U + np.uint64(c)] = i
+            c += touch
+            if c == BLOCK:
+                last = _flush(c, blk_n, boundary, pair_j, xf, vf, wf, ff, tf, radius, max_fn,
+                              sum_fn, n_fn, want_mean, cf, hf, hist_dt, mu_roll, pcode, pbuf,
+                              proll, blk, last)
+                c = 0
+    return _flush(c, blk_n, boundary, pair_j, xf, vf, wf, ff, tf, radius, max_fn, sum_fn, n_fn,
+                  want_mean, cf, hf, hist_dt, mu_roll, pcode, pbuf, proll, blk, last)
+
+
+@njit
+def _flush(c, blk_n, boundary, pair_j, xf, vf, wf, ff, tf, radius, max_fn, sum_fn, n_fn,
+           want_mean, cf, hf, hist_dt, mu_roll, pcode, pbuf, proll, blk, last):
+    """Compute and scatter the ``c`` contacts of a block (:mod:`dem.contact_block`)."""
+    _gather(c, blk_n, pair_j, vf, wf, radius, cf, hf, blk)
+    _block_contacts(c, blk, hist_dt)
+    return _scatter(c, blk_n, boundary, pair_j, wf, ff, tf, radius, max_fn, sum_fn, n_fn,
+                    want_mean, cf, hf, mu_roll, pcode, pbuf, proll, blk, last)
 
 
 @njit

@@ -91,7 +91,8 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
     """Gravity + all contact forces and torques at the current positions, one thread
     (:mod:`dem.forces`; ``scratch`` from :func:`dem.forces._scratch`). Returns a status
     (0, 3 or 4)."""
-    pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, j_last = scratch
+    pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, j_last, blk_n, blk = \
+        scratch
     use_family = iparams[I_NFAMILY] > 0
     want_mean = iparams[I_BREAK_MODE] == 2
     _init_range(0, n, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean, pair_i,
@@ -100,7 +101,7 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
     last_pair_over = _pair_loop(0, n, n, False, x, v, w, f, tq, radius, family, sib, max_fn,
                                 sum_fn, n_fn, want_mean, pair_j, pair_c, pair_h, pair_start,
                                 use_family, consts[0, 5], hist_dt, pcode, pbuf,
-                                proll, j_last)
+                                proll, j_last, blk_n[0], blk[0])
     escaped, wall_over, n_family = _wall_range(
         0, n, True, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c, wall_kind,
         wall_geom, wall_vel, wall_h, wall_force, consts[1, 4], consts[1, 5], hist_dt,
@@ -328,7 +329,7 @@ def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, stren
     half_skin2 = (0.5 * skin) ** 2
     mode = iparams[I_BREAK_MODE]
     travel = 0.0
-    scratch = _scratch(n, 0, wall_kind.shape[0], False)
+    scratch = _scratch(n, 0, wall_kind.shape[0], False, 1)
     st = _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x_ref,
                 pw_c, pair_i, pair_j, pair_c, pair_h, pair_start, wall_kind, wall_geom,
                 wall_vel, wall_h, wall_force, box, consts, fparams, iparams, err, scratch, False)

@@ -67,7 +67,8 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
     (:func:`dem.kernel._kick`; their forces are complete once their range is done), its
     results in ``chunk_max[:, 1]`` and ``chunk_idx`` (C, 3): one parallel loop fewer per step.
     """
-    pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, j_last = scratch
+    pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, j_last, blk_n, blk = \
+        scratch
     use_family = iparams[I_NFAMILY] > 0
     want_mean = iparams[I_BREAK_MODE] == 2
     n_chunks = chunk_out.shape[0]
@@ -76,7 +77,7 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
                                      w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
                                      want_mean, pair_j, pair_c, pair_h, pair_start,
                                      use_family, consts[0, 5], hist_dt, pcode, pbuf, proll,
-                                     j_last)
+                                     j_last, blk_n[c], blk[c])
     for c in prange(n_chunks):  # each range in the one-thread order, then its walls
         p0 = n * c // n_chunks
         p1 = n * (c + 1) // n_chunks
@@ -86,7 +87,7 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
         last = _pair_loop(p0, p1, n, False, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn,
                           n_fn, want_mean, pair_j, pair_c, pair_h, pair_start,
                           use_family, consts[0, 5], hist_dt, pcode, pbuf, proll,
-                          j_last)
+                          j_last, blk_n[c], blk[c])
         chunk_out[c, 0] = max(chunk_out[c, 0], last)
         escaped, wall_over, n_family = _wall_range(
             p0, p1, False, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c,
@@ -133,7 +134,8 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
     skin = fparams[F_SKIN]
     half_skin2 = (0.5 * skin) ** 2
     travel = 0.0
-    scratch = _scratch(n, pair_i.shape[0], wall_kind.shape[0], consts[0, 5] > 0.0)
+    scratch = _scratch(n, pair_i.shape[0], wall_kind.shape[0], consts[0, 5] > 0.0,
+                       n_chunks)
     chunk_out = np.zeros((n_chunks, 4), dtype=np.int64)
     chunk_max = np.zeros((n_chunks, 2))
     chunk_idx = np.zeros((n_chunks, 3), dtype=np.int64)

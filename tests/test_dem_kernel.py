@@ -1,13 +1,18 @@
 """The compiled kernels against a slow NumPy reference of the same contact law, on random
 configurations; the neighbour list against brute force."""
 
+import platform
+
+import numba
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from dem import contact_block as CB
 from dem import kernel as K
-from dem._jit import max_threads, set_threads
-from dem.contact import ContactModel
+from dem._jit import JIT_OPTIONS, max_threads, njit, set_threads
+from dem.contact import ContactModel, _contact_force
 from dem.forces import _incidence, _near_walls, _scratch
 from dem.parallel import _compute_forces_threads
 from dem.particles import Particles
@@ -129,7 +134,7 @@ def test_forces_match_numpy_reference(seed, threads):
     npairs = int(sim.iparams[K.I_NPAIRS])
     assert np.sum(np.linalg.norm(p.x[sim.pair_i[:npairs]] - p.x[sim.pair_j[:npairs]], axis=1)
                   < sim.pair_c[:npairs, 0]) > n  # a well-connected configuration
-    scratch = _scratch(n, sim.pair_i.shape[0], len(sim.walls), False)
+    scratch = _scratch(n, sim.pair_i.shape[0], len(sim.walls), False, threads)
     _near_walls(n, p.x, p.radius, sim.wall_kind, sim.wall_geom, K.WALL_MARGIN * sim.skin,
                 sim.wall_h, scratch[7], scratch[8])
     args = (n, p.x, p.v, p.omega, p.f, p.torque, p.radius, p.mass, p.family, p.sibling_flag,
@@ -178,3 +183,65 @@ def test_pair_list_equals_brute_force(seed, skin):
     starts = sim.pair_start[: n + 1]
     for i in range(n):
         assert np.all(sim.pair_i[starts[i]:starts[i + 1]] == i)
+
+
+@njit
+def _one_at_a_time(c, blk, hist_dt, out):
+    """The contact law on the block's columns, one scalar call per contact."""
+    for a in range(c):
+        au = np.uint64(a)
+        d0, d1, d2 = blk[CB._D0 + au], blk[CB._D1 + au], blk[CB._D2 + au]
+        d = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        inv = 1.0 / d
+        e0, e1, e2 = d0 * inv, d1 * inv, d2 * inv
+        res = _contact_force(blk[CB._RSUM + au] - d, e0, e1, e2, blk[CB._V0 + au],
+                             blk[CB._V1 + au], blk[CB._V2 + au], blk[CB._W0 + au],
+                             blk[CB._W1 + au], blk[CB._W2 + au], blk[CB._KN + au],
+                             blk[CB._CN + au], blk[CB._KT + au], blk[CB._CT + au],
+                             blk[CB._MU + au], blk[CB._H0 + au], blk[CB._H1 + au],
+                             blk[CB._H2 + au], hist_dt)
+        delta = blk[CB._RSUM + au] - d
+        out[CB._FN + au], out[CB._F0 + au], out[CB._F1 + au], out[CB._F2 + au] = res[:4]
+        out[CB._S0 + au], out[CB._S1 + au], out[CB._S2 + au] = res[4:]
+        out[CB._E0 + au], out[CB._E1 + au], out[CB._E2 + au] = e0, e1, e2
+        out[CB._DELTA + au] = delta
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), c=st.integers(1, CB.BLOCK))
+def test_block_contacts_give_the_bits_of_one_contact_at_a_time(seed, c):
+    """The SIMD block (dem.contact_block) against the scalar law per contact: every output bit
+    equal, over overlaps, velocities and histories that slide, stick and separate."""
+    rng = np.random.default_rng(seed)
+    blk = np.zeros(CB.N_BLOCK_ROWS * CB.ROW)
+
+    def put(row, values):
+        blk[int(row): int(row) + c] = values
+
+    normal = rng.normal(size=(3, c))
+    normal /= np.linalg.norm(normal, axis=0)
+    dist = 4e-3 * (1.0 - rng.uniform(0.0, 0.05, c))
+    for row, comp in zip((CB._D0, CB._D1, CB._D2), normal * dist, strict=True):
+        put(row, comp)
+    put(CB._RSUM, 4e-3 * np.ones(c))
+    for row in (CB._V0, CB._V1, CB._V2, CB._W0, CB._W1, CB._W2):
+        put(row, rng.normal(0.0, 10.0 ** rng.uniform(-4, 0), c))
+    for row, value in ((CB._KN, 1e9), (CB._CN, 20.0), (CB._KT, 2e9), (CB._CT, 15.0)):
+        put(row, value * rng.uniform(0.5, 2.0, c))
+    put(CB._MU, rng.choice([0.0, 0.3, 0.5], c))
+    for row in (CB._H0, CB._H1, CB._H2):
+        put(row, rng.normal(0.0, 10.0 ** rng.uniform(-9, -5), c) * (rng.random(c) < 0.8))
+    expected = blk.copy()
+    _one_at_a_time(c, blk, 2e-6, expected)
+    CB._block_contacts(c, blk, 2e-6)
+    assert np.array_equal(blk.view(np.uint64), expected.view(np.uint64))
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"),
+                    reason="packed square roots are named so on x86-64 only")
+def test_block_contacts_are_vectorised():
+    """The block law compiles to packed square roots (SSE2 at least): if a change stops LLVM
+    from vectorising it, the pair loop loses a third of its speed without failing a test."""
+    fresh = numba.njit(**{**JIT_OPTIONS, "cache": False})(CB._block_contacts.py_func)
+    fresh(1, np.zeros(CB.N_BLOCK_ROWS * CB.ROW), 1e-6)  # cached code cannot be inspected
+    assert "sqrtpd" in fresh.inspect_asm(fresh.signatures[0])
