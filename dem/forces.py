@@ -64,7 +64,7 @@ N_PAIR_BUFFER = 7
 @njit
 def _scratch(n, n_pair_capacity, n_walls, rolling, n_ranges):
     """Work arrays of one kernel call: (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany,
-    wall_n, wall_list, j_last, blk_n, blk). The pair buffers are only needed by threads:
+    wall_n, wall_list, j_last, blk_n, blk, wtouch). The pair buffers are only needed by threads:
     (1, ...) for one; each of ``n_ranges`` ranges has its own contact block (blk_n, blk:
     (n_ranges, 2 BLOCK) int64 and (n_ranges, N_BLOCK_ROWS BLOCK), :func:`_pair_loop`)."""
     nw = max(n_walls, 1)
@@ -80,7 +80,8 @@ def _scratch(n, n_pair_capacity, n_walls, rolling, n_ranges):
             np.zeros((n, nw), dtype=np.int8),
             np.full(n, -1, dtype=np.int64),
             np.zeros((n_ranges, 2 * BLOCK), dtype=np.int64),
-            np.zeros((n_ranges, N_BLOCK_ROWS * ROW)))
+            np.zeros((n_ranges, N_BLOCK_ROWS * ROW)),
+            np.zeros(n, dtype=np.int64))
 
 
 @njit
@@ -298,21 +299,24 @@ def _flush(c, blk_n, boundary, pair_j, xf, vf, wf, ff, tf, radius, max_fn, sum_f
 @njit
 def _wall_range(p0, p1, direct, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
                 pw_c, wall_kind, wall_geom, wall_vel, wall_h, wall_force, mu_wall, mu_roll_wall,
-                hist_dt, overlap_frac, use_family, wbuf, wany, wall_n, wall_list):
+                hist_dt, overlap_frac, use_family, wbuf, wany, wall_n, wall_list, wtouch):
     """Wall contacts of particles p0 <= p < p1 with their near walls (:func:`_near_walls`),
     added to their forces, torques and statistics
     in wall order, and the sibling rule's family reset (after all pairs). With ``direct``
     (one thread, all particles in order) the force on each wall is summed here; without,
     each contact's force is kept in ``wbuf`` (row p * W + k, flagged by bit k of ``wany[p]``)
-    for :func:`_finish_forces`.
+    and the particles with one are listed in order from ``wtouch[p0]`` on, for
+    :func:`_wall_sum`.
 
     Returns (first particle escaped through a wall or -1, last particle with a wall overlap
-    above ``overlap_frac`` r or -1, number of particles still in a family).
+    above ``overlap_frac`` r or -1, number of particles still in a family, number listed in
+    ``wtouch``).
     """
     nw = wall_kind.shape[0]
     escaped = -1
     wall_over = -1
     n_family = 0
+    n_touch = 0
     if direct:
         for kw in range(nw):
             wall_force[kw, 0] = 0.0
@@ -377,26 +381,34 @@ def _wall_range(p0, p1, direct, x, v, w, f, tq, radius, family, sib, max_fn, sum
                 n_fn[p] += 1
         if not direct:
             wany[p] = touching
+            wtouch[p0 + n_touch] = p
+            n_touch += touching != 0
         if use_family and family[p] >= 0:
             if sib[p] == 0:
                 family[p] = -1
             else:
                 n_family += 1
-    return escaped, wall_over, n_family
+    return escaped, wall_over, n_family, n_touch
 
 
 @njit
-def _wall_sum(n, wall_force, wbuf, wany):
+def _wall_sum(n, wall_force, wbuf, wany, wtouch, n_touch):
     """The force on each wall from the kept wall contacts (:func:`_wall_range` without
-    ``direct``), summed in particle order as one thread sums it."""
+    ``direct``), summed in particle order as one thread sums it: over the particles each
+    range listed in ``wtouch`` (range c of C from n c // C on, ``n_touch[c]`` of them; a list
+    in place of a test of every particle: 10 in place of 28 us for 3000 of 30 000 spheres on
+    five walls)."""
     nw = wall_force.shape[0]
+    n_ranges = n_touch.shape[0]
     for kw in range(nw):
         wall_force[kw, 0] = 0.0
         wall_force[kw, 1] = 0.0
         wall_force[kw, 2] = 0.0
-    for p in range(n):
-        touching = wany[p]
-        if touching:
+    for c in range(n_ranges):
+        p0 = n * c // n_ranges
+        for q in range(p0, p0 + n_touch[c]):
+            p = wtouch[q]
+            touching = wany[p]
             for kw in range(nw):
                 if (touching >> kw) & 1:
                     row = p * nw + kw

@@ -91,8 +91,8 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
     """Gravity + all contact forces and torques at the current positions, one thread
     (:mod:`dem.forces`; ``scratch`` from :func:`dem.forces._scratch`). Returns a status
     (0, 3 or 4)."""
-    pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, j_last, blk_n, blk = \
-        scratch
+    (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, j_last, blk_n, blk,
+     wtouch) = scratch
     use_family = iparams[I_NFAMILY] > 0
     want_mean = iparams[I_BREAK_MODE] == 2
     _init_range(0, n, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean, pair_i,
@@ -102,10 +102,10 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
                                 sum_fn, n_fn, want_mean, pair_j, pair_c, pair_h, pair_start,
                                 use_family, consts[0, 5], hist_dt, pcode, pbuf,
                                 proll, j_last, blk_n[0], blk[0])
-    escaped, wall_over, n_family = _wall_range(
+    escaped, wall_over, n_family, _ = _wall_range(
         0, n, True, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c, wall_kind,
         wall_geom, wall_vel, wall_h, wall_force, consts[1, 4], consts[1, 5], hist_dt,
-        fparams[F_OVERLAP], use_family, wbuf, wany, wall_n, wall_list)
+        fparams[F_OVERLAP], use_family, wbuf, wany, wall_n, wall_list, wtouch)
     if use_family:
         iparams[I_NFAMILY] = n_family
     return _force_status(pair_i, last_pair_over, escaped, wall_over, err)

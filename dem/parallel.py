@@ -61,14 +61,14 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
                             fparams, iparams, hist_dt, err, scratch, chunk_out, kick, inv_mass,
                             inv_inertia, hdt, strength, damage, chunk_max, chunk_idx):
     """:func:`dem.kernel._compute_forces` in ``chunk_out.shape[0]`` ranges (module docstring).
-    chunk_out (C, 4) int64: work space for the per-range results.
+    chunk_out (C, 5) int64: work space for the per-range results.
 
     With ``kick`` each range then gives its particles the second half kick
     (:func:`dem.kernel._kick`; their forces are complete once their range is done), its
     results in ``chunk_max[:, 1]`` and ``chunk_idx`` (C, 3): one parallel loop fewer per step.
     """
-    pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, j_last, blk_n, blk = \
-        scratch
+    (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, j_last, blk_n, blk,
+     wtouch) = scratch
     use_family = iparams[I_NFAMILY] > 0
     want_mean = iparams[I_BREAK_MODE] == 2
     n_chunks = chunk_out.shape[0]
@@ -89,13 +89,14 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
                           use_family, consts[0, 5], hist_dt, pcode, pbuf, proll,
                           j_last, blk_n[c], blk[c])
         chunk_out[c, 0] = max(chunk_out[c, 0], last)
-        escaped, wall_over, n_family = _wall_range(
+        escaped, wall_over, n_family, n_touch = _wall_range(
             p0, p1, False, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c,
             wall_kind, wall_geom, wall_vel, wall_h, wall_force, consts[1, 4], consts[1, 5],
-            hist_dt, fparams[F_OVERLAP], use_family, wbuf, wany, wall_n, wall_list)
+            hist_dt, fparams[F_OVERLAP], use_family, wbuf, wany, wall_n, wall_list, wtouch)
         chunk_out[c, 1] = escaped
         chunk_out[c, 2] = wall_over
         chunk_out[c, 3] = n_family
+        chunk_out[c, 4] = n_touch
         if kick:
             vmax2_c, imax_c, bad_c, n_break_c = _kick(
                 p0, p1, v, w, f, tq, inv_mass, inv_inertia, hdt, iparams[I_BREAK_MODE],
@@ -104,7 +105,7 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
             chunk_idx[c, 0] = imax_c
             chunk_idx[c, 1] = bad_c
             chunk_idx[c, 2] = n_break_c
-    _wall_sum(n, wall_force, wbuf, wany)
+    _wall_sum(n, wall_force, wbuf, wany, wtouch, chunk_out[:, 4])
     last_pair_over = -1
     escaped = -1
     wall_over = -1
@@ -136,7 +137,7 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
     travel = 0.0
     scratch = _scratch(n, pair_i.shape[0], wall_kind.shape[0], consts[0, 5] > 0.0,
                        n_chunks)
-    chunk_out = np.zeros((n_chunks, 4), dtype=np.int64)
+    chunk_out = np.zeros((n_chunks, 5), dtype=np.int64)
     chunk_max = np.zeros((n_chunks, 2))
     chunk_idx = np.zeros((n_chunks, 3), dtype=np.int64)
     st = _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x_ref,
