@@ -223,6 +223,25 @@ def hertz_stiffness(e_star: float, r_star: float) -> float:
 
 
 @njit
+def _pair_constants(ri, rj, mi, mj, e_star, g_star, alpha_n, alpha_t, dt, overlap_frac):
+    """Constants of the contact of two spheres (radii ri, rj, masses mi, mj): (kn_c, cn_c,
+    kt_c, ct_c, R*, delta_max) with R* = ri rj / (ri + rj), m* likewise, kn_c = 4/3 E*
+    sqrt(R*), cn_c = alpha_n sqrt(kn_c m*), kt_c = 8 G* sqrt(R*), ct_c = alpha_t sqrt(kt_c m*),
+    and the largest overlap allowed, delta_max = min(overlap_frac min(ri, rj), the overlap at
+    which omega dt = 1 with omega^2 = 1.5 kn_c sqrt(delta) / m*). The pair list stores them
+    (:func:`dem.grid._set_pair`) and the contact blocks compute them (:mod:`dem.contact_block`)
+    with this one function, so both have the same bits."""
+    r_star = ri * rj / (ri + rj)
+    m_star = mi * mj / (mi + mj)
+    sr = math.sqrt(r_star)
+    kn_c = 4.0 / 3.0 * e_star * sr
+    kt_c = 8.0 * g_star * sr
+    q = m_star / (1.5 * kn_c * dt * dt)
+    return (kn_c, alpha_n * math.sqrt(kn_c * m_star), kt_c, alpha_t * math.sqrt(kt_c * m_star),
+            r_star, min(overlap_frac * min(ri, rj), q * q))
+
+
+@njit
 def _normal_force(delta, vn, kn_c, cn_c):
     """Hertz normal force with delta^(1/4) damping. Returns (F_n, sqrt(delta), delta^(1/4)).
 

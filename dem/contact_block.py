@@ -5,12 +5,13 @@ in pair order.
 them over :data:`BLOCK` at a time. A block then takes three loops:
 
 1. :func:`_gather` copies each contact's inputs - the relative velocity, r_i w_i + r_j w_j,
-   the pair constants and the shear history - into rows of one flat buffer (row ``r`` holds
+   both radii and masses and the shear history - into rows of one flat buffer (row ``r`` holds
    contact ``a`` at ``r * ROW + a``), beside the centre distance vector and r_i + r_j that
    the selection wrote;
-2. :func:`_block_contacts` runs the contact law (:func:`dem.contact._contact_force`) down the
-   columns. It reads and writes only that buffer at constant row offsets, so LLVM vectorises
-   it (8 contacts per instruction with AVX-512, 4 with AVX2) with no run-time alias checks;
+2. :func:`_block_contacts` computes the pair constants from the two spheres' radii and
+   masses and runs the contact law (:func:`dem.contact._contact_force`) down the columns.
+   It reads and writes only that buffer at constant row offsets, so LLVM vectorises it
+   (8 contacts per instruction with AVX-512, 4 with AVX2) with no run-time alias checks;
 3. :func:`_scatter` adds each contact's force and torques to its two particles, in pair
    order, and writes the new shear history.
 
@@ -34,7 +35,7 @@ import math
 import numpy as np
 
 from dem._jit import njit
-from dem.contact import _contact_force, _rolling_torque
+from dem.contact import _contact_force, _pair_constants, _rolling_torque
 
 #: Contacts per block: the float buffer (:data:`N_BLOCK_ROWS` rows) is 30 KB at 128.
 BLOCK = 128
@@ -42,12 +43,12 @@ BLOCK = 128
 #: Rows of the block buffer: inputs of the contact law, then its outputs. A row is
 #: :data:`ROW` values long, a cache line more than a block: rows 4 KB apart would all fall
 #: into the same cache sets (at BLOCK = 512 the pair loop ran 3x slower).
-N_BLOCK_ROWS = 29
+N_BLOCK_ROWS = 30
 ROW = BLOCK + 8
-(_D0, _D1, _D2, _RSUM, _V0, _V1, _V2, _W0, _W1, _W2, _KN, _CN, _KT, _CT, _MU, _H0, _H1, _H2,
- _FN, _E0, _E1, _E2, _F0, _F1, _F2, _S0, _S1, _S2, _DELTA) = (np.uint64(r * ROW)
-                                                             for r in range(N_BLOCK_ROWS))
-_U1, _U2, _U3, _U4, _U5, _U6, _U7, _U8 = (np.uint64(c) for c in range(1, 9))
+(_D0, _D1, _D2, _RSUM, _V0, _V1, _V2, _W0, _W1, _W2, _RI, _RJ, _MI, _MJ, _H0, _H1, _H2,
+ _FN, _E0, _E1, _E2, _F0, _F1, _F2, _S0, _S1, _S2, _DELTA, _DMAX, _RSTAR) = (
+    np.uint64(r * ROW) for r in range(N_BLOCK_ROWS))
+_U1, _U2, _U3 = (np.uint64(c) for c in range(1, 4))
 _BLOCK_U = np.uint64(BLOCK)
 
 
@@ -61,10 +62,10 @@ def _buffered_force(fn, e0, e1, e2, ft0, ft1, ft2, rp):
 
 
 @njit
-def _gather(c, blk_n, pair_j, vf, wf, radius, cf, hf, blk):
+def _gather(c, blk_n, pair_j, vf, wf, radius, mass, hf, blk):
     """Inputs of the block's ``c`` contacts into the rows of ``blk`` (module docstring), but
     the centre distance vector and r_i + r_j, which the selection wrote. vf, wf: flat (3 n,)
-    particle arrays; cf (8 P,), hf (3 P,) flat pair arrays."""
+    particle arrays; hf (3 P,) flat shear histories."""
     for a in range(c):
         au = np.uint64(a)
         k = blk_n[a]
@@ -73,31 +74,37 @@ def _gather(c, blk_n, pair_j, vf, wf, radius, cf, hf, blk):
         ju = np.uint64(pair_j[k])
         bi = _U3 * iu
         bj = _U3 * ju
-        ck = _U8 * np.uint64(k)
         hk = _U3 * np.uint64(k)
         ri = radius[iu]
         rj = radius[ju]
+        blk[_RI + au] = ri
+        blk[_RJ + au] = rj
+        blk[_MI + au] = mass[iu]
+        blk[_MJ + au] = mass[ju]
         blk[_V0 + au] = vf[bi] - vf[bj]
         blk[_V1 + au] = vf[bi + _U1] - vf[bj + _U1]
         blk[_V2 + au] = vf[bi + _U2] - vf[bj + _U2]
         blk[_W0 + au] = ri * wf[bi] + rj * wf[bj]
         blk[_W1 + au] = ri * wf[bi + _U1] + rj * wf[bj + _U1]
         blk[_W2 + au] = ri * wf[bi + _U2] + rj * wf[bj + _U2]
-        blk[_KN + au] = cf[ck + _U1]
-        blk[_CN + au] = cf[ck + _U2]
-        blk[_KT + au] = cf[ck + _U3]
-        blk[_CT + au] = cf[ck + _U4]
-        blk[_MU + au] = cf[ck + _U5]
         blk[_H0 + au] = hf[hk]
         blk[_H1 + au] = hf[hk + _U1]
         blk[_H2 + au] = hf[hk + _U2]
 
 
 @njit
-def _block_contacts(c, blk, hist_dt):
+def _block_contacts(c, blk, hist_dt, pp_consts, dt, overlap_frac):
     """The contact law for the block's ``c`` contacts, column by column (vectorised):
-    overlap, unit normal, normal and tangential force and new shear history, as
-    :func:`dem.forces._pair_loop` evaluated them one pair at a time."""
+    overlap, unit normal, the pair's constants (:func:`dem.contact._pair_constants`, from
+    the particle-particle row ``pp_consts`` of the kernel's constants, the time step ``dt``
+    and ``overlap_frac``), normal and tangential force and new shear history, as they were
+    evaluated one pair at a time. Computing the constants costs less than reading them from
+    the pair list, which 30 000 spheres do not keep in cache."""
+    e_star = pp_consts[0]
+    g_star = pp_consts[1]
+    alpha_n = pp_consts[2]
+    alpha_t = pp_consts[3]
+    mu = pp_consts[4]
     for a in range(c):
         au = np.uint64(a)
         d0 = blk[_D0 + au]
@@ -109,10 +116,13 @@ def _block_contacts(c, blk, hist_dt):
         e0 = d0 * inv
         e1 = d1 * inv
         e2 = d2 * inv
+        kn_c, cn_c, kt_c, ct_c, r_star, delta_max = _pair_constants(
+            blk[_RI + au], blk[_RJ + au], blk[_MI + au], blk[_MJ + au], e_star, g_star,
+            alpha_n, alpha_t, dt, overlap_frac)
         fn, ft0, ft1, ft2, s0, s1, s2 = _contact_force(
             delta, e0, e1, e2, blk[_V0 + au], blk[_V1 + au], blk[_V2 + au], blk[_W0 + au],
-            blk[_W1 + au], blk[_W2 + au], blk[_KN + au], blk[_CN + au], blk[_KT + au],
-            blk[_CT + au], blk[_MU + au], blk[_H0 + au], blk[_H1 + au], blk[_H2 + au], hist_dt)
+            blk[_W1 + au], blk[_W2 + au], kn_c, cn_c, kt_c, ct_c, mu, blk[_H0 + au],
+            blk[_H1 + au], blk[_H2 + au], hist_dt)
         blk[_FN + au] = fn
         blk[_E0 + au] = e0
         blk[_E1 + au] = e1
@@ -124,11 +134,13 @@ def _block_contacts(c, blk, hist_dt):
         blk[_S1 + au] = s1
         blk[_S2 + au] = s2
         blk[_DELTA + au] = delta
+        blk[_DMAX + au] = delta_max
+        blk[_RSTAR + au] = r_star
 
 
 @njit
 def _scatter(c, blk_n, boundary, pair_j, wf, ff, tf, radius, max_fn, sum_fn, n_fn, want_mean,
-             cf, hf, mu_roll, pcode, pbuf, proll, blk, last):
+             hf, mu_roll, pcode, pbuf, proll, blk, last):
     """The block's contacts in pair order: new shear history, overlap check, and either their
     forces, torques and statistics added to both particles or (``boundary``) written to the
     pair buffer; a buffered pair (``blk_n[a] < 0``) adds its force to i only. Returns the last
@@ -168,8 +180,7 @@ def _scatter(c, blk_n, boundary, pair_j, wf, ff, tf, radius, max_fn, sum_fn, n_f
         hf[hk] = blk[_S0 + au]
         hf[hk + _U1] = blk[_S1 + au]
         hf[hk + _U2] = blk[_S2 + au]
-        ck = _U8 * ku
-        if blk[_DELTA + au] > cf[ck + _U6]:
+        if blk[_DELTA + au] > blk[_DMAX + au]:
             last = k
         fn = blk[_FN + au]
         e0 = blk[_E0 + au]
@@ -183,7 +194,8 @@ def _scatter(c, blk_n, boundary, pair_j, wf, ff, tf, radius, max_fn, sum_fn, n_f
         m2 = 0.0
         if mu_roll > 0.0:
             m0, m1, m2 = _rolling_torque(wf[bi] - wf[bj], wf[bi + _U1] - wf[bj + _U1],
-                                         wf[bi + _U2] - wf[bj + _U2], fn, cf[ck + _U7], mu_roll)
+                                         wf[bi + _U2] - wf[bj + _U2], fn, blk[_RSTAR + au],
+                                         mu_roll)
         if boundary:
             pcode[k] = 1
             pbuf[k, 0] = fn

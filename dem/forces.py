@@ -197,9 +197,9 @@ def _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mea
 
 
 @njit
-def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
-               want_mean, pair_j, pair_c, pair_h, pair_start, use_family, mu_roll,
-               hist_dt, pcode, pbuf, proll, j_last, blk_n, blk):
+def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
+               n_fn, want_mean, pair_j, pair_h, pair_start, use_family, pp_consts, dt,
+               overlap_frac, hist_dt, pcode, pbuf, proll, j_last, blk_n, blk):
     """The pairs (i, j) of particles p0 <= i < p1 (of n), in pair order; updates shear
     histories.
 
@@ -214,15 +214,17 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn,
     a block (``blk_n`` (2 BLOCK,) int64, ``blk`` (N_BLOCK_ROWS BLOCK,)), which is computed
     in SIMD lanes and scattered in pair order when full (:mod:`dem.contact_block`).
 
-    Returns the last k with an overlap above its ``delta_max`` (``pair_c[k, 6]``), or -1.
+    The pair's constants are computed from the particles, as the pair list has them
+    (:func:`dem.contact._pair_constants`; ``pp_consts`` the particle-particle row of the
+    kernel's constants, ``dt`` the time step, ``overlap_frac`` the overlap bound). Returns the
+    last k with an overlap above its ``delta_max``, or -1.
 
-    The (n, 3) particle arrays and the (P, 8) / (P, 3) pair arrays are read through flat
-    views at unsigned offsets (3 i + a, 8 k + c): numba then emits no negative-index test and
-    no row-stride multiply per access.
+    The (n, 3) particle arrays and the (P, 3) histories are read through flat views at
+    unsigned offsets (3 i + a, 3 k + c): numba then emits no negative-index test and no
+    row-stride multiply per access.
     """
     last = -1
     xf, vf, wf, ff, tf = _flat_state(x, v, w, f, tq)
-    cf = pair_c.reshape(pair_c.size)
     hf = pair_h.reshape(pair_h.size)
     crossing = boundary or p1 < n  # pairs may reach past p1: one thread never tests j
     c = 0
@@ -278,22 +280,23 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, family, sib, max_fn,
             blk_n[BLOCK_U + np.uint64(c)] = i
             c += touch
             if c == BLOCK:
-                last = _flush(c, blk_n, boundary, pair_j, xf, vf, wf, ff, tf, radius, max_fn,
-                              sum_fn, n_fn, want_mean, cf, hf, hist_dt, mu_roll, pcode, pbuf,
-                              proll, blk, last)
+                last = _flush(c, blk_n, boundary, pair_j, xf, vf, wf, ff, tf, radius, mass,
+                              max_fn, sum_fn, n_fn, want_mean, hf, hist_dt, pp_consts, dt,
+                              overlap_frac, pcode, pbuf, proll, blk, last)
                 c = 0
-    return _flush(c, blk_n, boundary, pair_j, xf, vf, wf, ff, tf, radius, max_fn, sum_fn, n_fn,
-                  want_mean, cf, hf, hist_dt, mu_roll, pcode, pbuf, proll, blk, last)
+    return _flush(c, blk_n, boundary, pair_j, xf, vf, wf, ff, tf, radius, mass, max_fn, sum_fn,
+                  n_fn, want_mean, hf, hist_dt, pp_consts, dt, overlap_frac, pcode, pbuf,
+                  proll, blk, last)
 
 
 @njit
-def _flush(c, blk_n, boundary, pair_j, xf, vf, wf, ff, tf, radius, max_fn, sum_fn, n_fn,
-           want_mean, cf, hf, hist_dt, mu_roll, pcode, pbuf, proll, blk, last):
+def _flush(c, blk_n, boundary, pair_j, xf, vf, wf, ff, tf, radius, mass, max_fn, sum_fn, n_fn,
+           want_mean, hf, hist_dt, pp_consts, dt, overlap_frac, pcode, pbuf, proll, blk, last):
     """Compute and scatter the ``c`` contacts of a block (:mod:`dem.contact_block`)."""
-    _gather(c, blk_n, pair_j, vf, wf, radius, cf, hf, blk)
-    _block_contacts(c, blk, hist_dt)
+    _gather(c, blk_n, pair_j, vf, wf, radius, mass, hf, blk)
+    _block_contacts(c, blk, hist_dt, pp_consts, dt, overlap_frac)
     return _scatter(c, blk_n, boundary, pair_j, wf, ff, tf, radius, max_fn, sum_fn, n_fn,
-                    want_mean, cf, hf, mu_roll, pcode, pbuf, proll, blk, last)
+                    want_mean, hf, pp_consts[5], pcode, pbuf, proll, blk, last)
 
 
 @njit

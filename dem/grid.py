@@ -25,6 +25,7 @@ import math
 import numpy as np
 
 from dem._jit import njit
+from dem.contact import _pair_constants
 
 
 @njit
@@ -145,22 +146,18 @@ def _set_pair(k, i, j, radius, mass, consts, dt, overlap_frac, pair_i, pair_j, p
     """Write pair k = (i, j) with its precomputed constants and a zero history."""
     ri = radius[i]
     rj = radius[j]
-    r_star = ri * rj / (ri + rj)
-    m_star = mass[i] * mass[j] / (mass[i] + mass[j])
-    sr = math.sqrt(r_star)
-    kn_c = 4.0 / 3.0 * consts[0, 0] * sr
-    kt_c = 8.0 * consts[0, 1] * sr
+    kn_c, cn_c, kt_c, ct_c, r_star, delta_max = _pair_constants(
+        ri, rj, mass[i], mass[j], consts[0, 0], consts[0, 1], consts[0, 2], consts[0, 3], dt,
+        overlap_frac)
     pair_i[k] = i
     pair_j[k] = j
     pair_c[k, 0] = ri + rj
     pair_c[k, 1] = kn_c
-    pair_c[k, 2] = consts[0, 2] * math.sqrt(kn_c * m_star)
+    pair_c[k, 2] = cn_c
     pair_c[k, 3] = kt_c
-    pair_c[k, 4] = consts[0, 3] * math.sqrt(kt_c * m_star)
+    pair_c[k, 4] = ct_c
     pair_c[k, 5] = consts[0, 4]
-    # omega dt < 1 with omega^2 = 1.5 kn_c sqrt(delta) / m*
-    d_stab = (m_star / (1.5 * kn_c * dt * dt)) ** 2
-    pair_c[k, 6] = min(overlap_frac * min(ri, rj), d_stab)
+    pair_c[k, 6] = delta_max
     pair_c[k, 7] = r_star
     pair_h[k, 0] = 0.0
     pair_h[k, 1] = 0.0

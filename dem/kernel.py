@@ -98,10 +98,10 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
     _init_range(0, n, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean, pair_i,
                 rev_start, rev_k, consts[0, 5], pcode, pbuf, proll, fparams[F_GX],
                 fparams[F_GY], fparams[F_GZ])
-    last_pair_over = _pair_loop(0, n, n, False, x, v, w, f, tq, radius, family, sib, max_fn,
-                                sum_fn, n_fn, want_mean, pair_j, pair_c, pair_h, pair_start,
-                                use_family, consts[0, 5], hist_dt, pcode, pbuf,
-                                proll, j_last, blk_n[0], blk[0])
+    last_pair_over = _pair_loop(0, n, n, False, x, v, w, f, tq, radius, mass, family, sib,
+                                max_fn, sum_fn, n_fn, want_mean, pair_j, pair_h, pair_start,
+                                use_family, consts[0], fparams[F_DT], fparams[F_OVERLAP],
+                                hist_dt, pcode, pbuf, proll, j_last, blk_n[0], blk[0])
     escaped, wall_over, n_family, _ = _wall_range(
         0, n, True, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c, wall_kind,
         wall_geom, wall_vel, wall_h, wall_force, consts[1, 4], consts[1, 5], hist_dt,

@@ -74,20 +74,20 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
     n_chunks = chunk_out.shape[0]
     for c in prange(n_chunks):  # pairs reaching into a later range, into the pair buffer
         chunk_out[c, 0] = _pair_loop(n * c // n_chunks, n * (c + 1) // n_chunks, n, True, x, v,
-                                     w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
-                                     want_mean, pair_j, pair_c, pair_h, pair_start,
-                                     use_family, consts[0, 5], hist_dt, pcode, pbuf, proll,
-                                     j_last, blk_n[c], blk[c])
+                                     w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
+                                     n_fn, want_mean, pair_j, pair_h, pair_start, use_family,
+                                     consts[0], fparams[F_DT], fparams[F_OVERLAP], hist_dt,
+                                     pcode, pbuf, proll, j_last, blk_n[c], blk[c])
     for c in prange(n_chunks):  # each range in the one-thread order, then its walls
         p0 = n * c // n_chunks
         p1 = n * (c + 1) // n_chunks
         _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean, pair_i,
                     rev_start, rev_k, consts[0, 5], pcode, pbuf, proll, fparams[F_GX],
                     fparams[F_GY], fparams[F_GZ])
-        last = _pair_loop(p0, p1, n, False, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn,
-                          n_fn, want_mean, pair_j, pair_c, pair_h, pair_start,
-                          use_family, consts[0, 5], hist_dt, pcode, pbuf, proll,
-                          j_last, blk_n[c], blk[c])
+        last = _pair_loop(p0, p1, n, False, x, v, w, f, tq, radius, mass, family, sib, max_fn,
+                          sum_fn, n_fn, want_mean, pair_j, pair_h, pair_start, use_family,
+                          consts[0], fparams[F_DT], fparams[F_OVERLAP], hist_dt, pcode, pbuf,
+                          proll, j_last, blk_n[c], blk[c])
         chunk_out[c, 0] = max(chunk_out[c, 0], last)
         escaped, wall_over, n_family, n_touch = _wall_range(
             p0, p1, False, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c,

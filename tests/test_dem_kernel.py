@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from dem import contact_block as CB
 from dem import kernel as K
 from dem._jit import JIT_OPTIONS, max_threads, njit, set_threads
-from dem.contact import ContactModel, _contact_force
+from dem.contact import ContactModel, _contact_force, _pair_constants
 from dem.forces import _incidence, _near_walls, _scratch
 from dem.parallel import _compute_forces_threads
 from dem.particles import Particles
@@ -186,7 +186,7 @@ def test_pair_list_equals_brute_force(seed, skin):
 
 
 @njit
-def _one_at_a_time(c, blk, hist_dt, out):
+def _one_at_a_time(c, blk, hist_dt, pp_consts, dt, overlap_frac, out):
     """The contact law on the block's columns, one scalar call per contact."""
     for a in range(c):
         au = np.uint64(a)
@@ -194,46 +194,54 @@ def _one_at_a_time(c, blk, hist_dt, out):
         d = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         inv = 1.0 / d
         e0, e1, e2 = d0 * inv, d1 * inv, d2 * inv
-        res = _contact_force(blk[CB._RSUM + au] - d, e0, e1, e2, blk[CB._V0 + au],
-                             blk[CB._V1 + au], blk[CB._V2 + au], blk[CB._W0 + au],
-                             blk[CB._W1 + au], blk[CB._W2 + au], blk[CB._KN + au],
-                             blk[CB._CN + au], blk[CB._KT + au], blk[CB._CT + au],
-                             blk[CB._MU + au], blk[CB._H0 + au], blk[CB._H1 + au],
-                             blk[CB._H2 + au], hist_dt)
         delta = blk[CB._RSUM + au] - d
+        kn_c, cn_c, kt_c, ct_c, r_star, delta_max = _pair_constants(
+            blk[CB._RI + au], blk[CB._RJ + au], blk[CB._MI + au], blk[CB._MJ + au],
+            pp_consts[0], pp_consts[1], pp_consts[2], pp_consts[3], dt, overlap_frac)
+        res = _contact_force(delta, e0, e1, e2, blk[CB._V0 + au], blk[CB._V1 + au],
+                             blk[CB._V2 + au], blk[CB._W0 + au], blk[CB._W1 + au],
+                             blk[CB._W2 + au], kn_c, cn_c, kt_c, ct_c, pp_consts[4],
+                             blk[CB._H0 + au], blk[CB._H1 + au], blk[CB._H2 + au], hist_dt)
         out[CB._FN + au], out[CB._F0 + au], out[CB._F1 + au], out[CB._F2 + au] = res[:4]
         out[CB._S0 + au], out[CB._S1 + au], out[CB._S2 + au] = res[4:]
         out[CB._E0 + au], out[CB._E1 + au], out[CB._E2 + au] = e0, e1, e2
         out[CB._DELTA + au] = delta
+        out[CB._DMAX + au] = delta_max
+        out[CB._RSTAR + au] = r_star
 
 
 @settings(max_examples=30, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), c=st.integers(1, CB.BLOCK))
-def test_block_contacts_give_the_bits_of_one_contact_at_a_time(seed, c):
+@given(seed=st.integers(0, 2**32 - 1), c=st.integers(1, CB.BLOCK),
+       mu=st.sampled_from([0.0, 0.3, 0.5]))
+def test_block_contacts_give_the_bits_of_one_contact_at_a_time(seed, c, mu):
     """The SIMD block (dem.contact_block) against the scalar law per contact: every output bit
-    equal, over overlaps, velocities and histories that slide, stick and separate."""
+    equal, over sizes, overlaps, velocities and histories that slide, stick and separate."""
     rng = np.random.default_rng(seed)
     blk = np.zeros(CB.N_BLOCK_ROWS * CB.ROW)
 
     def put(row, values):
         blk[int(row): int(row) + c] = values
 
+    radii = rng.uniform(0.5e-3, 3e-3, (2, c))
+    put(CB._RI, radii[0])
+    put(CB._RJ, radii[1])
+    put(CB._MI, 2e3 * 4.0 / 3.0 * np.pi * radii[0] ** 3)
+    put(CB._MJ, 2e3 * 4.0 / 3.0 * np.pi * radii[1] ** 3)
     normal = rng.normal(size=(3, c))
     normal /= np.linalg.norm(normal, axis=0)
-    dist = 4e-3 * (1.0 - rng.uniform(0.0, 0.05, c))
-    for row, comp in zip((CB._D0, CB._D1, CB._D2), normal * dist, strict=True):
+    rsum = radii.sum(axis=0)
+    for row, comp in zip((CB._D0, CB._D1, CB._D2), normal * rsum * (1.0 - rng.uniform(
+            -0.01, 0.05, c)), strict=True):
         put(row, comp)
-    put(CB._RSUM, 4e-3 * np.ones(c))
+    put(CB._RSUM, rsum)
     for row in (CB._V0, CB._V1, CB._V2, CB._W0, CB._W1, CB._W2):
         put(row, rng.normal(0.0, 10.0 ** rng.uniform(-4, 0), c))
-    for row, value in ((CB._KN, 1e9), (CB._CN, 20.0), (CB._KT, 2e9), (CB._CT, 15.0)):
-        put(row, value * rng.uniform(0.5, 2.0, c))
-    put(CB._MU, rng.choice([0.0, 0.3, 0.5], c))
     for row in (CB._H0, CB._H1, CB._H2):
         put(row, rng.normal(0.0, 10.0 ** rng.uniform(-9, -5), c) * (rng.random(c) < 0.8))
+    pp_consts = np.array([5e9, 2e9, 0.5, 0.4, mu, 0.0, 0.0, 0.0])
     expected = blk.copy()
-    _one_at_a_time(c, blk, 2e-6, expected)
-    CB._block_contacts(c, blk, 2e-6)
+    _one_at_a_time(c, blk, 2e-6, pp_consts, 2e-6, 0.05, expected)
+    CB._block_contacts(c, blk, 2e-6, pp_consts, 2e-6, 0.05)
     assert np.array_equal(blk.view(np.uint64), expected.view(np.uint64))
 
 
@@ -243,5 +251,6 @@ def test_block_contacts_are_vectorised():
     """The block law compiles to packed square roots (SSE2 at least): if a change stops LLVM
     from vectorising it, the pair loop loses a third of its speed without failing a test."""
     fresh = numba.njit(**{**JIT_OPTIONS, "cache": False})(CB._block_contacts.py_func)
-    fresh(1, np.zeros(CB.N_BLOCK_ROWS * CB.ROW), 1e-6)  # cached code cannot be inspected
+    # cached code cannot be inspected: compile the source again
+    fresh(1, np.zeros(CB.N_BLOCK_ROWS * CB.ROW), 1e-6, np.zeros(8), 1e-6, 0.05)
     assert "sqrtpd" in fresh.inspect_asm(fresh.signatures[0])
