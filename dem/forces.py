@@ -223,11 +223,13 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, mass, family, sib, m
     unsigned offsets (3 i + a, 3 k + c): numba then emits no negative-index test and no
     row-stride multiply per access.
     """
-    last = -1
+    # n - n, not the literals 0 and -1: _flush(c, ..., last) would also compile for
+    # Literal[int](0) and Literal[int](-1) (cold start)
+    c = n - n
+    last = c - 1
     xf, vf, wf, ff, tf = _flat_state(x, v, w, f, tq)
     hf = pair_h.reshape(pair_h.size)
     crossing = boundary or p1 < n  # pairs may reach past p1: one thread never tests j
-    c = 0
     for i in range(p0, p1):  # the pair list is grouped by i: pairs of i are one slice
         if boundary and j_last[i] < p1:
             continue
@@ -283,7 +285,7 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, mass, family, sib, m
                 last = _flush(c, blk_n, boundary, pair_j, xf, vf, wf, ff, tf, radius, mass,
                               max_fn, sum_fn, n_fn, want_mean, hf, hist_dt, pp_consts, dt,
                               overlap_frac, pcode, pbuf, proll, blk, last)
-                c = 0
+                c = n - n
     return _flush(c, blk_n, boundary, pair_j, xf, vf, wf, ff, tf, radius, mass, max_fn, sum_fn,
                   n_fn, want_mean, hf, hist_dt, pp_consts, dt, overlap_frac, pcode, pbuf,
                   proll, blk, last)
