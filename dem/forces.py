@@ -23,8 +23,8 @@ bed inserted layer by layer) few pairs cross a range, so threads add little work
 
 The contact law is :func:`dem.contact._contact_force` (scalars in and out: a call with many
 array arguments costs reference counting per contact). Pairs run it a block of contacts at a
-time, vectorised (:mod:`dem.contact_block`), walls one contact at a time (a block gained
-nothing there: a sphere has few wall contacts, and finding them is most of the cost). Pair buffer
+time, vectorised (:mod:`dem.contact_block`), walls one contact at a time (a block of wall
+contacts gained nothing: 11-12 against 11 ns per sphere on the compressed bed). Pair buffer
 (``pbuf``, (P, 7)): ``fn``, the unit normal e (towards i), the tangential force on i;
 ``proll`` (P, 3): the rolling torque on i (j gets minus it). ``pcode`` (P,): 0 apart,
 1 touching, 2 overlapping siblings (no force).
@@ -37,6 +37,7 @@ import numpy as np
 from dem._jit import njit
 from dem.contact import _contact_force, _rolling_torque
 from dem.contact_block import (
+    _BLOCK_U,
     _D0,
     _D1,
     _D2,
@@ -53,9 +54,7 @@ from dem.walls import _wall_gap
 
 #: Unsigned offsets into flat views: an unsigned index needs no wraparound test in numba
 #: (:func:`_pair_loop`).
-U1, U2, U3, U4, U5, U6, U7, U8 = (np.uint64(c) for c in range(1, 9))
-
-BLOCK_U = np.uint64(BLOCK)
+U1, U2, U3 = (np.uint64(c) for c in range(1, 4))
 
 #: Columns of the pair buffer (module docstring).
 N_PAIR_BUFFER = 7
@@ -66,7 +65,7 @@ def _scratch(n, n_pair_capacity, n_walls, rolling, n_ranges):
     """Work arrays of one kernel call: (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany,
     wall_n, wall_list, j_last, blk_n, blk, wtouch). The pair buffers are only needed by threads:
     (1, ...) for one; each of ``n_ranges`` ranges has its own contact block (blk_n, blk:
-    (n_ranges, 2 BLOCK) int64 and (n_ranges, N_BLOCK_ROWS BLOCK), :func:`_pair_loop`)."""
+    (n_ranges, 2 BLOCK) int64 and (n_ranges, N_BLOCK_ROWS ROW), :func:`_pair_loop`)."""
     nw = max(n_walls, 1)
     np_buf = n_pair_capacity if n_pair_capacity > 0 else 1
     return (np.zeros(np_buf, dtype=np.int8),
@@ -211,7 +210,7 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, mass, family, sib, m
 
     This loop sorts the pairs: apart (history zeroed, without a branch), overlapping siblings
     (no force), touching or buffered. The touching and buffered ones go, in pair order, into
-    a block (``blk_n`` (2 BLOCK,) int64, ``blk`` (N_BLOCK_ROWS BLOCK,)), which is computed
+    a block (``blk_n`` (2 BLOCK,) int64, ``blk`` (N_BLOCK_ROWS ROW,)), which is computed
     in SIMD lanes and scattered in pair order when full (:mod:`dem.contact_block`).
 
     The pair's constants are computed from the particles, as the pair list has them
@@ -279,7 +278,7 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, mass, family, sib, m
                 hf[hk + U1] = hf[hk + U1] if touch else 0.0
                 hf[hk + U2] = hf[hk + U2] if touch else 0.0
                 blk_n[c] = k
-            blk_n[BLOCK_U + np.uint64(c)] = i
+            blk_n[_BLOCK_U + np.uint64(c)] = i
             c += touch
             if c == BLOCK:
                 last = _flush(c, blk_n, boundary, pair_j, xf, vf, wf, ff, tf, radius, mass,
