@@ -147,28 +147,47 @@ def _derived_lists(n, x, radius, pair_j, pair_start, wall_kind, wall_geom, wall_
                 scratch[7], scratch[8])
 
 
+#: Particles per tile of the kicks: the vectorised updates and the scalar checks of a tile
+#: run while its arrays are in the first-level cache.
+KICK_TILE = 256
+
+
+@njit
+def _half_kick(p0, p1, vf, ff, inv_mass, hdt):
+    """vf[3 i + a] += hdt ff[3 i + a] inv_mass[i] for p0 <= i < p1 (flat (3 n,) views): the
+    half kick of v (with f, 1/m) or of w (with the torque, 1/I). One array written and two
+    read, so LLVM vectorises it."""
+    for i in range(p0, p1):
+        im = inv_mass[i]
+        b = U3 * np.uint64(i)
+        vf[b] += hdt * ff[b] * im
+        vf[b + U1] += hdt * ff[b + U1] * im
+        vf[b + U2] += hdt * ff[b + U2] * im
+
+
 @njit
 def _kick_drift(p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, dt):
     """First half kick and drift of particles p0 <= i < p1; returns max |x - x_ref|^2.
-    (Flat views at unsigned offsets, as in :func:`dem.forces._pair_loop`.)"""
+    Tile by tile (:data:`KICK_TILE`): the kicks (:func:`_half_kick`) and the drift vectorised,
+    then the displacement check (the same operations per element as one loop over all:
+    the same bits)."""
     xf, vf, wf, ff, tf = _flat_state(x, v, w, f, tq)
     rf = x_ref.reshape(x_ref.size)
     maxd2 = 0.0
-    for i in range(p0, p1):
-        im = inv_mass[i]
-        ii = inv_inertia[i]
-        b = U3 * np.uint64(i)
-        for a in range(3):
-            q = b + np.uint64(a)
-            vf[q] += hdt * ff[q] * im
-            wf[q] += hdt * tf[q] * ii
+    for t0 in range(p0, p1, KICK_TILE):
+        t1 = min(t0 + KICK_TILE, p1)
+        _half_kick(t0, t1, vf, ff, inv_mass, hdt)
+        _half_kick(t0, t1, wf, tf, inv_inertia, hdt)
+        for q in range(U3 * np.uint64(t0), U3 * np.uint64(t1)):
             xf[q] += dt * vf[q]
-        q0 = xf[b] - rf[b]
-        q1 = xf[b + U1] - rf[b + U1]
-        q2 = xf[b + U2] - rf[b + U2]
-        dq = q0 * q0 + q1 * q1 + q2 * q2
-        if dq > maxd2:
-            maxd2 = dq
+        for i in range(t0, t1):
+            b = U3 * np.uint64(i)
+            q0 = xf[b] - rf[b]
+            q1 = xf[b + U1] - rf[b + U1]
+            q2 = xf[b + U2] - rf[b + U2]
+            dq = q0 * q0 + q1 * q1 + q2 * q2
+            if dq > maxd2:
+                maxd2 = dq
     return maxd2
 
 
@@ -189,32 +208,30 @@ def _breaks(mode, max_fn, sum_fn, n_fn, strength, damage):
 @njit
 def _kick(p0, p1, v, w, f, tq, inv_mass, inv_inertia, hdt, mode, strength, damage, max_fn,
           sum_fn, n_fn):
-    """Second half kick of particles p0 <= i < p1. Returns (largest speed^2, the first
-    particle with it, the first with a non-finite speed or -1, the number that break)."""
+    """Second half kick of particles p0 <= i < p1, tile by tile as :func:`_kick_drift`.
+    Returns (largest speed^2, the first particle with it, the first with a non-finite speed
+    or -1, the number that break)."""
     vmax2 = 0.0
     imax = p0
     bad = -1
     n_break = 0
     vf = v.reshape(v.size)
     wf = w.reshape(w.size)
-    ff = f.reshape(f.size)
-    tf = tq.reshape(tq.size)
-    for i in range(p0, p1):
-        im = inv_mass[i]
-        ii = inv_inertia[i]
-        b = U3 * np.uint64(i)
-        for a in range(3):
-            q = b + np.uint64(a)
-            vf[q] += hdt * ff[q] * im
-            wf[q] += hdt * tf[q] * ii
-        s = vf[b] * vf[b] + vf[b + U1] * vf[b + U1] + vf[b + U2] * vf[b + U2]
-        if s > vmax2:
-            vmax2 = s
-            imax = i
-        if bad < 0 and not (s - s == 0.0):  # NaN or Inf (inf - inf is NaN)
-            bad = i
-        if mode > 0 and _breaks(mode, max_fn[i], sum_fn[i], n_fn[i], strength[i], damage[i]):
-            n_break += 1
+    for t0 in range(p0, p1, KICK_TILE):
+        t1 = min(t0 + KICK_TILE, p1)
+        _half_kick(t0, t1, vf, f.reshape(f.size), inv_mass, hdt)
+        _half_kick(t0, t1, wf, tq.reshape(tq.size), inv_inertia, hdt)
+        for i in range(t0, t1):
+            b = U3 * np.uint64(i)
+            s = vf[b] * vf[b] + vf[b + U1] * vf[b + U1] + vf[b + U2] * vf[b + U2]
+            if s > vmax2:
+                vmax2 = s
+                imax = i
+            if bad < 0 and not (s - s == 0.0):  # NaN or Inf (inf - inf is NaN)
+                bad = i
+            if mode > 0 and _breaks(mode, max_fn[i], sum_fn[i], n_fn[i], strength[i],
+                                    damage[i]):
+                n_break += 1
     return vmax2, imax, bad, n_break
 
 
