@@ -321,8 +321,8 @@ def _infer_values(table, order, cells, recovered, notes) -> str:
     elif falling and np.all(np.nanmax(cells, axis=1) <= 100.5) and \
             not any(c.lower == 0 for c in order):
         guess = "cumulative_passing"
-    elif np.all(sums <= 100.5) and np.all(sums >= 50):
-        guess = "percent_retained"
+    elif np.all(sums <= 100.5) and np.all(sums >= 50.0 * (1.0 - 1e-9)):  # 50 as printed:
+        guess = "percent_retained"  # 0.01 + 49.98 + 0.01 sums to 49.99999999999999
     elif np.any(sums > 100.5 * (1 + _SUM_TOLERANCE)):
         guess = "mass_retained"  # classes summing far above 100 are no percentages
         notes.append("class values summing above 100 read as masses in g")

@@ -106,3 +106,14 @@ def test_empty_population_keeps_the_fines():
     ds = sieve_analysis([], [], fines_mass=1.5)
     assert ds.mass_retained.dtype == float
     assert ds.mass_retained.values[-1] == 1.5 and ds.mass_retained.sum().item() == 1.5
+
+
+def test_a_percent_table_summing_to_half_as_printed_reads_as_percent(tmp_path):
+    """Rows that sum to 50 % as printed are percent retained (the lower end of the guess), also
+    when their floating-point sum falls below 50 (found by tests/test_fuzz_shapes.py)."""
+    path = tmp_path / "product_sieving.csv"
+    path.write_text("test,16 < s < 22.4 (mm),11.2 < s < 16 (mm),8 < s < 11.2 (mm)\n"
+                    "A0,0.00,0.00,50.00\nB0,0.01,49.98,0.01\n")
+    ds = read_sieve(path)
+    assert ds["mass_retained"].attrs.get("units") == "1"
+    np.testing.assert_allclose(ds["mass_unreported"].values.ravel(), [0.5, 0.5])
