@@ -174,12 +174,27 @@ def _sniff_delimiter(path: Path, lines: list[tuple[int, str]], stated: str | Non
     # ("A0", "0,00", "100,00" by ';' - not "A0;0", "00;100" by ',', when the class headers
     # of a decimal-comma file carry commas too)
     if len(good) > 1 and good[0][:4] == good[1][:4]:
+        # still a tie: split the wrong way, some cell that is no number holds the other
+        # separator ("00;A0;50" by ',' of "0,00;A0;50,00"); the one that leaves fewest wins
+        tied = [g for g in good if g[:4] == good[0][:4]]
+        stray = sorted((_stray_cells(lines[-g[0]:], g[4], [h[4] for h in tied if h is not g]),
+                        g[4]) for g in tied)
+        if stray[0][0] < stray[1][0]:
+            return stray[0][1]
         names = " and ".join(_DELIMITERS[d] for *_, d in good[:2])
         raise RecordingError(
             path, None, f"the separator is ambiguous ({names} both split every line into "
             f"{good[0][2]} fields): state it in recording.toml as "
             f"[file.\"{path.name}\"] delimiter = \"{good[0][4]}\"".replace("\t", "\\t"))
     return good[0][4]
+
+
+def _stray_cells(lines: list[tuple[int, str]], delimiter: str, others: list[str]) -> int:
+    """Cells, split by ``delimiter``, that are no number and hold one of the ``others``
+    separators (of the first 200 lines)."""
+    return sum(1 for _, t in lines[:200] if (f := _split(t, delimiter)) for c in f
+               if any(o in c for o in others)
+               and not (_NUMBER.fullmatch(c) or _COMMA_NUMBER.fullmatch(c)))
 
 
 def _numeric_share(lines: list[tuple[int, str]], delimiter: str) -> float:

@@ -117,3 +117,14 @@ def test_a_percent_table_summing_to_half_as_printed_reads_as_percent(tmp_path):
     ds = read_sieve(path)
     assert ds["mass_retained"].attrs.get("units") == "1"
     np.testing.assert_allclose(ds["mass_unreported"].values.ravel(), [0.5, 0.5])
+
+
+def test_semicolon_table_with_decimal_commas_everywhere(tmp_path):
+    """';' and ',' both split every line of this file into three fields, with as many numbers
+    each way; split by ',' a cell that is no number still holds a ';', so ';' it is (found by
+    tests/test_fuzz_shapes.py; it raised 'the separator is ambiguous')."""
+    path = tmp_path / "product_sieving.csv"
+    path.write_text("s >31,5 (mm);test;16 < s < 31,5 (mm)\n0,00;A0;50,00\n0,00;A00;50,00\n")
+    ds = read_sieve(path)
+    assert sorted(np.asarray(ds["test"].values).tolist()) == ["A0", "A00"]
+    np.testing.assert_allclose(ds["mass_unreported"].values.ravel(), [0.5, 0.5])
