@@ -5,7 +5,9 @@ the whole scenario's wall time, the JIT compile time on a cold cache (a fresh NU
 a subprocess) and the peak resident memory. ``--json`` prints one JSON object with keys
 settle_particle_steps_per_s, compress_particle_steps_per_s, wall_s, compile_s, peak_rss_mb.
 ``--liggghts`` also runs LIGGGHTS 3.8 on the same scenario (``liggghts_rate.measure_liggghts``)
-and prints the ratio per phase. ``--scaling`` prints the cost per particle-step (kernel
+and prints the ratio per phase; with ``--repeats N`` the bed and LIGGGHTS run N times in turn
+(medians, and the ratio of each pair of adjacent runs: ``ratio_settle_runs``,
+``ratio_compress_runs``). ``--scaling`` prints the cost per particle-step (kernel
 wall-clock time) for 300, 2700 and 30 000 particles (tiles of the settled LIGGGHTS packing in a
 larger box, under a platen) with 1 thread and with all threads; ``--plot FILE.png`` also runs
 LIGGGHTS ``tiles30k.in`` on 1 and 2 ranks and writes the scaling figure.
@@ -26,7 +28,7 @@ large_1t / large_nt / liggghts_1rank / liggghts_2ranks (per phase), ratio_1core_
 ratio_1core_platen, ratio_2cores_gravity, ratio_2cores_platen.
 
     python studies/benchmarks/dem_throughput.py [--json] [--liggghts] [--scaling [--plot F.png]]
-                                                [--breakage]
+                                                [--breakage] [--repeats 3]
     python studies/benchmarks/dem_throughput.py --large [--repeats 3] [--json]
 """
 
@@ -37,6 +39,7 @@ import importlib.util
 import json
 import os
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -217,7 +220,6 @@ def _pinned(cores: int) -> list[str]:
 def measure_large(steps: int = 3000, repeats: int = 1, threads: int | None = None) -> dict:
     """``--large``: ours with 1 thread (pinned to one core) and all threads, and LIGGGHTS
     ``tiles30k.in`` on 1 rank (pinned) and 2 MPI ranks, medians over ``repeats``."""
-    import statistics
 
     from dem._jit import max_threads
 
@@ -252,7 +254,6 @@ def liggghts_tiles30k(ranks: int, steps: int = 3000, repeats: int = 1) -> dict:
     """LIGGGHTS ``tiles30k.in`` on ``ranks`` MPI ranks (1: pinned to one core, no mpirun):
     particle-steps per second of its gravity and platen runs (atoms x steps / loop time)."""
     import shutil
-    import statistics
 
     lr = _liggghts_rate()
     binary = lr.find_binary()
@@ -295,6 +296,32 @@ def _liggghts_rate():
 
 def measure_liggghts() -> dict:
     return _liggghts_rate().measure_liggghts()
+
+
+def measure_bed(repeats: int = 1, liggghts: bool = False) -> dict:
+    """The bed's rates (:func:`run_bed`), medians over ``repeats`` runs; with ``liggghts``
+    each run is followed by one of LIGGGHTS, and the ratios are given per pair of adjacent
+    runs (``ratio_settle_runs``, ``ratio_compress_runs``: on a host whose load changes, a run
+    is best compared with the one next to it) and of the medians (``ratio_settle``,
+    ``ratio_compress``)."""
+    rates = ("settle_particle_steps_per_s", "compress_particle_steps_per_s")
+    ours, theirs = [], []
+    for _ in range(max(1, repeats)):
+        ours.append(run_bed())
+        if liggghts:
+            theirs.append(measure_liggghts())
+    result = dict(ours[-1])
+    for k in rates + ("wall_s",):
+        result[k] = statistics.median(r[k] for r in ours)
+    result["repeats"] = len(ours)
+    if liggghts:
+        result["liggghts"] = {k: statistics.median(r[k] for r in theirs)
+                              for k in rates + ("wall_s",)}
+        for phase, k in (("settle", rates[0]), ("compress", rates[1])):
+            result[f"ratio_{phase}"] = result[k] / result["liggghts"][k]
+            result[f"ratio_{phase}_runs"] = [a[k] / b[k] for a, b in zip(ours, theirs,
+                                                                          strict=True)]
+    return result
 
 
 def plot_scaling(rows: list[dict], liggghts: dict, path) -> None:
@@ -358,7 +385,8 @@ def main(argv=None) -> int:
     ap.add_argument("--large", action="store_true",
                     help="only the 30 000-sphere tiles30k comparison (1 and all threads)")
     ap.add_argument("--large-steps", type=int, default=3000)
-    ap.add_argument("--repeats", type=int, default=1, help="--large: runs per figure (median)")
+    ap.add_argument("--repeats", type=int, default=1, help="runs per figure (median); the "
+                    "bed's runs alternate with LIGGGHTS's under --liggghts")
     ap.add_argument("--threads", type=int, default=None, help="--large/--scaling: thread count "
                     "of the multi-threaded runs (default all cores)")
     ap.add_argument("--large-worker", type=int, default=None, help=argparse.SUPPRESS)
@@ -375,16 +403,8 @@ def main(argv=None) -> int:
         return 0
     result = {"compile_s": compile_seconds()}
     warm_up()
-    result.update(run_bed())
+    result.update(measure_bed(args.repeats, args.liggghts))
     result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    if args.liggghts:
-        lig = measure_liggghts()
-        result["liggghts"] = {k: lig[k] for k in ("settle_particle_steps_per_s",
-                                                  "compress_particle_steps_per_s", "wall_s")}
-        result["ratio_settle"] = (result["settle_particle_steps_per_s"]
-                                  / lig["settle_particle_steps_per_s"])
-        result["ratio_compress"] = (result["compress_particle_steps_per_s"]
-                                    / lig["compress_particle_steps_per_s"])
     if args.scaling:
         from dem._jit import max_threads
 
@@ -415,7 +435,12 @@ def main(argv=None) -> int:
         print(f"LIGGGHTS     settling {lg['settle_particle_steps_per_s']:.3g}, compression "
               f"{lg['compress_particle_steps_per_s']:.3g} particle-steps/s")
         print(f"ratio        settling {result['ratio_settle']:.2f}x, compression "
-              f"{result['ratio_compress']:.2f}x")
+              f"{result['ratio_compress']:.2f}x (medians of {result['repeats']} runs each)")
+        if result["repeats"] > 1:
+            print("  run by run " + ", ".join(
+                f"{a:.2f}x / {b:.2f}x" for a, b in zip(result["ratio_settle_runs"],
+                                                       result["ratio_compress_runs"],
+                                                       strict=True)))
     if args.scaling:
         for row in result["scaling"]:
             print(f"N = {row['n_particles']:6d}, {row['threads']} thread(s): "
