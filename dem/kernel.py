@@ -217,10 +217,12 @@ def _kick(p0, p1, v, w, f, tq, inv_mass, inv_inertia, hdt, mode, strength, damag
     n_break = 0
     vf = v.reshape(v.size)
     wf = w.reshape(w.size)
+    ff = f.reshape(f.size)
+    tf = tq.reshape(tq.size)
     for t0 in range(p0, p1, KICK_TILE):
         t1 = min(t0 + KICK_TILE, p1)
-        _half_kick(t0, t1, vf, f.reshape(f.size), inv_mass, hdt)
-        _half_kick(t0, t1, wf, tq.reshape(tq.size), inv_inertia, hdt)
+        _half_kick(t0, t1, vf, ff, inv_mass, hdt)
+        _half_kick(t0, t1, wf, tf, inv_inertia, hdt)
         for i in range(t0, t1):
             b = U3 * np.uint64(i)
             s = vf[b] * vf[b] + vf[b + U1] * vf[b + U1] + vf[b + U2] * vf[b + U2]
