@@ -265,11 +265,25 @@ def fit_c(fragment_sizes) -> tuple[float, float]:
     def sse(log_c):
         return float(np.sum((np.exp(np.exp(log_c) * logx) - cum) ** 2))
 
-    res = optimize.minimize_scalar(sse, bounds=(math.log(1e-3), math.log(1e3)), method="bounded",
+    lo, hi = math.log(1e-3), math.log(1e3)
+    res = optimize.minimize_scalar(sse, bounds=(lo, hi), method="bounded",
                                    options={"xatol": 1e-10})
-    c = math.exp(res.x)
+    log_c = float(res.x)
+    # the sum of squares can have two minima in log c, and the bounded search may settle in
+    # the worse (sizes 5, 2.84, 3.83, 4.88: c = 7.58, SSE 0.0633, where c = 16.97 gives
+    # 0.0628): a grid of the whole range finds the best basin, refined there; a search that
+    # found it is kept as it was
+    grid = np.linspace(lo, hi, 241)
+    values = np.sum((np.exp(np.exp(grid)[:, None] * logx[None, :]) - cum) ** 2, axis=1)
+    k = int(np.argmin(values))
+    if values[k] < sse(log_c) * (1.0 - 1e-9):
+        near = optimize.minimize_scalar(sse, bounds=(grid[max(k - 1, 0)],
+                                                     grid[min(k + 1, grid.size - 1)]),
+                                        method="bounded", options={"xatol": 1e-10})
+        log_c = float(near.x) if near.fun <= values[k] else float(grid[k])
+    c = math.exp(log_c)
     ss_tot = float(np.sum((cum - cum.mean()) ** 2))
-    r2 = 1.0 - sse(res.x) / ss_tot if ss_tot > 0 else float("nan")
+    r2 = 1.0 - sse(log_c) / ss_tot if ss_tot > 0 else float("nan")
     return c, r2
 
 
