@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given
+from hypothesis import assume, example, given
 from hypothesis import strategies as st
 
 from multiscale.comminution.breakage import (
@@ -55,6 +55,7 @@ def test_eqs_5_to_7():
 
 
 @given(sizes=st.lists(st.floats(0.01, 5.0), min_size=2, max_size=60),)
+@example(sizes=[5.0, 2.84375, 3.828125, 4.875])  # two minima; the search had the worse
 def test_fit_c_is_least_squares_on_cumulative_normalised_mass(sizes):
     """fit_c minimises sum (x_i^c - M_i)^2 over distinct sizes (Fig 6), M_i the cumulative
     normalised mass (Eq 7) at x_i = d_i/d_max: compare with a dense grid search."""
