@@ -189,22 +189,30 @@ def _sniff_delimiter(path: Path, lines: list[tuple[int, str]], stated: str | Non
     return good[0][4]
 
 
+def _cells(lines: list[tuple[int, str]], delimiter: str) -> list[str]:
+    """The non-empty cells of the first 200 lines split by ``delimiter``."""
+    return [c for _, t in lines[:200] if (f := _split(t, delimiter)) for c in f if c]
+
+
+def _is_number(cell: str) -> bool:
+    """A number with a decimal point or a decimal comma."""
+    return bool(_NUMBER.fullmatch(cell) or _COMMA_NUMBER.fullmatch(cell))
+
+
 def _stray_cells(lines: list[tuple[int, str]], delimiter: str, others: list[str]) -> int:
     """Cells, split by ``delimiter``, that are no number and hold one of the ``others``
     separators (of the first 200 lines)."""
-    return sum(1 for _, t in lines[:200] if (f := _split(t, delimiter)) for c in f
-               if any(o in c for o in others)
-               and not (_NUMBER.fullmatch(c) or _COMMA_NUMBER.fullmatch(c)))
+    return sum(1 for c in _cells(lines, delimiter)
+               if any(o in c for o in others) and not _is_number(c))
 
 
 def _numeric_share(lines: list[tuple[int, str]], delimiter: str) -> float:
     """Share of the non-empty cells that are numbers (decimal point or comma) when the lines
     are split by ``delimiter``."""
-    cells = [c for _, t in lines[:200] if (f := _split(t, delimiter)) for c in f if c]
+    cells = _cells(lines, delimiter)
     if not cells:
         return 0.0
-    numbers = sum(1 for c in cells if _NUMBER.fullmatch(c) or _COMMA_NUMBER.fullmatch(c))
-    return numbers / len(cells)
+    return sum(1 for c in cells if _is_number(c)) / len(cells)
 
 
 def _sniff_decimal(path: Path, rows: list[list[str]], delimiter: str, stated: str | None
