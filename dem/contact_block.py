@@ -37,7 +37,8 @@ import numpy as np
 from dem._jit import njit
 from dem.contact import _contact_force, _pair_constants, _rolling_torque
 
-#: Contacts per block: the float buffer (:data:`N_BLOCK_ROWS` rows) is 30 KB at 128.
+#: Contacts per block: the float buffer (:data:`N_BLOCK_ROWS` rows of :data:`ROW`) is 33 KB at
+#: 128.
 BLOCK = 128
 
 #: Rows of the block buffer: inputs of the contact law, then its outputs. A row is
