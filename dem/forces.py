@@ -17,8 +17,8 @@ earlier particles of its own range, then its own pairs (p, j). Hence
    i - and its walls.
 
 The force *on* each wall is a sum over particles, in particle order (:func:`_wall_sum`).
-Finding a particle's pairs with earlier ranges uses the incidence list built with the pair
-list (:func:`_incidence`). With particles numbered in space (a packing built tile by tile, a
+Finding a particle's pairs with earlier ranges uses the lists of crossing pairs built with the
+pair list (:func:`_incidence`). With particles numbered in space (a packing built tile by tile, a
 bed inserted layer by layer) few pairs cross a range, so threads add little work.
 
 The contact law is :func:`dem.contact._contact_force` (scalars in and out: a call with many
@@ -63,7 +63,7 @@ N_PAIR_BUFFER = 7
 @njit
 def _scratch(n, n_pair_capacity, n_walls, rolling, n_ranges):
     """Work arrays of one kernel call: (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany,
-    wall_n, wall_list, j_last, blk_n, blk, wtouch). The pair buffers are only needed by threads:
+    wall_n, wall_list, cross, blk_n, blk, wtouch). The pair buffers are only needed by threads:
     (1, ...) for one; each of ``n_ranges`` ranges has its own contact block (blk_n, blk:
     (n_ranges, 2 BLOCK) int64 and (n_ranges, N_BLOCK_ROWS ROW), :func:`_pair_loop`)."""
     nw = max(n_walls, 1)
@@ -120,37 +120,54 @@ def _near_walls(n, x, radius, wall_kind, wall_geom, margin, wall_h, wall_n, wall
 
 
 @njit
-def _incidence(n, pair_j, pair_start, n_pairs, rev_start, rev_k, j_last):
-    """Pairs in which each particle is the second, by a stable counting sort over pair_j:
-    ``rev_k[rev_start[p]:rev_start[p + 1]]`` in increasing pair index, and the largest
-    second particle of each particle's own pairs, ``j_last[p]`` (-1 if none: a range's
-    boundary pass skips the particles whose pairs all stay before its end). (n + 1,), (P,),
-    (n,)."""
+def _incidence(n, n_ranges, pair_j, pair_start, rev_start, rev_k, cross):
+    """The pairs that cross from one range into a later one (range c of ``n_ranges`` holds the
+    particles n c // C <= p < n (c + 1) // C, :mod:`dem.parallel`), by their second
+    particle: ``rev_k[rev_start[p]:rev_start[p + 1]]`` in increasing pair index (a stable
+    counting sort over pair_j); and each range's particles with such a pair, in order, from
+    ``cross[n c // C]`` on, ended by -1 if they do not fill the range. (n + 1,), (P,), (n,).
+
+    Only crossing pairs are listed: with particles numbered in space there are few, and a
+    range's start (:func:`_init_range`) and its boundary pass (:func:`_pair_loop`) visit only
+    them (at 30 000 spheres in tiles, two ranges: none, where a test of every particle's
+    pairs cost ~3.5 ns per sphere and step)."""
     for p in range(n + 1):
         rev_start[p] = 0
-    for k in range(n_pairs):
-        rev_start[pair_j[k] + 1] += 1
+    for c in range(n_ranges):
+        p0 = n * c // n_ranges
+        p1 = n * (c + 1) // n_ranges
+        m = p0
+        for i in range(p0, p1):
+            crosses = False
+            for k in range(pair_start[i], pair_start[i + 1]):
+                if pair_j[k] >= p1:
+                    rev_start[pair_j[k] + 1] += 1
+                    crosses = True
+            if crosses:
+                cross[m] = i
+                m += 1
+        if m < p1:
+            cross[m] = -1
     for p in range(n):
         rev_start[p + 1] += rev_start[p]
-    for k in range(n_pairs):
-        j = pair_j[k]
-        rev_k[rev_start[j]] = k
-        rev_start[j] += 1
+    for c in range(n_ranges):  # in pair order, as the pair list is grouped by i
+        p1 = n * (c + 1) // n_ranges
+        for k in range(pair_start[n * c // n_ranges], pair_start[p1]):
+            j = pair_j[k]
+            if j >= p1:
+                rev_k[rev_start[j]] = k
+                rev_start[j] += 1
     for p in range(n, 0, -1):
         rev_start[p] = rev_start[p - 1]
     rev_start[0] = 0
-    for p in range(n):
-        last = -1
-        for k in range(pair_start[p], pair_start[p + 1]):
-            last = max(last, pair_j[k])
-        j_last[p] = last
 
 
 @njit
-def _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean, pair_i,
-                rev_start, rev_k, mu_roll, pcode, pbuf, proll, gx, gy, gz):
+def _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean, rev_start,
+                rev_k, mu_roll, pcode, pbuf, proll, gx, gy, gz):
     """Gravity, zero torque and contact statistics of particles p0 <= p < p1, then (for
-    p0 > 0) their buffered pairs with particles before p0, which come first in the pair list."""
+    p0 > 0) their buffered pairs with particles of earlier ranges (:func:`_incidence`),
+    which come first in the pair list."""
     for p in range(p0, p1):
         m = mass[p]
         f[p, 0] = m * gx
@@ -165,10 +182,8 @@ def _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mea
         sib[p] = 0
         if p0 == 0:
             continue
-        for q in range(rev_start[p], rev_start[p + 1]):  # pairs (i, p), increasing i
+        for q in range(rev_start[p], rev_start[p + 1]):  # pairs (i < p0, p), increasing i
             k = rev_k[q]
-            if pair_i[k] >= p0:
-                break
             code = pcode[k]
             if code == 0:
                 continue
@@ -198,13 +213,13 @@ def _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mea
 @njit
 def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
                n_fn, want_mean, pair_j, pair_h, pair_start, use_family, pp_consts, dt,
-               overlap_frac, hist_dt, pcode, pbuf, proll, j_last, blk_n, blk):
+               overlap_frac, hist_dt, pcode, pbuf, proll, cross, blk_n, blk):
     """The pairs (i, j) of particles p0 <= i < p1 (of n), in pair order; updates shear
     histories.
 
     ``boundary``: only the pairs with j >= p1 (j in a later range), their contacts written to
-    the pair buffer; particles with ``j_last < p1`` (:func:`_incidence`) have none and are
-    skipped (one thread never reads ``j_last``). Otherwise the others, each adding its force,
+    the pair buffer; only the range's particles listed in ``cross`` (:func:`_incidence`) have
+    such pairs (one thread never reads ``cross``). Otherwise the others, each adding its force,
     torques and statistics to both particles, and the buffered ones adding theirs to i (j's
     range adds them to j).
 
@@ -229,9 +244,12 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, mass, family, sib, m
     xf, vf, wf, ff, tf = _flat_state(x, v, w, f, tq)
     hf = pair_h.reshape(pair_h.size)
     crossing = boundary or p1 < n  # pairs may reach past p1: one thread never tests j
-    for i in range(p0, p1):  # the pair list is grouped by i: pairs of i are one slice
-        if boundary and j_last[i] < p1:
-            continue
+    for q in range(p0, p1):  # the pair list is grouped by i: pairs of i are one slice
+        i = q
+        if boundary:
+            i = cross[q]
+            if i < 0:
+                break
         bi = U3 * np.uint64(i)
         xi0 = xf[bi]
         xi1 = xf[bi + U1]

@@ -91,17 +91,17 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
     """Gravity + all contact forces and torques at the current positions, one thread
     (:mod:`dem.forces`; ``scratch`` from :func:`dem.forces._scratch`). Returns a status
     (0, 3 or 4)."""
-    (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, j_last, blk_n, blk,
+    (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, cross, blk_n, blk,
      wtouch) = scratch
     use_family = iparams[I_NFAMILY] > 0
     want_mean = iparams[I_BREAK_MODE] == 2
-    _init_range(0, n, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean, pair_i,
+    _init_range(0, n, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean,
                 rev_start, rev_k, consts[0, 5], pcode, pbuf, proll, fparams[F_GX],
                 fparams[F_GY], fparams[F_GZ])
     last_pair_over = _pair_loop(0, n, n, False, x, v, w, f, tq, radius, mass, family, sib,
                                 max_fn, sum_fn, n_fn, want_mean, pair_j, pair_h, pair_start,
                                 use_family, consts[0], fparams[F_DT], fparams[F_OVERLAP],
-                                hist_dt, pcode, pbuf, proll, j_last, blk_n[0], blk[0])
+                                hist_dt, pcode, pbuf, proll, cross, blk_n[0], blk[0])
     escaped, wall_over, n_family, _ = _wall_range(
         0, n, True, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c, wall_kind,
         wall_geom, wall_vel, wall_h, wall_force, consts[1, 4], consts[1, 5], hist_dt,
@@ -130,18 +130,18 @@ def _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h, pa
     iparams[I_NREBUILD] += 1
     iparams[I_REBUILD] = 0
     _derived_lists(n, x, radius, pair_j, pair_start, wall_kind, wall_geom, wall_h, fparams,
-                   iparams, scratch, threaded)
+                   scratch, threaded)
     return 0
 
 
 @njit
 def _derived_lists(n, x, radius, pair_j, pair_start, wall_kind, wall_geom, wall_h, fparams,
-                   iparams, scratch, threaded):
+                   scratch, threaded):
     """What a kernel call derives from the pair list and the walls: the near walls and, for
-    threads, the incidence list and each particle's last pair partner (in ``scratch``,
-    :func:`dem.forces._scratch`)."""
+    threads, the lists of the pairs that cross ranges (:func:`dem.forces._incidence`; in
+    ``scratch``, :func:`dem.forces._scratch`)."""
     if threaded:
-        _incidence(n, pair_j, pair_start, iparams[I_NPAIRS], scratch[3], scratch[4],
+        _incidence(n, scratch[10].shape[0], pair_j, pair_start, scratch[3], scratch[4],
                    scratch[9])
     _near_walls(n, x, radius, wall_kind, wall_geom, WALL_MARGIN * fparams[F_SKIN], wall_h,
                 scratch[7], scratch[8])
@@ -315,7 +315,7 @@ def _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x
             return st
     else:
         _derived_lists(n, x, radius, pair_j, pair_start, wall_kind, wall_geom, wall_h,
-                       fparams, iparams, scratch, threaded)
+                       fparams, scratch, threaded)
     if iparams[I_FORCES_VALID] == 0:
         st = _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
                              n_fn, pw_c, pair_i, pair_j, pair_c, pair_h, pair_start,

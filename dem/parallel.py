@@ -67,7 +67,7 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
     (:func:`dem.kernel._kick`; their forces are complete once their range is done), its
     results in ``chunk_max[:, 1]`` and ``chunk_idx`` (C, 3): one parallel loop fewer per step.
     """
-    (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, j_last, blk_n, blk,
+    (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, cross, blk_n, blk,
      wtouch) = scratch
     use_family = iparams[I_NFAMILY] > 0
     want_mean = iparams[I_BREAK_MODE] == 2
@@ -77,17 +77,17 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
                                      w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
                                      n_fn, want_mean, pair_j, pair_h, pair_start, use_family,
                                      consts[0], fparams[F_DT], fparams[F_OVERLAP], hist_dt,
-                                     pcode, pbuf, proll, j_last, blk_n[c], blk[c])
+                                     pcode, pbuf, proll, cross, blk_n[c], blk[c])
     for c in prange(n_chunks):  # each range in the one-thread order, then its walls
         p0 = n * c // n_chunks
         p1 = n * (c + 1) // n_chunks
-        _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean, pair_i,
+        _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean,
                     rev_start, rev_k, consts[0, 5], pcode, pbuf, proll, fparams[F_GX],
                     fparams[F_GY], fparams[F_GZ])
         last = _pair_loop(p0, p1, n, False, x, v, w, f, tq, radius, mass, family, sib, max_fn,
                           sum_fn, n_fn, want_mean, pair_j, pair_h, pair_start, use_family,
                           consts[0], fparams[F_DT], fparams[F_OVERLAP], hist_dt, pcode, pbuf,
-                          proll, j_last, blk_n[c], blk[c])
+                          proll, cross, blk_n[c], blk[c])
         chunk_out[c, 0] = max(chunk_out[c, 0], last)
         escaped, wall_over, n_family, n_touch = _wall_range(
             p0, p1, False, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c,

@@ -145,7 +145,8 @@ def test_forces_match_numpy_reference(seed, threads):
     if threads == 1:
         st_ = K._compute_forces(*args)
     else:
-        _incidence(n, sim.pair_j, sim.pair_start, npairs, scratch[3], scratch[4], scratch[9])
+        _incidence(n, threads, sim.pair_j, sim.pair_start, scratch[3], scratch[4],
+                   scratch[9])
         set_threads(min(threads, max_threads()))
         st_ = _compute_forces_threads(*args, np.zeros((threads, 5), dtype=np.int64), False,
                                       p.inv_mass, p.inv_inertia, 0.0, p.strength, p.damage,
