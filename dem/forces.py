@@ -326,9 +326,11 @@ def _wall_range(p0, p1, direct, x, v, w, f, tq, radius, family, sib, max_fn, sum
     added to their forces, torques and statistics
     in wall order, and the sibling rule's family reset (after all pairs). With ``direct``
     (one thread, all particles in order) the force on each wall is summed here; without,
-    each contact's force is kept in ``wbuf`` (row p * W + k, flagged by bit k of ``wany[p]``)
-    and the particles with one are listed in order from ``wtouch[p0]`` on, for
-    :func:`_wall_sum`.
+    the particles with a wall contact are listed in order from ``wtouch[p0]`` on, each
+    contact flagged by bit k (its wall) of ``wany[p]`` and its force kept in the next row of
+    ``wbuf`` from row p0 W on, in that order, for :func:`_wall_sum`. (Rows p W + k, one per
+    particle and wall, scattered the writes over n W rows: at 30 000 spheres the threaded
+    forces took ~3 ns per sphere more than with ``direct``.)
 
     Returns (first particle escaped through a wall or -1, last particle with a wall overlap
     above ``overlap_frac`` r or -1, number of particles still in a family, number listed in
@@ -339,6 +341,7 @@ def _wall_range(p0, p1, direct, x, v, w, f, tq, radius, family, sib, max_fn, sum
     wall_over = -1
     n_family = 0
     n_touch = 0
+    row_out = p0 * nw
     if direct:
         for kw in range(nw):
             wall_force[kw, 0] = 0.0
@@ -392,9 +395,10 @@ def _wall_range(p0, p1, direct, x, v, w, f, tq, radius, family, sib, max_fn, sum
                 wall_force[kw, 1] -= fy
                 wall_force[kw, 2] -= fz
             else:
-                wbuf[row, 0] = fx
-                wbuf[row, 1] = fy
-                wbuf[row, 2] = fz
+                wbuf[row_out, 0] = fx
+                wbuf[row_out, 1] = fy
+                wbuf[row_out, 2] = fz
+                row_out += 1
                 touching |= 1 << kw
             if fn > 0.0:
                 if fn > max_fn[p]:
@@ -428,15 +432,15 @@ def _wall_sum(n, wall_force, wbuf, wany, wtouch, n_touch):
         wall_force[kw, 2] = 0.0
     for c in range(n_ranges):
         p0 = n * c // n_ranges
+        row = p0 * nw
         for q in range(p0, p0 + n_touch[c]):
-            p = wtouch[q]
-            touching = wany[p]
+            touching = wany[wtouch[q]]
             for kw in range(nw):
                 if (touching >> kw) & 1:
-                    row = p * nw + kw
                     wall_force[kw, 0] -= wbuf[row, 0]
                     wall_force[kw, 1] -= wbuf[row, 1]
                     wall_force[kw, 2] -= wbuf[row, 2]
+                    row += 1
 
 
 @njit
