@@ -72,12 +72,17 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
     use_family = iparams[I_NFAMILY] > 0
     want_mean = iparams[I_BREAK_MODE] == 2
     n_chunks = chunk_out.shape[0]
-    for c in prange(n_chunks):  # pairs reaching into a later range, into the pair buffer
-        chunk_out[c, 0] = _pair_loop(n * c // n_chunks, n * (c + 1) // n_chunks, n, True, x, v,
-                                     w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
-                                     n_fn, want_mean, pair_j, pair_h, pair_start, use_family,
-                                     consts[0], fparams[F_DT], fparams[F_OVERLAP], hist_dt,
-                                     pcode, pbuf, proll, cross, blk_n[c], blk[c])
+    any_cross = False  # ranges with pairs into a later one (dem.forces._incidence)
+    for c in range(n_chunks):
+        chunk_out[c, 0] = -1
+        any_cross |= cross[n * c // n_chunks] >= 0
+    if any_cross:  # those pairs, into the pair buffer (no fork when there are none)
+        for c in prange(n_chunks):
+            chunk_out[c, 0] = _pair_loop(
+                n * c // n_chunks, n * (c + 1) // n_chunks, n, True, x, v, w, f, tq, radius,
+                mass, family, sib, max_fn, sum_fn, n_fn, want_mean, pair_j, pair_h, pair_start,
+                use_family, consts[0], fparams[F_DT], fparams[F_OVERLAP], hist_dt, pcode, pbuf,
+                proll, cross, blk_n[c], blk[c])
     for c in prange(n_chunks):  # each range in the one-thread order, then its walls
         p0 = n * c // n_chunks
         p1 = n * (c + 1) // n_chunks
