@@ -38,9 +38,13 @@ from dem.particles import FLOAT_FIELDS, INT_FIELDS, VECTOR_FIELDS
 
 __all__ = ["Checkpoint", "Checkpointer", "load_checkpoint", "newest_checkpoint"]
 
-FORMAT_VERSION = 1
+#: Format written. Format 1 also saved the pair list's constants (``s_pair_c``), which the
+#: kernel no longer keeps; its files are read as format 2 (that array ignored).
+FORMAT_VERSION = 2
+#: Formats read.
+FORMATS_READ = (1, 2)
 #: Simulation arrays saved whole (the kernel's working state besides the particles).
-SIM_ARRAYS = ("pair_i", "pair_j", "pair_c", "pair_h", "pair_start", "pw_c", "wall_h")
+SIM_ARRAYS = ("pair_i", "pair_j", "pair_h", "pair_start", "pw_c", "wall_h")
 #: Small simulation arrays, saved as JSON text (exact: floats are written with repr).
 SIM_SMALL = ("wall_force", "wall_force_sum", "wall_kind", "wall_geom", "wall_vel", "err",
              "fparams", "iparams", "box", "consts", "_wall_origin")
@@ -236,9 +240,11 @@ def load_checkpoint(path) -> Checkpoint:
             ds = ds.load()
     except (OSError, ValueError, RuntimeError, KeyError) as exc:
         raise CheckpointError(f"{path}: not a readable checkpoint ({exc})") from exc
-    if ds.attrs.get("checkpoint_format") != FORMAT_VERSION:
-        raise CheckpointError(f"{path}: checkpoint format {ds.attrs.get('checkpoint_format')!r}"
-                              f", this version reads {FORMAT_VERSION}")
+    fmt = ds.attrs.get("checkpoint_format")
+    if fmt not in FORMATS_READ:
+        fmt = fmt.item() if isinstance(fmt, np.generic) else fmt  # 3, not np.int64(3)
+        raise CheckpointError(f"{path}: checkpoint format {fmt!r}, this version reads "
+                              f"{' and '.join(map(str, FORMATS_READ))}")
     try:
         return Checkpoint(path, ds)
     except (KeyError, ValueError) as exc:

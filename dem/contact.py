@@ -228,9 +228,9 @@ def _pair_constants(ri, rj, mi, mj, e_star, g_star, alpha_n, alpha_t, dt, overla
     kt_c, ct_c, R*, delta_max) with R* = ri rj / (ri + rj), m* likewise, kn_c = 4/3 E*
     sqrt(R*), cn_c = alpha_n sqrt(kn_c m*), kt_c = 8 G* sqrt(R*), ct_c = alpha_t sqrt(kt_c m*),
     and the largest overlap allowed, delta_max = min(overlap_frac min(ri, rj), the overlap at
-    which omega dt = 1 with omega^2 = 1.5 kn_c sqrt(delta) / m*). The pair list stores them
-    (:func:`dem.grid._set_pair`) and the contact blocks compute them (:mod:`dem.contact_block`)
-    with this one function, so both have the same bits."""
+    which omega dt = 1 with omega^2 = 1.5 kn_c sqrt(delta) / m*). The contact blocks compute
+    them for every touching pair and step (:mod:`dem.contact_block`); the pair list keeps no
+    constants."""
     r_star = ri * rj / (ri + rj)
     m_star = mi * mj / (mi + mj)
     sr = math.sqrt(r_star)

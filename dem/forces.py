@@ -275,7 +275,7 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, mass, family, sib, m
                 d0 = xi0 - xf[bj]
                 d1 = xi1 - xf[bj + U1]
                 d2 = xi2 - xf[bj + U2]
-                rsum = ri + radius[ju]  # = pair_c[k, 0]
+                rsum = ri + radius[ju]
                 touch = not d0 * d0 + d1 * d1 + d2 * d2 >= rsum * rsum  # NaN: touching
                 cu = np.uint64(c)
                 blk[_D0 + cu] = d0

@@ -1,17 +1,13 @@
 """Neighbour search: a cell list builds a Verlet pair list with a skin.
 
 The pair list is flat and grouped by the first particle (CSR: pairs of i are
-``pair_start[i]:pair_start[i+1]``, each with ``j > i``), and carries per-pair constants
-computed once at the build (so the force loop does no material arithmetic):
-
-    pair_c[k] = (r_i + r_j, kn_c, cn_c, kt_c, ct_c, mu, delta_max, R*)
-
-with kn_c = 4/3 E* sqrt(R*), cn_c = alpha_n sqrt(kn_c m*), kt_c = 8 G* sqrt(R*),
-ct_c = alpha_t sqrt(kt_c m*) (see :mod:`dem.contact`) and delta_max the largest overlap the
-integration accepts (a fraction of the smaller radius, and omega dt < 1 for the contact's
-linearised stiffness). The list holds every pair closer than r_i + r_j + skin; it is rebuilt
-when a particle has moved more than skin/2 since the last build, so no contact is missed.
-Shear histories of pairs present before and after a rebuild are carried over.
+``pair_start[i]:pair_start[i+1]``, each with ``j > i``), with a shear history per pair. It
+holds every pair closer than r_i + r_j + skin; it is rebuilt when a particle has moved more
+than skin/2 since the last build, so no contact is missed. Shear histories of pairs present
+before and after a rebuild are carried over. The contact's constants are not stored: the
+pair loop computes them from the two spheres (:func:`dem.contact._pair_constants`, in
+:mod:`dem.contact_block`), which costs less than reading them from a list that 30 000
+spheres do not keep in cache.
 
 Cell size = 2 r_max + skin: with 1 mm fragments beside 5 mm parents a cell holds more small
 particles, but each candidate test is a few flops and rebuilds are rare (every ~skin/2 of
@@ -25,12 +21,11 @@ import math
 import numpy as np
 
 from dem._jit import njit
-from dem.contact import _pair_constants
 
 
 @njit
-def _build_pairs(n, x, radius, mass, x_ref, box, cell_size, skin, consts, dt, overlap_frac,
-                 pair_i, pair_j, pair_c, pair_h, pair_start, n_old, n_built, err):
+def _build_pairs(n, x, radius, x_ref, box, cell_size, skin, pair_i, pair_j, pair_h, pair_start,
+                 n_old, n_built, err):
     """Rebuild the pair list in place. Returns the new pair count, -1 if the arrays are too
     small (nothing modified; err[1] = pairs needed) or -3 if a particle is outside ``box``
     (err[0] = its index). box (2, 3): lower and upper corner of the search grid. ``n_old``
@@ -67,11 +62,10 @@ def _build_pairs(n, x, radius, mass, x_ref, box, cell_size, skin, consts, dt, ov
     empty_i = np.zeros(1, dtype=np.int64)
     empty_h = np.zeros((1, 3))
     # runtime values, not literals: numba compiles a call with a literal argument once per
-    # literal value, so False/True and 0 made two specialisations of _traverse and _set_pair
+    # literal value, so False/True and 0 made two specialisations of _traverse
     count_only, write, none_built = n < 0, n >= 0, n - n
-    count = _traverse(count_only, n, x, radius, mass, cell, start, order, nx, ny, nz, skin,
-                      consts, dt, overlap_frac, pair_i, pair_j, pair_c, pair_h, pair_start,
-                      empty_i, empty_i, empty_h, none_built)
+    count = _traverse(count_only, n, x, radius, cell, start, order, nx, ny, nz, skin, pair_i,
+                      pair_j, pair_h, pair_start, empty_i, empty_i, empty_h, none_built)
     if count > pair_i.shape[0]:
         err[1] = count
         return -1
@@ -79,9 +73,9 @@ def _build_pairs(n, x, radius, mass, x_ref, box, cell_size, skin, consts, dt, ov
     old_start = pair_start[: nb + 1].copy()
     old_j = pair_j[:n_old].copy()
     old_h = pair_h[:n_old].copy()
-    count = _traverse(write, n, x, radius, mass, cell, start, order, nx, ny, nz, skin, consts,
-                      dt, overlap_frac, pair_i, pair_j, pair_c, pair_h, pair_start,
-                      old_start, old_j, old_h, nb if n_old > 0 else none_built)
+    count = _traverse(write, n, x, radius, cell, start, order, nx, ny, nz, skin, pair_i, pair_j,
+                      pair_h, pair_start, old_start, old_j, old_h,
+                      nb if n_old > 0 else none_built)
     for i in range(n):
         x_ref[i, 0] = x[i, 0]
         x_ref[i, 1] = x[i, 1]
@@ -90,11 +84,10 @@ def _build_pairs(n, x, radius, mass, x_ref, box, cell_size, skin, consts, dt, ov
 
 
 @njit
-def _traverse(write, n, x, radius, mass, cell, start, order, nx, ny, nz, skin, consts, dt,
-              overlap_frac, pair_i, pair_j, pair_c, pair_h, pair_start, old_start, old_j, old_h,
-              n_built):
+def _traverse(write, n, x, radius, cell, start, order, nx, ny, nz, skin, pair_i, pair_j, pair_h,
+              pair_start, old_start, old_j, old_h, n_built):
     """Visit every pair closer than r_i + r_j + skin (j > i, 27 cells); count or write them."""
-    count = n - n  # not the literal 0: _set_pair(count, ...) would compile for Literal[int](0)
+    count = n - n  # not the literal 0
     for i in range(n):
         if write:
             pair_start[i] = count
@@ -126,8 +119,11 @@ def _traverse(write, n, x, radius, mass, cell, start, order, nx, ny, nz, skin, c
                         if d0 * d0 + d1 * d1 + d2 * d2 >= cut * cut:
                             continue
                         if write:
-                            _set_pair(count, i, j, radius, mass, consts, dt, overlap_frac,
-                                      pair_i, pair_j, pair_c, pair_h)
+                            pair_i[count] = i
+                            pair_j[count] = j
+                            pair_h[count, 0] = 0.0
+                            pair_h[count, 1] = 0.0
+                            pair_h[count, 2] = 0.0
                             if i < n_built:
                                 for q in range(old_start[i], old_start[i + 1]):
                                     if old_j[q] == j:
@@ -139,29 +135,6 @@ def _traverse(write, n, x, radius, mass, cell, start, order, nx, ny, nz, skin, c
     if write:
         pair_start[n] = count
     return count
-
-
-@njit
-def _set_pair(k, i, j, radius, mass, consts, dt, overlap_frac, pair_i, pair_j, pair_c, pair_h):
-    """Write pair k = (i, j) with its precomputed constants and a zero history."""
-    ri = radius[i]
-    rj = radius[j]
-    kn_c, cn_c, kt_c, ct_c, r_star, delta_max = _pair_constants(
-        ri, rj, mass[i], mass[j], consts[0, 0], consts[0, 1], consts[0, 2], consts[0, 3], dt,
-        overlap_frac)
-    pair_i[k] = i
-    pair_j[k] = j
-    pair_c[k, 0] = ri + rj
-    pair_c[k, 1] = kn_c
-    pair_c[k, 2] = cn_c
-    pair_c[k, 3] = kt_c
-    pair_c[k, 4] = ct_c
-    pair_c[k, 5] = consts[0, 4]
-    pair_c[k, 6] = delta_max
-    pair_c[k, 7] = r_star
-    pair_h[k, 0] = 0.0
-    pair_h[k, 1] = 0.0
-    pair_h[k, 2] = 0.0
 
 
 @njit

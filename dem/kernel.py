@@ -67,7 +67,7 @@ N_IPARAMS = 11
 
 
 @njit
-def _coordination(n, x, pair_i, pair_j, pair_c, n_pairs, family, coord):
+def _coordination(n, x, radius, pair_i, pair_j, n_pairs, family, coord):
     """Number of touching non-sibling neighbours of each particle (walls excluded)."""
     for i in range(n):
         coord[i] = 0
@@ -77,7 +77,8 @@ def _coordination(n, x, pair_i, pair_j, pair_c, n_pairs, family, coord):
         d0 = x[i, 0] - x[j, 0]
         d1 = x[i, 1] - x[j, 1]
         d2 = x[i, 2] - x[j, 2]
-        if d0 * d0 + d1 * d1 + d2 * d2 < pair_c[k, 0] * pair_c[k, 0]:
+        rsum = radius[i] + radius[j]
+        if d0 * d0 + d1 * d1 + d2 * d2 < rsum * rsum:
             if family[i] < 0 or family[i] != family[j]:
                 coord[i] += 1
                 coord[j] += 1
@@ -85,7 +86,7 @@ def _coordination(n, x, pair_i, pair_j, pair_c, n_pairs, family, coord):
 
 @njit
 def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn,
-                    pw_c, pair_i, pair_j, pair_c, pair_h, pair_start, n_pairs, wall_kind,
+                    pw_c, pair_i, pair_j, pair_h, pair_start, n_pairs, wall_kind,
                     wall_geom, wall_vel, wall_h, wall_force, consts, fparams, iparams, hist_dt,
                     err, scratch):
     """Gravity + all contact forces and torques at the current positions, one thread
@@ -112,14 +113,13 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
 
 
 @njit
-def _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h, pair_start,
+def _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_h, pair_start,
              wall_kind, wall_geom, wall_h, box, consts, fparams, iparams, err, scratch,
              threaded):
     """Rebuild the pair list, the per-particle wall constants and near walls and, for threads,
     the incidence list. Returns 0, 3 or 5."""
-    np_new = _build_pairs(n, x, radius, mass, x_ref, box, fparams[F_CELL], fparams[F_SKIN],
-                          consts, fparams[F_DT], fparams[F_OVERLAP], pair_i, pair_j, pair_c,
-                          pair_h, pair_start, iparams[I_NPAIRS], iparams[I_NBUILT], err)
+    np_new = _build_pairs(n, x, radius, x_ref, box, fparams[F_CELL], fparams[F_SKIN], pair_i,
+                          pair_j, pair_h, pair_start, iparams[I_NPAIRS], iparams[I_NBUILT], err)
     if np_new == -1:
         return 5
     if np_new == -3:
@@ -301,14 +301,14 @@ def _end_step(n, vmax2, imax, bad, n_break, force_status, strength, damage, max_
 
 @njit
 def _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x_ref, pw_c,
-           pair_i, pair_j, pair_c, pair_h, pair_start, wall_kind, wall_geom, wall_vel, wall_h,
+           pair_i, pair_j, pair_h, pair_start, wall_kind, wall_geom, wall_vel, wall_h,
            wall_force, box, consts, fparams, iparams, err, scratch, threaded):
     """Start of a kernel call: a pending rebuild, for threads the incidence list of a list
     Python may have compacted, and the forces if they are not valid (one thread: the same
     bits). Returns a status (0 = go on)."""
     iparams[I_NBREAK] = 0
     if iparams[I_REBUILD] != 0:
-        st = _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h,
+        st = _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_h,
                       pair_start, wall_kind, wall_geom, wall_h, box, consts, fparams,
                       iparams, err, scratch, threaded)
         if st != 0:
@@ -318,7 +318,7 @@ def _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x
                        fparams, scratch, threaded)
     if iparams[I_FORCES_VALID] == 0:
         st = _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
-                             n_fn, pw_c, pair_i, pair_j, pair_c, pair_h, pair_start,
+                             n_fn, pw_c, pair_i, pair_j, pair_h, pair_start,
                              iparams[I_NPAIRS], wall_kind, wall_geom, wall_vel, wall_h,
                              wall_force, consts, fparams, iparams, 0.0, err, scratch)
         iparams[I_FORCES_VALID] = 1
@@ -328,7 +328,7 @@ def _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x
 
 @njit
 def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, strength, damage,
-             family, sib, max_fn, sum_fn, n_fn, x_ref, pw_c, pair_i, pair_j, pair_c,
+             family, sib, max_fn, sum_fn, n_fn, x_ref, pw_c, pair_i, pair_j,
              pair_h, pair_start, wall_kind, wall_geom, wall_vel, wall_h, wall_force,
              wall_force_sum, box, consts, fparams, iparams, break_idx, err):
     """Advance up to ``n_steps`` velocity-Verlet steps; return a status code (module doc).
@@ -336,7 +336,7 @@ def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, stren
     Shapes (cap = particle capacity, n = iparams[I_N] active, P pair capacity, W walls):
     x, v, w, f, tq, x_ref (cap, 3); radius, mass, inv_mass, inv_inertia, strength, damage,
     max_fn, sum_fn (cap,); family, sib, n_fn, break_idx (cap,) int64; pw_c (cap, 4);
-    pair_i, pair_j (P,) int64; pair_c (P, 8); pair_h (P, 3); pair_start (cap + 1,) int64;
+    pair_i, pair_j (P,) int64; pair_h (P, 3); pair_start (cap + 1,) int64;
     wall_kind (W,); wall_geom (W, 8); wall_vel, wall_force, wall_force_sum (W, 3);
     wall_h (cap * W, 3); box (2, 3); consts (2, 8); fparams (8,); iparams (11,); err (2,).
     :func:`dem.parallel._advance_threads` is the same step in threads, with the same bits.
@@ -350,7 +350,7 @@ def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, stren
     travel = 0.0
     scratch = _scratch(n, 0, wall_kind.shape[0], False, 1)
     st = _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x_ref,
-                pw_c, pair_i, pair_j, pair_c, pair_h, pair_start, wall_kind, wall_geom,
+                pw_c, pair_i, pair_j, pair_h, pair_start, wall_kind, wall_geom,
                 wall_vel, wall_h, wall_force, box, consts, fparams, iparams, err, scratch, False)
     if st != 0:
         return st
@@ -360,7 +360,7 @@ def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, stren
                              travel, scratch)
         if maxd2 > half_skin2:
             travel = 0.0
-            st = _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h,
+            st = _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_h,
                           pair_start, wall_kind, wall_geom, wall_h, box, consts, fparams,
                           iparams, err, scratch, False)
             if st != 0:
@@ -370,7 +370,7 @@ def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, stren
                     iparams[I_REBUILD] = 1
                 return st
         st = _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
-                             n_fn, pw_c, pair_i, pair_j, pair_c, pair_h, pair_start,
+                             n_fn, pw_c, pair_i, pair_j, pair_h, pair_start,
                              iparams[I_NPAIRS], wall_kind, wall_geom, wall_vel, wall_h,
                              wall_force, consts, fparams, iparams, dt, err, scratch)
         vmax2, imax, bad, n_break = _kick(0, n, v, w, f, tq, inv_mass, inv_inertia, hdt, mode,

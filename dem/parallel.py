@@ -56,7 +56,7 @@ from dem.kernel import (
 
 @njit_threads
 def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
-                            n_fn, pw_c, pair_i, pair_j, pair_c, pair_h, pair_start, n_pairs,
+                            n_fn, pw_c, pair_i, pair_j, pair_h, pair_start, n_pairs,
                             wall_kind, wall_geom, wall_vel, wall_h, wall_force, consts,
                             fparams, iparams, hist_dt, err, scratch, chunk_out, kick, inv_mass,
                             inv_inertia, hdt, strength, damage, chunk_max, chunk_idx):
@@ -129,7 +129,7 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
 @njit_threads
 def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, strength,
                      damage, family, sib, max_fn, sum_fn, n_fn, x_ref, pw_c, pair_i, pair_j,
-                     pair_c, pair_h, pair_start, wall_kind, wall_geom, wall_vel, wall_h,
+                     pair_h, pair_start, wall_kind, wall_geom, wall_vel, wall_h,
                      wall_force, wall_force_sum, box, consts, fparams, iparams, break_idx, err,
                      n_chunks):
     """:func:`dem.kernel._advance` (same arguments, same status codes, same bits) with its
@@ -146,7 +146,7 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
     chunk_max = np.zeros((n_chunks, 2))
     chunk_idx = np.zeros((n_chunks, 3), dtype=np.int64)
     st = _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x_ref,
-                pw_c, pair_i, pair_j, pair_c, pair_h, pair_start, wall_kind, wall_geom,
+                pw_c, pair_i, pair_j, pair_h, pair_start, wall_kind, wall_geom,
                 wall_vel, wall_h, wall_force, box, consts, fparams, iparams, err, scratch, True)
     if st != 0:
         return st
@@ -162,7 +162,7 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
                              travel, scratch)
         if maxd2 > half_skin2:
             travel = 0.0
-            st = _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_c, pair_h,
+            st = _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_h,
                           pair_start, wall_kind, wall_geom, wall_h, box, consts, fparams,
                           iparams, err, scratch, True)
             if st != 0:
@@ -172,7 +172,7 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
                     iparams[I_REBUILD] = 1
                 return st
         st = _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn,
-                                     sum_fn, n_fn, pw_c, pair_i, pair_j, pair_c, pair_h,
+                                     sum_fn, n_fn, pw_c, pair_i, pair_j, pair_h,
                                      pair_start, iparams[I_NPAIRS], wall_kind, wall_geom,
                                      wall_vel, wall_h, wall_force, consts, fparams, iparams,
                                      dt, err, scratch, chunk_out, True, inv_mass, inv_inertia,

@@ -134,7 +134,6 @@ class Simulation:
         cap = particles.capacity
         self.pair_i = np.zeros(16 * cap, dtype=np.int64)
         self.pair_j = np.zeros(16 * cap, dtype=np.int64)
-        self.pair_c = np.zeros((16 * cap, 8))
         self.pair_h = np.zeros((16 * cap, 3))
         self.pair_start = np.zeros(cap + 1, dtype=np.int64)
         self.pw_c = np.zeros((cap, 4))
@@ -319,7 +318,7 @@ class Simulation:
         args = (n_steps, p.x, p.v, p.omega, p.f, p.torque, p.radius, p.mass, p.inv_mass,
                 p.inv_inertia, p.strength, p.damage, p.family, p.sibling_flag,
                 p.max_normal_force, p.sum_normal_force, p.n_normal, p.x_ref, self.pw_c,
-                self.pair_i, self.pair_j, self.pair_c, self.pair_h, self.pair_start,
+                self.pair_i, self.pair_j, self.pair_h, self.pair_start,
                 self.wall_kind, self.wall_geom, self.wall_vel, self.wall_h, self.wall_force,
                 self.wall_force_sum, self.box, self.consts, self.fparams, self.iparams,
                 p.break_index, self.err)
@@ -344,7 +343,7 @@ class Simulation:
         need = int(self.err[1])
         new = max(need + need // 4, 2 * self.pair_i.shape[0])
         npairs = int(self.iparams[K.I_NPAIRS])
-        for name, shape in (("pair_i", (new,)), ("pair_j", (new,)), ("pair_c", (new, 8)),
+        for name, shape in (("pair_i", (new,)), ("pair_j", (new,)),
                             ("pair_h", (new, 3))):
             old = getattr(self, name)
             arr = np.zeros(shape, dtype=old.dtype)
@@ -492,7 +491,7 @@ class Simulation:
         """Set and return ``particles.coordination``: touching non-sibling particle neighbours
         of each particle at the current positions (walls excluded)."""
         p = self.particles
-        K._coordination(p.n, p.x, self.pair_i, self.pair_j, self.pair_c,
+        K._coordination(p.n, p.x, p.radius, self.pair_i, self.pair_j,
                         int(self.iparams[K.I_NPAIRS]), p.family, p.coordination)
         return p.coordination[: p.n]
 

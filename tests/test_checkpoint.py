@@ -181,3 +181,39 @@ def test_damaged_numbers_are_caught_by_the_checksums(reference, tmp_path):
     damaged.write_bytes(raw)
     with pytest.raises(CheckpointError, match="not a readable checkpoint"):
         load_checkpoint(damaged)
+
+
+#: A checkpoint of format 1, which also saved the pair list's constants (``s_pair_c``):
+#: written at 0490f6e by ``run_bed(Checkpointer(d, interval=INTERVAL))``, the first one
+#: (settling, t = 0.02 s).
+FORMAT_1 = Path(__file__).parent / "data" / "checkpoints" / "format1_bed60_settling.nc"
+
+
+def test_format_1_checkpoint_resumes_as_without_the_pair_constants(tmp_path):
+    """Format 2 dropped the pair constants: a format-1 file still resumes, to the run of the
+    same file with that array removed (what format 2 saves), breaks and all."""
+    import xarray as xr
+
+    with xr.open_dataset(FORMAT_1) as ds:
+        ds = ds.load()
+    assert ds.attrs["checkpoint_format"] == 1 and "s_pair_c" in ds
+    stripped = ds.drop_vars("s_pair_c")
+    stripped.attrs["checkpoint_format"] = 2
+    stripped.to_netcdf(tmp_path / "ckpt_000001.nc")
+    old = run_bed(Checkpointer(tmp_path / "a", interval=INTERVAL),
+                  resume=load_checkpoint(FORMAT_1))
+    new = run_bed(Checkpointer(tmp_path / "b", interval=INTERVAL),
+                  resume=load_checkpoint(tmp_path / "ckpt_000001.nc"))
+    assert old[0].attrs["n_broken"] > 0
+    assert_same_run(old, new)
+
+
+def test_unknown_checkpoint_format_is_refused(tmp_path):
+    import xarray as xr
+
+    with xr.open_dataset(FORMAT_1) as ds:
+        ds = ds.load()
+    ds.attrs["checkpoint_format"] = 3
+    ds.to_netcdf(tmp_path / "ckpt_000001.nc")
+    with pytest.raises(CheckpointError, match="checkpoint format 3, this version reads 1 and 2"):
+        load_checkpoint(tmp_path / "ckpt_000001.nc")

@@ -132,14 +132,15 @@ def test_forces_match_numpy_reference(seed, threads):
     p = sim.particles
     n = p.n
     npairs = int(sim.iparams[K.I_NPAIRS])
-    assert np.sum(np.linalg.norm(p.x[sim.pair_i[:npairs]] - p.x[sim.pair_j[:npairs]], axis=1)
-                  < sim.pair_c[:npairs, 0]) > n  # a well-connected configuration
+    pi, pj = sim.pair_i[:npairs], sim.pair_j[:npairs]
+    assert np.sum(np.linalg.norm(p.x[pi] - p.x[pj], axis=1)
+                  < p.radius[pi] + p.radius[pj]) > n  # a well-connected configuration
     scratch = _scratch(n, sim.pair_i.shape[0], len(sim.walls), False, threads)
     _near_walls(n, p.x, p.radius, sim.wall_kind, sim.wall_geom, K.WALL_MARGIN * sim.skin,
                 sim.wall_h, scratch[7], scratch[8])
     args = (n, p.x, p.v, p.omega, p.f, p.torque, p.radius, p.mass, p.family, p.sibling_flag,
             p.max_normal_force, p.sum_normal_force, p.n_normal, sim.pw_c, sim.pair_i,
-            sim.pair_j, sim.pair_c, sim.pair_h, sim.pair_start, npairs, sim.wall_kind,
+            sim.pair_j, sim.pair_h, sim.pair_start, npairs, sim.wall_kind,
             sim.wall_geom, sim.wall_vel, sim.wall_h, sim.wall_force, sim.consts, sim.fparams,
             sim.iparams, DT, sim.err, scratch)
     if threads == 1:
