@@ -256,3 +256,39 @@ def test_block_contacts_are_vectorised():
     # cached code cannot be inspected: compile the source again
     fresh(1, np.zeros(CB.N_BLOCK_ROWS * CB.ROW), 1e-6, np.zeros(8), 1e-6, 0.05)
     assert "sqrtpd" in fresh.inspect_asm(fresh.signatures[0])
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 60), n_ranges=st.integers(1, 4),
+       density=st.floats(0.0, 0.5))
+def test_incidence_lists_exactly_the_crossing_pairs(seed, n, n_ranges, density):
+    """_incidence against a brute-force reading of a random pair list (grouped by i, j > i):
+    each particle's list holds its pairs (i, p) with i in an earlier range, in pair order,
+    and each range lists, in order, its particles with a pair into a later range."""
+    rng = np.random.default_rng(seed)
+    pairs = [(i, j) for i in range(n) for j in range(i + 1, n) if rng.random() < density]
+    pi = np.array([a for a, _ in pairs], dtype=np.int64)
+    pj = np.array([b for _, b in pairs], dtype=np.int64)
+    start = np.zeros(n + 1, dtype=np.int64)
+    start[1:] = np.cumsum(np.bincount(pi, minlength=n)) if pairs else 0
+    rev_start = np.full(n + 1, -7, dtype=np.int64)
+    rev_k = np.full(max(len(pairs), 1), -7, dtype=np.int64)
+    cross = np.full(n, -7, dtype=np.int64)
+    _incidence(n, n_ranges, pj, start, rev_start, rev_k, cross)
+
+    def range_of(p):
+        return next(c for c in range(n_ranges)
+                    if n * c // n_ranges <= p < n * (c + 1) // n_ranges)
+
+    for p in range(n):
+        expect = [k for k, (a, b) in enumerate(pairs) if b == p and range_of(a) < range_of(p)]
+        assert list(rev_k[rev_start[p]:rev_start[p + 1]]) == expect
+    for c in range(n_ranges):
+        p0, p1 = n * c // n_ranges, n * (c + 1) // n_ranges
+        expect = [i for i in range(p0, p1) if any(a == i and b >= p1 for a, b in pairs)]
+        listed = []
+        for q in range(p0, p1):
+            if cross[q] < 0:
+                break
+            listed.append(int(cross[q]))
+        assert listed == expect
