@@ -24,13 +24,11 @@ from dem._jit import njit
 
 
 @njit
-def _build_pairs(n, x, radius, x_ref, box, cell_size, skin, pair_i, pair_j, pair_h, pair_start,
-                 n_old, n_built, err):
-    """Rebuild the pair list in place. Returns the new pair count, -1 if the arrays are too
-    small (nothing modified; err[1] = pairs needed) or -3 if a particle is outside ``box``
-    (err[0] = its index). box (2, 3): lower and upper corner of the search grid. ``n_old``
-    pairs of the previous list, built for the first ``n_built`` particles, give the histories.
-    """
+def _sort_into_cells(n, x, box, cell_size, err):
+    """The cell of each particle and a counting sort of the particles by cell: (cell (n,),
+    start (ncell + 1,), order (n,), nx, ny, nz); nx = -1 if a particle is outside ``box`` or
+    not finite (err[0] = the first such index). box (2, 3): lower and upper corner of the
+    search grid."""
     nx = max(1, int((box[1, 0] - box[0, 0]) / cell_size))
     ny = max(1, int((box[1, 1] - box[0, 1]) / cell_size))
     nz = max(1, int((box[1, 2] - box[0, 2]) / cell_size))
@@ -39,6 +37,8 @@ def _build_pairs(n, x, radius, x_ref, box, cell_size, skin, pair_i, pair_j, pair
     cz = (box[1, 2] - box[0, 2]) / nz
     ncell = nx * ny * nz
     cell = np.empty(n, dtype=np.int64)
+    start = np.zeros(ncell + 1, dtype=np.int64)
+    order = np.empty(n, dtype=np.int64)
     for i in range(n):
         ix = int(math.floor((x[i, 0] - box[0, 0]) / cx))
         iy = int(math.floor((x[i, 1] - box[0, 1]) / cy))
@@ -46,36 +46,54 @@ def _build_pairs(n, x, radius, x_ref, box, cell_size, skin, pair_i, pair_j, pair
         if ix < 0 or iy < 0 or iz < 0 or ix >= nx or iy >= ny or iz >= nz or not (
                 x[i, 0] == x[i, 0] and x[i, 1] == x[i, 1] and x[i, 2] == x[i, 2]):
             err[0] = i
-            return -3
+            return cell, start, order, -1, ny, nz
         cell[i] = ix + nx * (iy + ny * iz)
-    # counting sort of particles by cell
-    start = np.zeros(ncell + 1, dtype=np.int64)
     for i in range(n):
         start[cell[i] + 1] += 1
     for c in range(ncell):
         start[c + 1] += start[c]
     fill = start[:-1].copy()
-    order = np.empty(n, dtype=np.int64)
     for i in range(n):
         order[fill[cell[i]]] = i
         fill[cell[i]] += 1
+    return cell, start, order, nx, ny, nz
+
+
+@njit
+def _old_list(n, pair_j, pair_h, pair_start, n_old, n_built):
+    """Copies of the previous list, whose shear histories the new one carries over: (start,
+    j, histories, particles it was built for; 0 if there was none)."""
+    nb = min(n_built, n)
+    return (pair_start[: nb + 1].copy(), pair_j[:n_old].copy(), pair_h[:n_old].copy(),
+            nb if n_old > 0 else n - n)
+
+
+@njit
+def _build_pairs(n, x, radius, x_ref, box, cell_size, skin, pair_i, pair_j, pair_h, pair_start,
+                 n_old, n_built, err):
+    """Rebuild the pair list in place. Returns the new pair count, -1 if the arrays are too
+    small (nothing modified; err[1] = pairs needed) or -3 if a particle is outside ``box``
+    (err[0] = its index). box (2, 3): lower and upper corner of the search grid. ``n_old``
+    pairs of the previous list, built for the first ``n_built`` particles, give the histories.
+    :func:`dem.parallel._build_pairs_threads` builds the same list in threads.
+    """
+    cell, start, order, nx, ny, nz = _sort_into_cells(n, x, box, cell_size, err)
+    if nx < 0:
+        return -3
     empty_i = np.zeros(1, dtype=np.int64)
     empty_h = np.zeros((1, 3))
     # runtime values, not literals: numba compiles a call with a literal argument once per
     # literal value, so False/True and 0 made two specialisations of _traverse
-    count_only, write, none_built = n < 0, n >= 0, n - n
-    count = _traverse(count_only, n, x, radius, cell, start, order, nx, ny, nz, skin, pair_i,
-                      pair_j, pair_h, pair_start, empty_i, empty_i, empty_h, none_built)
+    count_only, write, zero = n < 0, n >= 0, n - n
+    count = _traverse(count_only, zero, n, zero, x, radius, cell, start, order, nx, ny, nz,
+                      skin, pair_i, pair_j, pair_h, pair_start, empty_i, empty_i, empty_h, zero)
     if count > pair_i.shape[0]:
         err[1] = count
         return -1
-    nb = min(n_built, n)
-    old_start = pair_start[: nb + 1].copy()
-    old_j = pair_j[:n_old].copy()
-    old_h = pair_h[:n_old].copy()
-    count = _traverse(write, n, x, radius, cell, start, order, nx, ny, nz, skin, pair_i, pair_j,
-                      pair_h, pair_start, old_start, old_j, old_h,
-                      nb if n_old > 0 else none_built)
+    old_start, old_j, old_h, nb = _old_list(n, pair_j, pair_h, pair_start, n_old, n_built)
+    count = _traverse(write, zero, n, zero, x, radius, cell, start, order, nx, ny, nz, skin,
+                      pair_i, pair_j, pair_h, pair_start, old_start, old_j, old_h, nb)
+    pair_start[n] = count
     for i in range(n):
         x_ref[i, 0] = x[i, 0]
         x_ref[i, 1] = x[i, 1]
@@ -84,11 +102,12 @@ def _build_pairs(n, x, radius, x_ref, box, cell_size, skin, pair_i, pair_j, pair
 
 
 @njit
-def _traverse(write, n, x, radius, cell, start, order, nx, ny, nz, skin, pair_i, pair_j, pair_h,
-              pair_start, old_start, old_j, old_h, n_built):
-    """Visit every pair closer than r_i + r_j + skin (j > i, 27 cells); count or write them."""
-    count = n - n  # not the literal 0
-    for i in range(n):
+def _traverse(write, i0, i1, count, x, radius, cell, start, order, nx, ny, nz, skin, pair_i,
+              pair_j, pair_h, pair_start, old_start, old_j, old_h, n_built):
+    """Visit every pair (i, j) closer than r_i + r_j + skin with i0 <= i < i1 (j > i, 27
+    cells); count them, or write them from pair ``count`` on (and pair_start[i0:i1]). Returns
+    ``count`` plus their number."""
+    for i in range(i0, i1):
         if write:
             pair_start[i] = count
         c = cell[i]
@@ -132,8 +151,6 @@ def _traverse(write, n, x, radius, cell, start, order, nx, ny, nz, skin, pair_i,
                                         pair_h[count, 2] = old_h[q, 2]
                                         break
                         count += 1
-    if write:
-        pair_start[n] = count
     return count
 
 

@@ -117,9 +117,19 @@ def _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_h, pair_start
              wall_kind, wall_geom, wall_h, box, consts, fparams, iparams, err, scratch,
              threaded):
     """Rebuild the pair list, the per-particle wall constants and near walls and, for threads,
-    the incidence list. Returns 0, 3 or 5."""
+    the incidence list. Returns 0, 3 or 5. (:func:`dem.parallel._rebuild_threads` builds the
+    pair list in threads.)"""
     np_new = _build_pairs(n, x, radius, x_ref, box, fparams[F_CELL], fparams[F_SKIN], pair_i,
                           pair_j, pair_h, pair_start, iparams[I_NPAIRS], iparams[I_NBUILT], err)
+    return _after_build(np_new, n, x, radius, mass, pw_c, pair_j, pair_start, wall_kind,
+                        wall_geom, wall_h, consts, fparams, iparams, scratch, threaded)
+
+
+@njit
+def _after_build(np_new, n, x, radius, mass, pw_c, pair_j, pair_start, wall_kind, wall_geom,
+                 wall_h, consts, fparams, iparams, scratch, threaded):
+    """What follows a pair-list build of ``np_new`` pairs (or its error code -1, -3): the wall
+    constants, the counters and the derived lists. Returns 0, 3 or 5."""
     if np_new == -1:
         return 5
     if np_new == -3:

@@ -11,8 +11,9 @@ into ``n_chunks`` ranges run by numba's ``prange`` (OpenMP first, :mod:`dem._jit
   a later one into the pair buffer, then each range in the one-thread order (buffered pairs
   read back where they fall) and its walls; the forces on the walls are summed in particle
   order afterwards;
-* the neighbour rebuild, the incidence list and the event checks stay serial (a rebuild is
-  every ~10-100 steps).
+* a neighbour rebuild counts and writes each range's pairs in threads
+  (:func:`_build_pairs_threads`: the same list); its cell sort, the incidence list and the
+  event checks stay serial.
 
 No floating-point sum depends on the thread count or on where the ranges are cut, so any
 thread count gives the bits of :func:`dem.kernel._advance` (``tests/test_dem_threads.py``).
@@ -23,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from dem._jit import njit_threads
+from dem._jit import njit, njit_threads
 from dem.forces import (
     _force_status,
     _init_range,
@@ -32,7 +33,9 @@ from dem.forces import (
     _wall_range,
     _wall_sum,
 )
+from dem.grid import _old_list, _sort_into_cells, _traverse
 from dem.kernel import (
+    F_CELL,
     F_DT,
     F_GX,
     F_GY,
@@ -41,14 +44,15 @@ from dem.kernel import (
     F_SKIN,
     I_BREAK_MODE,
     I_N,
+    I_NBUILT,
     I_NFAMILY,
     I_NPAIRS,
     I_REBUILD,
+    _after_build,
     _end_step,
     _kick,
     _kick_drift,
     _move_walls,
-    _rebuild,
     _start,
     _undo_drift,
 )
@@ -127,6 +131,58 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
 
 
 @njit_threads
+def _build_pairs_threads(n, x, radius, x_ref, box, cell_size, skin, pair_i, pair_j, pair_h,
+                         pair_start, n_old, n_built, err, n_chunks):
+    """:func:`dem.grid._build_pairs` (same arguments, results and list) with the particles in
+    ``n_chunks`` ranges: each range counts its pairs in a thread, the counts give each range
+    its first pair, and each range writes its pairs (and their carried-over histories) in a
+    thread. The cell sort stays serial."""
+    cell, start, order, nx, ny, nz = _sort_into_cells(n, x, box, cell_size, err)
+    if nx < 0:
+        return -3
+    empty_i = np.zeros(1, dtype=np.int64)
+    empty_h = np.zeros((1, 3))
+    count_only, write, zero = n < 0, n >= 0, n - n  # not literals (dem.grid._build_pairs)
+    first = np.zeros(n_chunks + 1, dtype=np.int64)
+    for c in prange(n_chunks):
+        first[c + 1] = _traverse(count_only, n * c // n_chunks, n * (c + 1) // n_chunks, zero,
+                                 x, radius, cell, start, order, nx, ny, nz, skin, pair_i,
+                                 pair_j, pair_h, pair_start, empty_i, empty_i, empty_h, zero)
+    for c in range(n_chunks):
+        first[c + 1] += first[c]
+    count = first[n_chunks]
+    if count > pair_i.shape[0]:
+        err[1] = count
+        return -1
+    old_start, old_j, old_h, nb = _old_list(n, pair_j, pair_h, pair_start, n_old, n_built)
+    for c in prange(n_chunks):
+        p0 = n * c // n_chunks
+        p1 = n * (c + 1) // n_chunks
+        _traverse(write, p0, p1, first[c], x, radius, cell, start, order, nx, ny, nz, skin,
+                  pair_i, pair_j, pair_h, pair_start, old_start, old_j, old_h, nb)
+        for i in range(p0, p1):
+            x_ref[i, 0] = x[i, 0]
+            x_ref[i, 1] = x[i, 1]
+            x_ref[i, 2] = x[i, 2]
+    pair_start[n] = count
+    return count
+
+
+@njit
+def _rebuild_threads(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_h, pair_start,
+                     wall_kind, wall_geom, wall_h, box, consts, fparams, iparams, err, scratch,
+                     n_chunks):
+    """:func:`dem.kernel._rebuild` for threads, the pair list built by
+    :func:`_build_pairs_threads`."""
+    np_new = _build_pairs_threads(n, x, radius, x_ref, box, fparams[F_CELL], fparams[F_SKIN],
+                                  pair_i, pair_j, pair_h, pair_start, iparams[I_NPAIRS],
+                                  iparams[I_NBUILT], err, n_chunks)
+    return _after_build(np_new, n, x, radius, mass, pw_c, pair_j, pair_start, wall_kind,
+                        wall_geom, wall_h, consts, fparams, iparams, scratch,
+                        n_chunks > 0)  # True, not as a literal (a second signature)
+
+
+@njit_threads
 def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, strength,
                      damage, family, sib, max_fn, sum_fn, n_fn, x_ref, pw_c, pair_i, pair_j,
                      pair_h, pair_start, wall_kind, wall_geom, wall_vel, wall_h,
@@ -162,9 +218,9 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
                              travel, scratch)
         if maxd2 > half_skin2:
             travel = 0.0
-            st = _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_h,
-                          pair_start, wall_kind, wall_geom, wall_h, box, consts, fparams,
-                          iparams, err, scratch, True)
+            st = _rebuild_threads(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_h,
+                                  pair_start, wall_kind, wall_geom, wall_h, box, consts,
+                                  fparams, iparams, err, scratch, n_chunks)
             if st != 0:
                 _undo_drift(n, x, v, w, f, tq, inv_mass, inv_inertia, wall_geom, wall_vel, dt,
                             hdt)
