@@ -14,7 +14,8 @@ from dem import kernel as K
 from dem._jit import JIT_OPTIONS, max_threads, njit, set_threads
 from dem.contact import ContactModel, _contact_force, _pair_constants
 from dem.forces import _incidence, _near_walls, _scratch
-from dem.parallel import _compute_forces_threads
+from dem.grid import _build_pairs
+from dem.parallel import _build_pairs_threads, _compute_forces_threads
 from dem.particles import Particles
 from dem.simulation import Simulation
 from dem.walls import Cylinder, floor
@@ -186,6 +187,48 @@ def test_pair_list_equals_brute_force(seed, skin):
     for i in range(n):
         assert np.all(sim.pair_i[starts[i]:starts[i + 1]] == i)
 
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n_chunks=st.integers(1, 5))
+def test_threaded_build_gives_the_one_thread_list(seed, n_chunks):
+    """The pair list built in ranges (counts, then each range writes from its first pair)
+    equals the one-thread build: pairs, offsets and the histories carried over from a
+    previous list, which the particles have since moved away from."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 120))
+    r = rng.uniform(0.5e-3, 2.5e-3, n)
+    x = rng.uniform(-0.01, 0.01, (n, 3))
+    p = Particles(n)
+    p.add(x, r, density=1200.0)
+    sim = Simulation(p, [], ContactModel(), dt=1e-7, skin=1e-3, overlap_fraction=1.0)
+    sim.iparams[K.I_BREAK_MODE] = 0
+    sim._call_kernel(0)
+    n_old = int(sim.iparams[K.I_NPAIRS])
+    sim.pair_h[:n_old] = rng.normal(size=(n_old, 3))  # histories to carry over
+    x_new = p.x[:n] + rng.normal(scale=1e-3, size=(n, 3))
+    built = []
+    for chunks in (None, n_chunks):
+        arrays = [a.copy() for a in (sim.pair_i, sim.pair_j, sim.pair_h, sim.pair_start)]
+        x_ref = np.zeros((n, 3))
+        args = (n, x_new, p.radius, x_ref, sim.box, float(sim.fparams[K.F_CELL]),
+                float(sim.fparams[K.F_SKIN]), *arrays, n_old, n, sim.err.copy())
+        if chunks is None:
+            count = _build_pairs(*args)
+        else:
+            set_threads(min(2, max_threads()))
+            count = _build_pairs_threads(*args, chunks)
+        assert count >= 0
+        np.testing.assert_array_equal(x_ref, x_new)
+        built.append((count, arrays[0][:count], arrays[1][:count], arrays[2][:count],
+                      arrays[3][: n + 1]))
+    assert built[0][0] == built[1][0]
+    for a, b in zip(built[0][1:], built[1][1:], strict=True):
+        np.testing.assert_array_equal(a, b)
+    old = {(int(i), int(j)): h for i, j, h in
+           zip(sim.pair_i[:n_old], sim.pair_j[:n_old], sim.pair_h[:n_old], strict=True)}
+    want = [old.get((int(i), int(j)), np.zeros(3)) for i, j in zip(*built[0][1:3], strict=True)]
+    np.testing.assert_array_equal(built[0][3], np.array(want).reshape(-1, 3))
 
 @njit
 def _one_at_a_time(c, blk, hist_dt, pp_consts, dt, overlap_frac, out):
