@@ -286,9 +286,11 @@ def read_fragments(path, min_fragments: int = 2, *, columns: dict | None = None,
     _check(table, parent <= 0, found["parent_diameter"], "diameter must be positive")
     size = _floats(table, found["fragment_size"])
     _check(table, size <= 0, found["fragment_size"], "fragment size must be positive")
+    with np.errstate(over="ignore"):  # a parent near the float maximum: inf, still larger
+        too_large = size > _FRAGMENT_LIMIT * parent
     _check(
         table,
-        size > _FRAGMENT_LIMIT * parent,
+        too_large,
         found["fragment_size"],
         f"more than {_FRAGMENT_LIMIT:g} times the parent diameter (a unit slip?)",
     )
