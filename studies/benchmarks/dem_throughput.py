@@ -12,9 +12,11 @@ wall-clock time) for 300, 2700 and 30 000 particles (tiles of the settled LIGGGH
 larger box, under a platen) with 1 thread and with all threads; ``--plot FILE.png`` also runs
 LIGGGHTS ``tiles30k.in`` on 1 and 2 ranks and writes the scaling figure.
 ``--breakage`` also runs the same bed with peppercorn breakage (Table 4 strengths, Table 5
-breakage function, 1 mm smallest fragment, :mod:`dem.breakage`) and prints its wall time, the
-compression particle-steps per second, the number of break events and the wall time spent in
-the event handler (keys under ``breakage`` in the JSON).
+breakage function, 1 mm smallest fragment, :mod:`dem.breakage`), each run followed by one
+without (``--repeats`` pairs), and prints its wall time over the run next to it
+(``wall_ratio_runs``, median ``wall_ratio``), the compression particle-steps per second, the
+number of break events and the wall time spent in the event handler (keys under
+``breakage`` in the JSON).
 
 ``--large`` (alone) compares at 30 000 spheres: our engine on the set-up of
 ``shared/reference/liggghts/tiles30k/tiles30k.in`` (10 x 10 tiles, floor and side walls, the
@@ -125,6 +127,21 @@ def run_bed_breakage(seed: int = 0) -> dict:
         "event_handler_ms_per_event": 1e3 * a["breakage_event_seconds"] / max(a["n_broken"], 1),
         "dt_final_s": a["dt_s"],
     }
+
+
+def measure_breakage(repeats: int = 1) -> dict:
+    """``--breakage``: :func:`run_bed_breakage`, each run followed by one of the bed without
+    breakage (:func:`run_bed`), ``repeats`` times. ``wall_ratio_runs`` gives each run's wall
+    time over the one next to it (on a host whose load changes, a run is best compared with
+    its neighbour), ``wall_ratio`` their median; the other figures are the last run's."""
+    runs = []
+    for _ in range(max(1, repeats)):
+        broken = run_bed_breakage()
+        runs.append((broken, run_bed()["wall_s"]))
+    result = dict(runs[-1][0])
+    result["wall_ratio_runs"] = [b["wall_s"] / plain for b, plain in runs]
+    result["wall_ratio"] = statistics.median(result["wall_ratio_runs"])
+    return result
 
 
 def tiles_simulation(k: int, threads: int | None = None, liggghts_contact: bool = False):
@@ -419,8 +436,7 @@ def main(argv=None) -> int:
             result["scaling_liggghts_tiles30k"] = lig30k
             plot_scaling(sc, lig30k, args.plot)
     if args.breakage:
-        result["breakage"] = run_bed_breakage()
-        result["breakage"]["wall_ratio"] = result["breakage"]["wall_s"] / result["wall_s"]
+        result["breakage"] = measure_breakage(args.repeats)
     if args.json:
         print(json.dumps(result))
         return 0
@@ -448,7 +464,8 @@ def main(argv=None) -> int:
         print(f"cost ratio 30000/300: {result['scaling_cost_ratio']:.2f}")
     if args.breakage:
         br = result["breakage"]
-        print(f"breakage     wall {br['wall_s']:.1f} s ({br['wall_ratio']:.2f}x no breakage), "
+        print(f"breakage     wall {br['wall_s']:.1f} s ({br['wall_ratio']:.2f}x the run without "
+              f"next to it; median of {len(br['wall_ratio_runs'])}), "
               f"compression {br['compress_particle_steps_per_s']:.3g} particle-steps/s, "
               f"{br['n_events']} events ({br['n_particles_final']} particles at the end), "
               f"handler {br['event_handler_s']:.2f} s "
