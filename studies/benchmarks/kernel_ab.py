@@ -1,0 +1,165 @@
+"""The time step of an earlier commit against this checkout's, in one process.
+
+    python studies/benchmarks/kernel_ab.py --base REV [--tiles 10] [--threads 1 2]
+                                           [--chunks 10] [--steps 150] [--json]
+
+On a shared host separate processes can differ by 10-40 % within minutes, more than most
+changes to the kernel. This script copies ``dem/`` of commit ``REV`` (``git archive``) into
+a temporary directory as the package ``dem_base``, builds one state with this checkout's
+engine (``dem_throughput.py``'s ``tiles_simulation``: k x k tiles of the settled bed, the
+contact constants of ``tiles30k.in``, the platen started; 10 x 10 = 30 000 spheres), gives
+each engine and thread count its own copy of the state's arrays, and runs their kernels
+(``_advance``, ``_advance_threads``) in turn, ``--chunks`` calls of ``--steps`` steps each.
+Printed per engine and thread count: the smallest and the median wall time per
+particle-step, the two-thread efficiency of each engine (from its smallest times), and
+whether every copy ended in the same bits (positions, velocities, angular velocities,
+forces and torques).
+
+The kernels' arguments are matched by name, so a base whose kernels take an array this
+checkout no longer keeps (``pair_c`` before 2026-12-22) gets a zero array of its shape. The
+base is compiled on first use (its numba cache lives in the temporary directory).
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import io
+import json
+import re
+import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+import dem_throughput  # noqa: E402
+
+import dem.kernel as K  # noqa: E402
+from dem._jit import set_threads  # noqa: E402
+
+#: Arrays that older kernels took and this checkout no longer keeps: name -> columns.
+RETIRED = {"pair_c": 8}
+#: Kernel argument name -> Simulation or Particles attribute.
+PARTICLE_ARGS = {"x": "x", "v": "v", "w": "omega", "f": "f", "tq": "torque",
+                 "radius": "radius", "mass": "mass", "inv_mass": "inv_mass",
+                 "inv_inertia": "inv_inertia", "strength": "strength", "damage": "damage",
+                 "family": "family", "sib": "sibling_flag", "max_fn": "max_normal_force",
+                 "sum_fn": "sum_normal_force", "n_fn": "n_normal", "x_ref": "x_ref",
+                 "break_idx": "break_index"}
+
+
+def copy_base(rev: str, into: Path) -> None:
+    """``dem/`` of ``rev`` as the package ``dem_base`` under ``into``."""
+    root = subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=HERE, check=True,
+                          capture_output=True, text=True).stdout.strip()
+    tar = subprocess.run(["git", "archive", rev, "dem"], cwd=root, check=True,
+                         capture_output=True).stdout
+    with tarfile.open(fileobj=io.BytesIO(tar)) as t:
+        # our own repository's files; the "data" filter where this Python has it (3.11.4+)
+        t.extractall(into, **({"filter": "data"} if hasattr(tarfile, "data_filter") else {}))
+    (into / "dem").rename(into / "dem_base")
+    pattern = re.compile(r"\b(from|import) dem(\.| import)")
+    for py in (into / "dem_base").glob("*.py"):
+        py.write_text(pattern.sub(lambda m: f"{m.group(1)} dem_base{m.group(2)}",
+                                  py.read_text()))
+
+
+def state(sim) -> dict:
+    """Copies of every array a kernel takes, by argument name."""
+    p = sim.particles
+    arrays = {name: getattr(p, attr).copy() for name, attr in PARTICLE_ARGS.items()}
+    for name in ("pw_c", "pair_i", "pair_j", "pair_h", "pair_start", "wall_kind",
+                 "wall_geom", "wall_vel", "wall_h", "wall_force", "wall_force_sum", "box",
+                 "consts", "fparams", "iparams", "err"):
+        arrays[name] = getattr(sim, name).copy()
+    for name, columns in RETIRED.items():
+        arrays[name] = np.zeros((sim.pair_i.shape[0], columns))
+    return arrays
+
+
+def call(kernel, arrays: dict, steps: int, threads: int) -> int:
+    names = list(inspect.signature(kernel.py_func).parameters)
+    args = [steps] + [arrays[n] for n in names[1:] if n != "n_chunks"]
+    if "n_chunks" in names:
+        set_threads(threads)
+        args.append(threads)
+    return int(kernel(*args))
+
+
+def measure(base: str, tiles: int = 10, threads=(1, 2), chunks: int = 10,
+            steps: int = 150) -> dict:
+    with tempfile.TemporaryDirectory(prefix="kernel_ab_") as tmp:
+        copy_base(base, Path(tmp))
+        sys.path.insert(0, tmp)
+        import dem_base.kernel as BK
+        import dem_base.parallel as BP
+
+        import dem.parallel as P
+
+        sim = dem_throughput.tiles_simulation(tiles, max(threads), liggghts_contact=True)
+        sim.run(sim.time + 50 * sim.dt, progress=False)
+        dem_throughput.platen_phase(sim)
+        sim.run(sim.time + 100 * sim.dt, progress=False)
+        kernels = {"base": (BK._advance, BP._advance_threads), "head": (K._advance,
+                                                                       P._advance_threads)}
+        cases = [(engine, t) for engine in kernels for t in threads]
+        arrays = {case: state(sim) for case in cases}
+        for engine, t in cases:  # compile (or load), and the first steps
+            assert call(kernels[engine][t > 1], arrays[engine, t], 10, t) == 0
+        ns = {case: [] for case in cases}
+        for _ in range(chunks):
+            for engine, t in cases:
+                t0 = time.perf_counter()
+                status = call(kernels[engine][t > 1], arrays[engine, t], steps, t)
+                ns[engine, t].append((time.perf_counter() - t0) / (steps * sim.n) * 1e9)
+                if status != 0:
+                    raise RuntimeError(f"{engine}, {t} threads: kernel status {status}")
+        ref = arrays[cases[0]]
+        same = all(np.array_equal(arrays[c][k], ref[k]) for c in cases
+                   for k in ("x", "v", "w", "f", "tq"))
+        sys.path.remove(tmp)
+    rows = [{"engine": engine, "threads": t, "min_ns": min(ns[engine, t]),
+             "median_ns": statistics.median(ns[engine, t])} for engine, t in cases]
+    out = {"base": base, "n_particles": sim.n, "steps_per_chunk": steps, "chunks": chunks,
+           "same_bits": bool(same), "rows": rows}
+    if len(threads) > 1 and 1 in threads:
+        t = max(threads)
+        out["efficiency"] = {engine: min(ns[engine, 1]) / (t * min(ns[engine, t]))
+                             for engine in kernels}
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--base", required=True, help="the earlier commit (any git revision)")
+    ap.add_argument("--tiles", type=int, default=10)
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--chunks", type=int, default=10)
+    ap.add_argument("--steps", type=int, default=150)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    out = measure(args.base, args.tiles, tuple(args.threads), args.chunks, args.steps)
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    print(f"{out['n_particles']} spheres, {out['chunks']} chunks of {out['steps_per_chunk']} "
+          f"steps in turn; base = {out['base']}, head = this checkout")
+    for r in out["rows"]:
+        print(f"  {r['engine']:5s} {r['threads']} thread(s): min {r['min_ns']:.1f}, median "
+              f"{r['median_ns']:.1f} ns per particle-step")
+    for engine, e in out.get("efficiency", {}).items():
+        print(f"  {engine} efficiency on {max(args.threads)} threads: {e:.2f}")
+    print(f"  same bits in every copy: {out['same_bits']}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
