@@ -132,3 +132,58 @@ def breakage_matrix(
     b[n, :n] = np.maximum(b[n, :n], 0.0)
     b[n, n] = 1.0
     return b
+
+
+def split_pan_matrix(
+    matrix: np.ndarray, grid: SizeGrid, breakage: CumulativeBreakage, edge: float,
+    parent_points: int = 8,
+) -> np.ndarray:
+    """:func:`breakage_matrix` of ``grid`` with the pan split at ``edge`` (below the finest
+    aperture), from the matrix of ``grid`` itself.
+
+    The grid ``SizeGrid([*grid.edges, edge])`` has one class more, ``[edge, finest)``, and its
+    pan below ``edge``. Its matrix equals the given one in the classes above (the same edges
+    and parent points), so only the new class's row and column and the pan are computed: the
+    class-averaged cumulative at the finest edge and at ``edge`` for every parent. The
+    entries are those :func:`breakage_matrix` gives, bit for bit (tested); a fit of a cut
+    diameter asks for a new one at every step.
+
+    Parameters
+    ----------
+    matrix : ndarray, shape (n + 1, n + 1)
+        ``breakage_matrix(grid, breakage, parent_points)``.
+    grid : SizeGrid
+    breakage : CumulativeBreakage
+    edge : float
+        The new finest edge (m), in (0, finest aperture).
+    parent_points : int
+
+    Returns
+    -------
+    ndarray, shape (n + 2, n + 2)
+    """
+    n = grid.n_classes
+    finest = float(grid.edges[-1])
+    if matrix.shape != (n + 1, n + 1):
+        raise PBMError(f"matrix must be ({n + 1}, {n + 1}) for this grid, got {matrix.shape}")
+    if not 0.0 < edge < finest:
+        raise PBMError(f"the new edge must lie in (0, {finest}) m, got {edge}")
+    t, w = gauss_legendre_unit(int(parent_points))
+    edges = np.append(grid.edges, edge)  # (n + 2,)
+    hi, lo = edges[:-1, None], edges[1:, None]
+    dmax = float(breakage.dmax_ratio) * (hi * (lo / hi) ** t[None, :])  # (n + 1, q)
+    cum = _class_averaged_cumulative(breakage, edges[-2:], dmax, w)  # (n + 1, 2)
+    new = cum[:, 0] - cum[:, 1]  # the new class's row, parents 0..n
+    if (new < -MONOTONE_TOL).any():
+        raise PBMError("breakage.cumulative(x) must be non-decreasing in x")
+    b = np.zeros((n + 2, n + 2))
+    b[:n, :n] = matrix[:n, :n]
+    # the new parent class: every coarser edge is above its largest fragment (cumulative 1
+    # at each, differences 0)
+    b[n, :n + 1] = np.maximum(new, 0.0)
+    b[n + 1, :n + 1] = [1.0 - math.fsum(col) for col in b[:n + 1, :n + 1].T.tolist()]
+    if (b[n + 1, :n + 1] < -MONOTONE_TOL).any():
+        raise PBMError("breakage.cumulative must not exceed 1")
+    b[n + 1, :n + 1] = np.maximum(b[n + 1, :n + 1], 0.0)
+    b[n + 1, n + 1] = 1.0
+    return b

@@ -94,11 +94,13 @@ def test_loglik_memo_returns_a_fresh_evaluation(components):
                           sim.loglik(base, np.zeros(0), None))
 
 
-def test_sieve_is_not_memoised_and_its_tables_equal_fresh_ones(components):
+def test_sieve_loglik_is_pure_its_kept_models_and_tables_equal_fresh_ones(components):
+    """A cut model is built at the cut asked for (not at the first cut of its nanometre, as
+    before 2026-12-22), so the likelihood is a function of its arguments alone: after any
+    other evaluations it equals a fresh component's, and the fit's memory may answer it."""
     comp = components["sieve"]
-    assert comp.pure_loglik is False
+    assert getattr(comp, "pure_loglik", True)
     base = comp.base_start()
-    mech = "secondary_breakage"
     fresh = type(comp).__new__(type(comp))
     fresh.__dict__.update(comp.__dict__)
     from multiscale.diagnose.sieve import _GridSelection
@@ -106,11 +108,24 @@ def test_sieve_is_not_memoised_and_its_tables_equal_fresh_ones(components):
     fresh._selection = _GridSelection(comp._selection.d_ref)  # no kept table
     fresh._models = {}
     rng = np.random.default_rng(0)
-    for _ in range(5):
-        b = base * np.exp(rng.normal(0, 0.1, base.size))
-        ext = np.array([rng.uniform(0, 1)])
-        comp.loglik(b, ext, mech)  # fills the kept tables
-        assert np.array_equal(comp.loglik(b, ext, mech), fresh.loglik(b, ext, mech))
+    finest = float(comp.apertures[-2])
+    for mech in ("secondary_breakage", "fines_truncation",
+                 "secondary_breakage + fines_truncation"):
+        for _ in range(5):
+            b = base * np.exp(rng.normal(0, 0.1, base.size))
+            d_cut = rng.uniform(0.1, 0.9) * finest
+            ext = {"secondary_breakage": [rng.uniform(0, 1)], "fines_truncation": [d_cut],
+                   "secondary_breakage + fines_truncation": [rng.uniform(0, 1), d_cut]}[mech]
+            ext = np.array(ext)
+            # cuts a fraction of a nanometre away, asked for first, leave this one alone
+            if "fines" in mech:
+                for dd in (-3e-10, 2e-10):
+                    comp.loglik(b, np.concatenate([ext[:-1], [d_cut + dd]]), mech)
+            comp.loglik(b, ext, mech)  # fills the kept tables and models
+            assert np.array_equal(comp.loglik(b, ext, mech), fresh.loglik(b, ext, mech))
+            fresh._models = {}
+            first = fitting.loglik(comp, b, ext, mech)
+            assert fitting.loglik(comp, b, ext, mech) is first
 
 
 def test_dirichlet_counts_term_equals_inline():

@@ -33,6 +33,7 @@ Extensions:
 from __future__ import annotations
 
 import bisect
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -51,14 +52,16 @@ from multiscale.diagnose.locate import (
 )
 from multiscale.diagnose.mechanisms import Parameter
 from multiscale.sieves import class_labels
-from pbm.compression import CompressionModel
 from pbm.grid import SizeGrid
+from pbm.matrix import breakage_matrix, split_pan_matrix
 
 __all__ = ["SieveComponent"]
 
 _N_PSEUDO = 1000.0
 #: smallest predicted unaccounted mass fraction (balance resolution, sieving losses)
 _LOST_FLOOR = 1e-4
+#: Gauss-Legendre points across a parent class of the breakage matrix (the PBM's default)
+_PARENT_POINTS = 8
 
 
 class _GridSelection:
@@ -193,12 +196,6 @@ class SieveComponent:
 
     kind = "sieve"
     n_nuisance = 0
-    #: the PBM of a cut ``d_cut`` is kept by ``d_cut`` rounded to 1 nm and built at the first
-    #: ``d_cut`` asked for (:meth:`_model`): a likelihood at a cut depends on the cuts asked
-    #: for before it (by < 1e-6 relative), so :func:`multiscale.diagnose.fitting.loglik`
-    #: must not answer a repeated point from memory (the result would differ from the
-    #: evaluation it replaces)
-    pure_loglik = False
 
     def __init__(self, apertures, before, after, covariates=None, setup=None, strength=None,
                  sigma0: float = 1e6, dmax_ratio: float = 1.0, c0: float = 3.0,
@@ -388,17 +385,33 @@ class SieveComponent:
         return out
 
     def _model(self, c: float, r: float, d_cut: float
-               ) -> tuple[CompressionModel, SizeGrid, bool, np.ndarray]:
+               ) -> tuple[_OneStage, SizeGrid, bool, np.ndarray]:
+        """The single-break PBM of ``B = x^c``, ``d_max = r d_p``, on the sieve grid, with the
+        pan split at ``d_cut`` when that lies between 0.1 um and the finest sieve; its grid,
+        whether it is cut, and the selection's class diameters. The last few are kept: a
+        fit's steps in the other parameters ask for the same one again.
+
+        The cut model is the uncut one with its pan split
+        (:func:`pbm.matrix.split_pan_matrix`: the matrix of the cut grid, bit for bit), so
+        a fitted cut diameter gets a model of its own at every step.
+        """
         cut = 1e-7 < d_cut < self.apertures[-2]
-        key = (c, r, round(d_cut, 9) if cut else 0.0)
-        if key not in self._models:
-            grid = SizeGrid(np.concatenate([self.grid.edges, [d_cut]])) if cut else self.grid
-            if len(self._models) > 64:
-                self._models.clear()
-            self._models[key] = (CompressionModel(grid, _SelectionProtocol(self._selection),
-                                                  BreakageFunction(c, r)), grid, cut,
-                                 grid.diameters[:-1])
-        return self._models[key]
+        key = (c, r, d_cut if cut else 0.0)
+        out = self._models.get(key)
+        if out is None:
+            breakage = BreakageFunction(c, r)
+            if cut:
+                grid = SizeGrid(np.concatenate([self.grid.edges, [d_cut]]))
+                uncut = self._model(c, r, 0.0)[0]
+                stage = _OneStage(split_pan_matrix(uncut.matrix, self.grid, breakage, d_cut,
+                                                   _PARENT_POINTS))
+            else:
+                grid = self.grid
+                stage = _OneStage(breakage_matrix(grid, breakage, _PARENT_POINTS))
+            if len(self._models) >= 64:
+                self._models.pop(next(iter(self._models)))
+            out = self._models[key] = (stage, grid, cut, grid.diameters[:-1])
+        return out
 
     def _parts(self, mechanism: str | None) -> list[tuple[str, int, int, tuple | None]]:
         """``(part, first, last ext index, parse(part) or None)`` of each part of a
@@ -562,7 +575,7 @@ class SieveComponent:
                 out[:, k] = by_name[name]
         return out
 
-    def _gain(self, model: CompressionModel) -> np.ndarray:
+    def _gain(self, model: _OneStage) -> np.ndarray:
         """``B^T - I`` of a model's breakage matrix ``B`` (the mass change per unit of broken
         mass, classes in columns), kept per model: the gradient asks for it every call."""
         memo = self.__dict__.setdefault("_gains", {})
@@ -738,16 +751,14 @@ def _one_stage(feed: np.ndarray, matrix: np.ndarray, table: np.ndarray) -> np.nd
     return feed - broken + broken @ matrix.T
 
 
-class _SelectionProtocol:
-    """Adapter: a :class:`_GridSelection` as ``pbm.SelectionFunction``."""
+@dataclass(frozen=True, eq=False)
+class _OneStage:
+    """A single-break PBM (:class:`pbm.compression.CompressionModel`'s one stage,
+    :func:`_one_stage`): its breakage matrix ``(n + 1, n + 1)`` and the Gauss-Legendre
+    points across a parent class it was integrated with."""
 
-    def __init__(self, grid_selection: _GridSelection, b: float = 3.57):
-        self._g, self._b = grid_selection, b
-
-    def probability(self, diameter, stress):
-        d = np.atleast_1d(np.asarray(diameter, dtype=float)).ravel()
-        s = np.atleast_1d(np.asarray(stress, dtype=float)).ravel()
-        return self._g.table(d, s, self._b)[:, :-1].copy()
+    matrix: np.ndarray
+    parent_points: int = _PARENT_POINTS
 
 
 def _simulated_fractions(simulation: dict, apertures: np.ndarray):
