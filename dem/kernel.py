@@ -312,10 +312,12 @@ def _end_step(n, vmax2, imax, bad, n_break, force_status, strength, damage, max_
 @njit
 def _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x_ref, pw_c,
            pair_i, pair_j, pair_h, pair_start, wall_kind, wall_geom, wall_vel, wall_h,
-           wall_force, box, consts, fparams, iparams, err, scratch, threaded):
+           wall_force, box, consts, fparams, iparams, err, scratch, threaded, rebuilt):
     """Start of a kernel call: a pending rebuild, for threads the incidence list of a list
     Python may have compacted, and the forces if they are not valid (one thread: the same
-    bits). Returns a status (0 = go on)."""
+    bits). ``rebuilt``: the caller has just rebuilt the list and its derived lists
+    (:func:`dem.parallel._advance_threads` builds a pending one in threads). Returns a status
+    (0 = go on)."""
     iparams[I_NBREAK] = 0
     if iparams[I_REBUILD] != 0:
         st = _rebuild(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_h,
@@ -323,7 +325,7 @@ def _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x
                       iparams, err, scratch, threaded)
         if st != 0:
             return st
-    else:
+    elif not rebuilt:
         _derived_lists(n, x, radius, pair_j, pair_start, wall_kind, wall_geom, wall_h,
                        fparams, scratch, threaded)
     if iparams[I_FORCES_VALID] == 0:
@@ -361,7 +363,8 @@ def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, stren
     scratch = _scratch(n, 0, wall_kind.shape[0], False, 1)
     st = _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x_ref,
                 pw_c, pair_i, pair_j, pair_h, pair_start, wall_kind, wall_geom,
-                wall_vel, wall_h, wall_force, box, consts, fparams, iparams, err, scratch, False)
+                wall_vel, wall_h, wall_force, box, consts, fparams, iparams, err, scratch, False,
+                n < 0)  # not rebuilt (n < 0, not the literal False: a second signature)
     if st != 0:
         return st
     for _step in range(n_steps):

@@ -201,9 +201,18 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
     chunk_out = np.zeros((n_chunks, 5), dtype=np.int64)
     chunk_max = np.zeros((n_chunks, 2))
     chunk_idx = np.zeros((n_chunks, 3), dtype=np.int64)
+    # a rebuild pending from Python (after break events, grown arrays) in threads too
+    rebuilt = iparams[I_REBUILD] != 0
+    if rebuilt:
+        st = _rebuild_threads(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_h,
+                              pair_start, wall_kind, wall_geom, wall_h, box, consts, fparams,
+                              iparams, err, scratch, n_chunks)
+        if st != 0:
+            return st
     st = _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x_ref,
                 pw_c, pair_i, pair_j, pair_h, pair_start, wall_kind, wall_geom,
-                wall_vel, wall_h, wall_force, box, consts, fparams, iparams, err, scratch, True)
+                wall_vel, wall_h, wall_force, box, consts, fparams, iparams, err, scratch, True,
+                rebuilt)
     if st != 0:
         return st
     for _step in range(n_steps):

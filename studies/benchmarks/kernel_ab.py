@@ -1,7 +1,8 @@
 """The time step of an earlier commit against this checkout's, in one process.
 
     python studies/benchmarks/kernel_ab.py --base REV [--tiles 10] [--threads 1 2]
-                                           [--chunks 10] [--steps 150] [--json]
+                                           [--chunks 10] [--steps 150] [--pending-rebuild]
+                                           [--json]
 
 On a shared host separate processes can differ by 10-40 % within minutes, more than most
 changes to the kernel. This script copies ``dem/`` of commit ``REV`` (``git archive``) into
@@ -13,7 +14,8 @@ each engine and thread count its own copy of the state's arrays, and runs their 
 Printed per engine and thread count: the smallest and the median wall time per
 particle-step, the two-thread efficiency of each engine (from its smallest times), and
 whether every copy ended in the same bits (positions, velocities, angular velocities,
-forces and torques).
+forces and torques). ``--pending-rebuild`` starts every call with a rebuild pending, as a
+call after break events does (``--steps 1``: the cost of such a call).
 
 The kernels' arguments are matched by name, so a base whose kernels take an array this
 checkout no longer keeps (``pair_c`` before 2026-12-22) gets a zero array of its shape. The
@@ -95,7 +97,7 @@ def call(kernel, arrays: dict, steps: int, threads: int) -> int:
 
 
 def measure(base: str, tiles: int = 10, threads=(1, 2), chunks: int = 10,
-            steps: int = 150) -> dict:
+            steps: int = 150, pending_rebuild: bool = False) -> dict:
     with tempfile.TemporaryDirectory(prefix="kernel_ab_") as tmp:
         copy_base(base, Path(tmp))
         sys.path.insert(0, tmp)
@@ -115,8 +117,11 @@ def measure(base: str, tiles: int = 10, threads=(1, 2), chunks: int = 10,
         for engine, t in cases:  # compile (or load), and the first steps
             assert call(kernels[engine][t > 1], arrays[engine, t], 10, t) == 0
         ns = {case: [] for case in cases}
+        flag = {"base": BK.I_REBUILD, "head": K.I_REBUILD}
         for _ in range(chunks):
             for engine, t in cases:
+                if pending_rebuild:
+                    arrays[engine, t]["iparams"][flag[engine]] = 1
                 t0 = time.perf_counter()
                 status = call(kernels[engine][t > 1], arrays[engine, t], steps, t)
                 ns[engine, t].append((time.perf_counter() - t0) / (steps * sim.n) * 1e9)
@@ -129,7 +134,7 @@ def measure(base: str, tiles: int = 10, threads=(1, 2), chunks: int = 10,
     rows = [{"engine": engine, "threads": t, "min_ns": min(ns[engine, t]),
              "median_ns": statistics.median(ns[engine, t])} for engine, t in cases]
     out = {"base": base, "n_particles": sim.n, "steps_per_chunk": steps, "chunks": chunks,
-           "same_bits": bool(same), "rows": rows}
+           "pending_rebuild": bool(pending_rebuild), "same_bits": bool(same), "rows": rows}
     if len(threads) > 1 and 1 in threads:
         t = max(threads)
         out["efficiency"] = {engine: min(ns[engine, 1]) / (t * min(ns[engine, t]))
@@ -144,14 +149,18 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--chunks", type=int, default=10)
     ap.add_argument("--steps", type=int, default=150)
+    ap.add_argument("--pending-rebuild", action="store_true",
+                    help="every call starts with a rebuild pending (as after break events)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    out = measure(args.base, args.tiles, tuple(args.threads), args.chunks, args.steps)
+    out = measure(args.base, args.tiles, tuple(args.threads), args.chunks, args.steps,
+                  args.pending_rebuild)
     if args.json:
         print(json.dumps(out))
         return 0
     print(f"{out['n_particles']} spheres, {out['chunks']} chunks of {out['steps_per_chunk']} "
-          f"steps in turn; base = {out['base']}, head = this checkout")
+          f"steps in turn{', each after a pending rebuild' if out['pending_rebuild'] else ''}; "
+          f"base = {out['base']}, head = this checkout")
     for r in out["rows"]:
         print(f"  {r['engine']:5s} {r['threads']} thread(s): min {r['min_ns']:.1f}, median "
               f"{r['median_ns']:.1f} ns per particle-step")
