@@ -109,12 +109,8 @@ def breakage_matrix(
         raise PBMError(f"parent_points must be a positive integer, got {parent_points}")
     n = grid.n_classes
     edges = grid.edges  # (n + 1,)
-    # Gauss-Legendre nodes on [0, 1] in log d_p across each parent class
     t, w = gauss_legendre_unit(int(parent_points))
-    hi, lo = edges[:-1, None], edges[1:, None]
-    dp = hi * (lo / hi) ** t[None, :]  # (n, q)
-    dmax = r * dp
-    cum = _class_averaged_cumulative(breakage, edges, dmax, w)
+    cum = _class_averaged_cumulative(breakage, edges, _parent_dmax(edges, r, t), w)
     ends = np.asarray(breakage.cumulative(np.array([0.0, 1.0])), dtype=float)
     if abs(ends[0]) > 1e-9 or abs(ends[1] - 1.0) > 1e-9:
         raise PBMError(f"breakage.cumulative must be 0 at x = 0 and 1 at x = 1, got {ends}")
@@ -124,13 +120,27 @@ def breakage_matrix(
     frac = np.maximum(frac, 0.0)
     b = np.zeros((n + 1, n + 1))
     b[:n, :n] = frac.T
-    # residual to the pan, from the exactly rounded sum of the column: the column's exact sum
-    # is one to half an ulp of each of the two roundings (a pairwise sum would leave a few ulps)
-    b[n, :n] = [1.0 - math.fsum(col) for col in frac.tolist()]  # frac[j] = column j
-    if (b[n, :n] < -MONOTONE_TOL).any():
+    return _close_with_pan(b)
+
+
+def _parent_dmax(edges: np.ndarray, dmax_ratio: float, t: np.ndarray) -> np.ndarray:
+    """Largest fragment ``dmax_ratio d_p`` at the Gauss-Legendre nodes ``t`` (on [0, 1], in
+    ``log d_p``) across each class of ``edges``: shape (n, q)."""
+    hi, lo = edges[:-1, None], edges[1:, None]
+    return dmax_ratio * (hi * (lo / hi) ** t[None, :])
+
+
+def _close_with_pan(b: np.ndarray) -> np.ndarray:
+    """The pan row of a breakage matrix ``b`` (m + 1, m + 1) whose classes are filled: each
+    parent's residual, and the pan a sink. The residual is taken from the exactly rounded sum
+    of the column, so the column's exact sum is one to half an ulp of each of the two
+    roundings (a pairwise sum would leave a few ulps)."""
+    m = b.shape[0] - 1
+    b[m, :m] = [1.0 - math.fsum(col) for col in b[:m, :m].T.tolist()]
+    if (b[m, :m] < -MONOTONE_TOL).any():
         raise PBMError("breakage.cumulative must not exceed 1")
-    b[n, :n] = np.maximum(b[n, :n], 0.0)
-    b[n, n] = 1.0
+    b[m, :m] = np.maximum(b[m, :m], 0.0)
+    b[m, m] = 1.0
     return b
 
 
@@ -170,8 +180,7 @@ def split_pan_matrix(
         raise PBMError(f"the new edge must lie in (0, {finest}) m, got {edge}")
     t, w = gauss_legendre_unit(int(parent_points))
     edges = np.append(grid.edges, edge)  # (n + 2,)
-    hi, lo = edges[:-1, None], edges[1:, None]
-    dmax = float(breakage.dmax_ratio) * (hi * (lo / hi) ** t[None, :])  # (n + 1, q)
+    dmax = _parent_dmax(edges, float(breakage.dmax_ratio), t)  # (n + 1, q)
     cum = _class_averaged_cumulative(breakage, edges[-2:], dmax, w)  # (n + 1, 2)
     new = cum[:, 0] - cum[:, 1]  # the new class's row, parents 0..n
     if (new < -MONOTONE_TOL).any():
@@ -181,9 +190,4 @@ def split_pan_matrix(
     # the new parent class: every coarser edge is above its largest fragment (cumulative 1
     # at each, differences 0)
     b[n, :n + 1] = np.maximum(new, 0.0)
-    b[n + 1, :n + 1] = [1.0 - math.fsum(col) for col in b[:n + 1, :n + 1].T.tolist()]
-    if (b[n + 1, :n + 1] < -MONOTONE_TOL).any():
-        raise PBMError("breakage.cumulative must not exceed 1")
-    b[n + 1, :n + 1] = np.maximum(b[n + 1, :n + 1], 0.0)
-    b[n + 1, n + 1] = 1.0
-    return b
+    return _close_with_pan(b)

@@ -408,6 +408,7 @@ class SieveComponent:
             else:
                 grid = self.grid
                 stage = _OneStage(breakage_matrix(grid, breakage, _PARENT_POINTS))
+            stage.matrix.setflags(write=False)  # kept: its users must not modify it
             if len(self._models) >= 64:
                 self._models.pop(next(iter(self._models)))
             out = self._models[key] = (stage, grid, cut, grid.diameters[:-1])
