@@ -109,8 +109,12 @@ def breakage_matrix(
         raise PBMError(f"parent_points must be a positive integer, got {parent_points}")
     n = grid.n_classes
     edges = grid.edges  # (n + 1,)
+    # Gauss-Legendre nodes on [0, 1] in log d_p across each parent class
     t, w = gauss_legendre_unit(int(parent_points))
-    cum = _class_averaged_cumulative(breakage, edges, _parent_dmax(edges, r, t), w)
+    hi, lo = edges[:-1, None], edges[1:, None]
+    dp = hi * (lo / hi) ** t[None, :]  # (n, q)
+    dmax = r * dp
+    cum = _class_averaged_cumulative(breakage, edges, dmax, w)
     ends = np.asarray(breakage.cumulative(np.array([0.0, 1.0])), dtype=float)
     if abs(ends[0]) > 1e-9 or abs(ends[1] - 1.0) > 1e-9:
         raise PBMError(f"breakage.cumulative must be 0 at x = 0 and 1 at x = 1, got {ends}")
@@ -120,74 +124,11 @@ def breakage_matrix(
     frac = np.maximum(frac, 0.0)
     b = np.zeros((n + 1, n + 1))
     b[:n, :n] = frac.T
-    return _close_with_pan(b)
-
-
-def _parent_dmax(edges: np.ndarray, dmax_ratio: float, t: np.ndarray) -> np.ndarray:
-    """Largest fragment ``dmax_ratio d_p`` at the Gauss-Legendre nodes ``t`` (on [0, 1], in
-    ``log d_p``) across each class of ``edges``: shape (n, q)."""
-    hi, lo = edges[:-1, None], edges[1:, None]
-    return dmax_ratio * (hi * (lo / hi) ** t[None, :])
-
-
-def _close_with_pan(b: np.ndarray) -> np.ndarray:
-    """The pan row of a breakage matrix ``b`` (m + 1, m + 1) whose classes are filled: each
-    parent's residual, and the pan a sink. The residual is taken from the exactly rounded sum
-    of the column, so the column's exact sum is one to half an ulp of each of the two
-    roundings (a pairwise sum would leave a few ulps)."""
-    m = b.shape[0] - 1
-    b[m, :m] = [1.0 - math.fsum(col) for col in b[:m, :m].T.tolist()]
-    if (b[m, :m] < -MONOTONE_TOL).any():
+    # residual to the pan, from the exactly rounded sum of the column: the column's exact sum
+    # is one to half an ulp of each of the two roundings (a pairwise sum would leave a few ulps)
+    b[n, :n] = [1.0 - math.fsum(col) for col in frac.tolist()]  # frac[j] = column j
+    if (b[n, :n] < -MONOTONE_TOL).any():
         raise PBMError("breakage.cumulative must not exceed 1")
-    b[m, :m] = np.maximum(b[m, :m], 0.0)
-    b[m, m] = 1.0
+    b[n, :n] = np.maximum(b[n, :n], 0.0)
+    b[n, n] = 1.0
     return b
-
-
-def split_pan_matrix(
-    matrix: np.ndarray, grid: SizeGrid, breakage: CumulativeBreakage, edge: float,
-    parent_points: int = 8,
-) -> np.ndarray:
-    """:func:`breakage_matrix` of ``grid`` with the pan split at ``edge`` (below the finest
-    aperture), from the matrix of ``grid`` itself.
-
-    The grid ``SizeGrid([*grid.edges, edge])`` has one class more, ``[edge, finest)``, and its
-    pan below ``edge``. Its matrix equals the given one in the classes above (the same edges
-    and parent points), so only the new class's row and column and the pan are computed: the
-    class-averaged cumulative at the finest edge and at ``edge`` for every parent. The
-    entries are those :func:`breakage_matrix` gives, bit for bit (tested); a fit of a cut
-    diameter asks for a new one at every step.
-
-    Parameters
-    ----------
-    matrix : ndarray, shape (n + 1, n + 1)
-        ``breakage_matrix(grid, breakage, parent_points)``.
-    grid : SizeGrid
-    breakage : CumulativeBreakage
-    edge : float
-        The new finest edge (m), in (0, finest aperture).
-    parent_points : int
-
-    Returns
-    -------
-    ndarray, shape (n + 2, n + 2)
-    """
-    n = grid.n_classes
-    finest = float(grid.edges[-1])
-    if matrix.shape != (n + 1, n + 1):
-        raise PBMError(f"matrix must be ({n + 1}, {n + 1}) for this grid, got {matrix.shape}")
-    if not 0.0 < edge < finest:
-        raise PBMError(f"the new edge must lie in (0, {finest}) m, got {edge}")
-    t, w = gauss_legendre_unit(int(parent_points))
-    edges = np.append(grid.edges, edge)  # (n + 2,)
-    dmax = _parent_dmax(edges, float(breakage.dmax_ratio), t)  # (n + 1, q)
-    cum = _class_averaged_cumulative(breakage, edges[-2:], dmax, w)  # (n + 1, 2)
-    new = cum[:, 0] - cum[:, 1]  # the new class's row, parents 0..n
-    if (new < -MONOTONE_TOL).any():
-        raise PBMError("breakage.cumulative(x) must be non-decreasing in x")
-    b = np.zeros((n + 2, n + 2))
-    b[:n, :n] = matrix[:n, :n]
-    # the new parent class: every coarser edge is above its largest fragment (cumulative 1
-    # at each, differences 0)
-    b[n, :n + 1] = np.maximum(new, 0.0)
-    return _close_with_pan(b)

@@ -6,7 +6,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from pbm import PBMError, SizeGrid, breakage_matrix
-from pbm.matrix import _class_averaged_cumulative, gauss_legendre_unit, split_pan_matrix
+from pbm.matrix import _class_averaged_cumulative, gauss_legendre_unit
 
 try:
     from multiscale.comminution.breakage import BreakageFunction
@@ -44,27 +44,6 @@ def test_class_average_is_the_same_in_blocks_of_any_size(grid, c, r, q, block_va
     np.testing.assert_array_equal(  # and the single einsum over the whole array it replaced
         whole, np.einsum("jqe,q->je", breakage.cumulative(
             np.minimum(edges[None, None, :] / dmax[:, :, None], 1.0)), w))
-
-
-@given(grids, st.floats(0.3, 60.0), st.floats(0.05, 1.0), st.integers(1, 12),
-       st.floats(1e-4, 0.9999))
-def test_split_pan_matrix_is_the_cut_grids_matrix_bit_for_bit(grid, c, r, q, where):
-    breakage = BreakageFunction(c=c, dmax_ratio=r)
-    edge = float(grid.edges[-1]) * where
-    whole = breakage_matrix(SizeGrid(np.append(grid.edges, edge)), breakage, parent_points=q)
-    split = split_pan_matrix(breakage_matrix(grid, breakage, parent_points=q), grid, breakage,
-                             edge, parent_points=q)
-    np.testing.assert_array_equal(split, whole)
-
-
-def test_split_pan_matrix_refuses_an_edge_outside_the_pan_and_a_foreign_matrix():
-    grid = SizeGrid.geometric(8e-3, 1e-3, 3)
-    breakage = BreakageFunction(c=2.0, dmax_ratio=0.7)
-    b = breakage_matrix(grid, breakage)
-    with pytest.raises(PBMError, match="new edge"):
-        split_pan_matrix(b, grid, breakage, float(grid.edges[-1]))
-    with pytest.raises(PBMError, match="matrix must be"):
-        split_pan_matrix(b[:-1, :-1], grid, breakage, 1e-4)
 
 
 def test_hand_computed_single_point_matrix():

@@ -37,9 +37,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from multiscale.comminution.breakage import BreakageFunction
 from multiscale.comminution.selection import Selection
 from multiscale.comminution.strength import make_strength
+from multiscale.diagnose._sieve_kernels import _power_matrices, _stage
 from multiscale.diagnose.covariates import Covariate, factor, family, is_covariate, parse, resolve
 from multiscale.diagnose.covariates import split as split_mechanism
 from multiscale.diagnose.locate import (
@@ -53,7 +53,6 @@ from multiscale.diagnose.locate import (
 from multiscale.diagnose.mechanisms import Parameter
 from multiscale.sieves import class_labels
 from pbm.grid import SizeGrid
-from pbm.matrix import breakage_matrix, split_pan_matrix
 
 __all__ = ["SieveComponent"]
 
@@ -391,24 +390,16 @@ class SieveComponent:
         whether it is cut, and the selection's class diameters. The last few are kept: a
         fit's steps in the other parameters ask for the same one again.
 
-        The cut model is the uncut one with its pan split
-        (:func:`pbm.matrix.split_pan_matrix`: the matrix of the cut grid, bit for bit), so
-        a fitted cut diameter gets a model of its own at every step.
+        The matrix is :func:`_power_matrices`'s (compiled), so a fitted cut diameter or
+        breakage gets a model of its own at every step.
         """
         cut = 1e-7 < d_cut < self.apertures[-2]
         key = (c, r, d_cut if cut else 0.0)
         out = self._models.get(key)
         if out is None:
-            breakage = BreakageFunction(c, r)
-            if cut:
-                grid = SizeGrid(np.concatenate([self.grid.edges, [d_cut]]))
-                uncut = self._model(c, r, 0.0)[0]
-                stage = _OneStage(split_pan_matrix(uncut.matrix, self.grid, breakage, d_cut,
-                                                   _PARENT_POINTS))
-            else:
-                grid = self.grid
-                stage = _OneStage(breakage_matrix(grid, breakage, _PARENT_POINTS))
-            stage.matrix.setflags(write=False)  # kept: its users must not modify it
+            grid = SizeGrid(np.concatenate([self.grid.edges, [d_cut]])) if cut else self.grid
+            stage = _OneStage(_test_matrices(grid, np.array([c]), np.array([r]),
+                                             _PARENT_POINTS)[0])
             if len(self._models) >= 64:
                 self._models.pop(next(iter(self._models)))
             out = self._models[key] = (stage, grid, cut, grid.diameters[:-1])
@@ -478,26 +469,15 @@ class SieveComponent:
         table = self._selection.table(diameters, stress, b)
         feed = self._feed(cut)
         if per_test:  # one breakage matrix per test (breakage varying with a covariate)
-            matrix = _test_matrices(grid, np.clip(c_t, 0.05, 200.0), r_t,
-                                    model.parent_points)
-            broken = feed * table
-            mass = feed - broken + np.einsum("tij,tj->ti", matrix, broken)
+            matrices = _test_matrices(grid, np.clip(c_t, 0.05, 200.0), r_t,
+                                      model.parent_points)
         else:
-            matrix = model.matrix
-            mass = _one_stage(feed, matrix, table)
-        if "secondary_breakage" in named:
-            fresh = (feed * table) @ matrix.T if not per_test else \
-                np.einsum("tij,tj->ti", matrix, feed * table)
-            again = float(named["secondary_breakage"][0]) * fresh
-            again[:, -1] = 0.0  # the pan is a sink
-            mass = mass - again + (again @ matrix.T if not per_test else
-                                   np.einsum("tij,tj->ti", matrix, again))
-        if cut:  # mass below d_cut is lost; [d_cut, finest aperture) is the recorded pan
-            mass = mass[:, :-1]
-        out = np.maximum(mass, 0.0) / feed.sum(axis=1, keepdims=True)  # np.clip(mass, 0, None)
-        lost = np.maximum(1.0 - out.sum(axis=1, keepdims=True), _LOST_FLOOR)
-        out = np.concatenate([out, lost], axis=1)
-        return out / out.sum(axis=1, keepdims=True)
+            matrices = model.matrix.reshape((1,) + model.matrix.shape)
+        s = float(named["secondary_breakage"][0]) if "secondary_breakage" in named else -1.0
+        mass = np.empty_like(feed)
+        out = np.empty((feed.shape[0], feed.shape[1] + (0 if cut else 1)))
+        _stage(feed, matrices, table, s, cut, _LOST_FLOOR, mass, out)
+        return out
 
     def loglik(self, base, ext, mechanism) -> np.ndarray:
         if getattr(self, "_counts_term_of", None) is not self.counts:
@@ -719,24 +699,16 @@ def _test_matrices(grid: SizeGrid, c: np.ndarray, r: np.ndarray, parent_points: 
     """Breakage matrices of B = (d/d_max)^c, d_max = r d_p, one per test: shape (t, n+1, n+1).
 
     The class integration of :func:`pbm.matrix.breakage_matrix` (Gauss-Legendre points in
-    log d_p across each parent class, the pan as the residual), vectorised over tests; for
-    equal parameters it equals that matrix to rounding (tested).
+    log d_p across each parent class, the pan as the residual), compiled
+    (:func:`multiscale.diagnose._sieve_kernels._power_matrices`); for equal parameters it
+    equals that matrix to rounding (tested).
     """
     from pbm.matrix import gauss_legendre_unit
 
-    n = grid.n_classes
-    edges = grid.edges
     t, w = gauss_legendre_unit(parent_points)
-    hi, lo = edges[:-1, None], edges[1:, None]
-    dp = hi * (lo / hi) ** t[None, :]  # (n, q)
-    x = edges[None, None, None, :] / (r[:, None, None, None] * dp[None, :, :, None])
-    cum = np.clip(x, 0.0, 1.0) ** c[:, None, None, None]  # (t, n, q, n + 1)
-    cum = np.einsum("tjqe,q->tje", cum, w)
-    frac = np.maximum(cum[:, :, :-1] - cum[:, :, 1:], 0.0)  # (t, parent j, class i < n)
-    out = np.zeros((c.size, n + 1, n + 1))
-    out[:, :n, :n] = np.transpose(frac, (0, 2, 1))
-    out[:, n, :n] = np.maximum(1.0 - out[:, :n, :n].sum(axis=1), 0.0)  # the pan: residual
-    out[:, n, n] = 1.0
+    c = np.ascontiguousarray(c, dtype=float)
+    out = np.empty((c.size, grid.n_classes + 1, grid.n_classes + 1))
+    _power_matrices(grid.edges, c, np.ascontiguousarray(r, dtype=float), t, w, out)
     return out
 
 
@@ -746,10 +718,15 @@ def _one_stage(feed: np.ndarray, matrix: np.ndarray, table: np.ndarray) -> np.nd
     ``feed`` (t, n + 1), ``matrix`` the PBM breakage matrix (n + 1, n + 1), ``table`` the
     cumulative selection (t, n + 1).  For a single stage from an unloaded feed this is what
     :meth:`pbm.compression.CompressionModel.predict` computes (the tests check it equal);
-    vectorised over samples because it sits inside the likelihood.
+    compiled (:func:`multiscale.diagnose._sieve_kernels._stage`, which :meth:`predict` calls
+    with the rest of the prediction) because it sits inside the likelihood.
     """
-    broken = feed * table
-    return feed - broken + broken @ matrix.T
+    feed = np.ascontiguousarray(feed, dtype=float)
+    mass = np.empty_like(feed)
+    out = np.empty((feed.shape[0], feed.shape[1] + 1))
+    _stage(feed, np.ascontiguousarray(matrix, dtype=float)[None], np.ascontiguousarray(
+        table, dtype=float), -1.0, False, _LOST_FLOOR, mass, out)
+    return mass
 
 
 @dataclass(frozen=True, eq=False)
