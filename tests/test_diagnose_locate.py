@@ -90,3 +90,70 @@ def test_trend_comparison_finds_a_trend_and_not_noise():
     assert trend_comparison(x + rng.normal(0, 0.3, 100), x, "d", "crushing").p_value < 1e-4
     assert trend_comparison(rng.normal(size=100), x, "d", "crushing").p_value > 1e-3
     assert trend_comparison(rng.normal(size=100), np.ones(100), "d", "crushing") is None
+
+
+def _scipy_dirichlet(x, p, conc):
+    """The log-likelihood and its derivatives as numpy and scipy computed them (2026-12-21)."""
+    from scipy import special
+
+    from multiscale.diagnose.locate import _FLOOR, dirichlet_counts_term
+
+    raw = np.maximum(p, _FLOOR)
+    total = raw.sum(axis=1, keepdims=True)
+    pi = raw / total
+    a = conc * pi
+    sa = a.sum(axis=1, keepdims=True)
+    n = x.sum(axis=1, keepdims=True)
+    ll = (special.gammaln(sa[:, 0]) - special.gammaln(n[:, 0] + sa[:, 0])
+          + (special.gammaln(x + a) - special.gammaln(a)).sum(axis=1)
+          + dirichlet_counts_term(x))
+    g = (special.digamma(sa) - special.digamma(n + sa) + special.digamma(x + a)
+         - special.digamma(a))
+    d_conc = (g * pi).sum(axis=1)
+    d_probs = np.where(p > _FLOOR, conc * (g - d_conc[:, None]) / total, 0.0)
+    return ll, d_probs, d_conc
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(1, 15), st.integers(2, 14),
+       st.floats(-1.0, 4.0), st.floats(0.0, 3.0), st.booleans())
+def test_compiled_dirichlet_multinomial_equals_scipy(seed, n, k, log_conc, log_n, empty):
+    from multiscale.diagnose.locate import dirichlet_multinomial_grad
+
+    rng = np.random.default_rng(seed)
+    x = rng.dirichlet(np.ones(k), size=n) * 10.0 ** log_n
+    p = rng.dirichlet(np.full(k, 0.5), size=n)
+    if empty:
+        p[:, 0] = 0.0  # below the floor: no derivative there
+    conc = 10.0 ** log_conc
+    ll, d_probs, d_conc = _scipy_dirichlet(x, p, conc)
+    # Both sum log-gamma (digamma) values that cancel: each is good to an ulp or two of its
+    # own size, so the sums agree to a few ulps of the terms' magnitudes, not of the result.
+    from scipy import special
+
+    from multiscale.diagnose.locate import _FLOOR
+
+    pi = np.maximum(p, _FLOOR)
+    a = conc * pi / pi.sum(axis=1, keepdims=True)
+    sa, n_x = a.sum(axis=1, keepdims=True), x.sum(axis=1, keepdims=True)
+    ulp = 8 * np.finfo(float).eps
+    size_ll = (np.abs(special.gammaln(sa)) + np.abs(special.gammaln(n_x + sa))
+               + np.abs(special.gammaln(x + a)).sum(axis=1, keepdims=True)
+               + np.abs(special.gammaln(a)).sum(axis=1, keepdims=True))[:, 0]
+    size_g = (np.abs(special.digamma(sa)) + np.abs(special.digamma(n_x + sa))
+              + np.abs(special.digamma(x + a)) + np.abs(special.digamma(a)))
+    got = dirichlet_multinomial_loglik(x, p, conc)
+    assert np.all(np.abs(got - ll) <= ulp * size_ll + 1e-300)
+    gp, gc = dirichlet_multinomial_grad(x, p, conc)
+    total = pi.sum(axis=1, keepdims=True)
+    assert np.all(np.abs(gp - d_probs) <= 2 * ulp * conc * size_g.sum(axis=1, keepdims=True)
+                  / total)
+    assert np.all(np.abs(gc - d_conc) <= ulp * size_g.sum(axis=1))
+
+
+def test_compiled_dirichlet_multinomial_keeps_nan_and_broadcasts_a_row():
+    x = np.ones((2, 3))
+    assert np.isnan(dirichlet_multinomial_loglik(x, np.array([[np.nan, 0.5, 0.5],
+                                                             [0.2, 0.3, 0.5]]), 10.0)[0])
+    row = np.array([0.2, 0.3, 0.5])
+    np.testing.assert_array_equal(dirichlet_multinomial_loglik(x, row, 10.0),
+                                  dirichlet_multinomial_loglik(x, np.tile(row, (2, 1)), 10.0))

@@ -131,3 +131,129 @@ def _stage(feed, matrices, table, s, cut, lost_floor, mass, out):
         for i in range(kept):
             out[u, i] /= norm
         out[u, kept] = lost / norm
+
+
+@njit
+def _stage_grad(feed, matrix, table, s, cut, lost_floor, mass, probs, g_probs, d_log, d_b,
+                out):
+    """Backwards through :func:`_stage` (one matrix for all samples): the derivatives of a
+    likelihood whose derivatives in the predicted fractions are ``g_probs``.
+
+    Parameters
+    ----------
+    feed, table : ndarray, shape (T, K)
+    matrix : ndarray, shape (K, K)
+    s, cut, lost_floor
+        As :func:`_stage` took them.
+    mass, probs : ndarray, shape (T, K) and (T, K - cut + 1)
+        What :func:`_stage` gave.
+    g_probs : ndarray, shape (T, K - cut + 1)
+        Derivatives of each sample's likelihood in its ``probs`` (as given, before the
+        renormalisation).
+    d_log, d_b : ndarray, shape (T, K)
+        Derivatives of ``table`` in ``ln sigma`` and in the strength shape ``b``.
+    out : ndarray, shape (T, 3)
+        Filled with the derivatives in ``s``, in ``ln sigma`` and in ``b``: through the
+        renormalisation ``p = q / sum q``, the floored unaccounted mass, the clip at 0 and
+        the feed total (``dl/dm``), then the balance ``m = f + (f T)(B^T - I)`` and
+        ``+ s F (B^T - I)``, ``F = (f T) B^T`` with the pan's set to 0 (``dl/dT``).
+    """
+    n_t, k = feed.shape
+    kept = k - 1 if cut else k
+    broken = np.empty(k)
+    fresh = np.empty(k)
+    g_mass = np.empty(k)
+    g_broken = np.empty(k)
+    for u in range(n_t):
+        total = 0.0
+        for i in range(k):
+            total += feed[u, i]
+        recorded = 0.0
+        for i in range(kept):
+            recorded += max(mass[u, i], 0.0) / total
+        lost_raw = 1.0 - recorded
+        q_sum = recorded + max(lost_raw, lost_floor)
+        dot = 0.0
+        for i in range(kept + 1):
+            dot += g_probs[u, i] * probs[u, i]
+        g_lost = (g_probs[u, kept] - dot) / q_sum if lost_raw > lost_floor else 0.0
+        for i in range(k):
+            g_mass[i] = 0.0
+            if i < kept and mass[u, i] > 0.0:
+                g_mass[i] = ((g_probs[u, i] - dot) / q_sum - g_lost) / total
+        for j in range(k):
+            acc = 0.0
+            for i in range(k):
+                acc += g_mass[i] * matrix[i, j]
+            g_broken[j] = acc - g_mass[j]
+        g_s = 0.0
+        if s >= 0.0:
+            for i in range(k):
+                broken[i] = feed[u, i] * table[u, i]
+            for i in range(k):
+                acc = 0.0
+                for j in range(k):
+                    acc += matrix[i, j] * broken[j]
+                fresh[i] = acc
+            fresh[k - 1] = 0.0  # the pan is a sink
+            for i in range(k):
+                acc = 0.0
+                for j in range(k):
+                    acc += matrix[i, j] * fresh[j]
+                g_s += g_mass[i] * (acc - fresh[i])
+            for i in range(k):  # dl/dF, the pan's 0, into dl/d(f T) through F = (f T) B^T
+                fresh[i] = s * g_broken[i] if i < k - 1 else 0.0
+            for j in range(k):
+                acc = 0.0
+                for i in range(k):
+                    acc += fresh[i] * matrix[i, j]
+                g_broken[j] += acc
+        g_log = 0.0
+        g_b = 0.0
+        for j in range(k):
+            g_table = feed[u, j] * g_broken[j]
+            g_log += g_table * d_log[u, j]
+            g_b += g_table * d_b[u, j]
+        out[u, 0] = g_s
+        out[u, 1] = g_log
+        out[u, 2] = g_b
+
+
+@njit
+def _selection_derivatives(diameters, stress, d_ref, log_s, slope, dp, d_log, d_b):
+    """Derivatives of the tabulated selection in ``ln sigma`` and in its shape ``b``
+    (:meth:`multiscale.diagnose.sieve._GridSelection.derivatives`, which documents them).
+
+    Parameters
+    ----------
+    diameters : ndarray, shape (n,)
+    stress : ndarray, shape (T,)
+    d_ref : float
+    log_s : ndarray, shape (S,)
+        Ascending nodes of the table in ``ln(sigma d^2 / d_ref^2)``.
+    slope : ndarray, shape (S - 1,)
+        The selection's slope on each interval.
+    dp : ndarray, shape (S,) or (0,)
+        Its derivative in ``b`` at the nodes; empty: ``b`` beyond the grid (0).
+    d_log, d_b : ndarray, shape (T, n + 1)
+        Filled; the pan column 0.
+    """
+    n_s = log_s.size
+    d_log[:, :] = 0.0
+    d_b[:, :] = 0.0
+    for u in range(stress.size):
+        for i in range(diameters.size):
+            ratio = diameters[i] / d_ref
+            raw = stress[u] * ratio ** 2
+            arg = np.log(max(raw, 1e-30))
+            m = np.searchsorted(log_s, arg, side="right") - 1
+            if 0 <= m < n_s - 1 and raw > 1e-30:
+                d_log[u, i] = slope[m]
+            if dp.size:
+                if m < 0:
+                    d_b[u, i] = 0.0
+                elif m >= n_s - 1:
+                    d_b[u, i] = dp[n_s - 1]
+                else:
+                    d_b[u, i] = dp[m] + (arg - log_s[m]) * (dp[m + 1] - dp[m]) / (
+                        log_s[m + 1] - log_s[m])

@@ -24,10 +24,13 @@ class residuals.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 from scipy import optimize, special, stats
+
+from multiscale._jit import njit
 
 __all__ = [
     "Comparison",
@@ -167,18 +170,42 @@ def dirichlet_multinomial_loglik(
     ndarray, shape (n,)
     """
     x = _as_counts(counts)
-    p = np.asarray(probs, dtype=float)
-    # np.maximum is np.clip's lower bound (the same values, nan included), without its
-    # wrapper; the broadcast only where the shapes differ
-    pi = np.maximum(p if p.shape == x.shape else np.broadcast_to(p, x.shape), _FLOOR)
-    pi = pi / pi.sum(axis=1, keepdims=True)
-    a = float(concentration) * pi
-    n = x.sum(axis=1)
-    sa = a.sum(axis=1)
-    out = special.gammaln(sa) - special.gammaln(n + sa)
-    out += (special.gammaln(x + a) - special.gammaln(a)).sum(axis=1)
-    out += dirichlet_counts_term(x) if counts_term is None else counts_term
+    term = dirichlet_counts_term(x) if counts_term is None else counts_term
+    out = np.empty(x.shape[0])
+    _dm_loglik_rows(x, _probs_like(probs, x), float(concentration), _FLOOR,
+                    np.ascontiguousarray(term, dtype=float), out)
     return out
+
+
+def _probs_like(probs, x: np.ndarray) -> np.ndarray:
+    """``probs`` as a C-ordered float array of the shape of ``x`` (a row broadcast)."""
+    p = np.asarray(probs, dtype=float)
+    if p.shape != x.shape:
+        p = np.broadcast_to(p, x.shape)
+    return p if p.flags.c_contiguous else np.ascontiguousarray(p)
+
+
+@njit
+def _dm_loglik_rows(x, p, conc, floor, counts_term, out):
+    """:func:`dirichlet_multinomial_loglik` of each row of ``x`` (n, k) with probabilities
+    ``p`` (n, k) floored at ``floor`` and renormalised, into ``out`` (n,). A NaN
+    probability gives NaN, as numpy's maximum would."""
+    n_u, k = x.shape
+    for u in range(n_u):
+        total = 0.0
+        for i in range(k):
+            v = p[u, i]
+            total += floor if v < floor else v
+        n = 0.0
+        sa = 0.0
+        acc = 0.0
+        for i in range(k):
+            v = p[u, i]
+            a = conc * ((floor if v < floor else v) / total)
+            sa += a
+            n += x[u, i]
+            acc += math.lgamma(x[u, i] + a) - math.lgamma(a)
+        out[u] = math.lgamma(sa) - math.lgamma(n + sa) + acc + counts_term[u]
 
 
 def dirichlet_multinomial_grad(
@@ -203,19 +230,58 @@ def dirichlet_multinomial_grad(
     d_concentration : ndarray, shape (n,)
     """
     x = _as_counts(counts)
-    p = np.asarray(probs, dtype=float)
-    raw = np.maximum(p, _FLOOR)
-    total = raw.sum(axis=1, keepdims=True)
-    pi = raw / total
-    conc = float(concentration)
-    a = conc * pi
-    sa = a.sum(axis=1, keepdims=True)
-    n = x.sum(axis=1, keepdims=True)
-    g = (special.digamma(sa) - special.digamma(n + sa) + special.digamma(x + a)
-         - special.digamma(a))
-    d_conc = (g * pi).sum(axis=1)
-    d_probs = np.where(p > _FLOOR, conc * (g - d_conc[:, None]) / total, 0.0)
+    d_probs = np.empty(x.shape)
+    d_conc = np.empty(x.shape[0])
+    _dm_grad_rows(x, _probs_like(probs, x), float(concentration), _FLOOR,
+                  np.empty(2 * x.shape[1] + 2), d_probs, d_conc)
     return d_probs, d_conc
+
+
+@njit
+def _dm_grad_rows(x, p, conc, floor, psi, d_probs, d_conc):
+    """:func:`dirichlet_multinomial_grad` of each row of ``x`` (n, k) into ``d_probs``
+    (n, k) and ``d_conc`` (n,); ``psi`` (2 k + 2,) is scratch for the digamma arguments.
+
+    The digamma function: the recurrence ``psi(y) = psi(y + 1) - 1/y`` up to ``y >= 10``,
+    then its asymptotic series to ``y^-14`` (Abramowitz & Stegun 6.3.18; truncation error
+    < 5e-17 there)."""
+    n_u, k = x.shape
+    for u in range(n_u):
+        total = 0.0
+        for i in range(k):
+            v = p[u, i]
+            total += floor if v < floor else v
+        sa = 0.0
+        n = 0.0
+        for i in range(k):
+            v = p[u, i]
+            a = conc * ((floor if v < floor else v) / total)
+            psi[i] = x[u, i] + a
+            psi[k + i] = a
+            sa += a
+            n += x[u, i]
+        psi[2 * k] = sa
+        psi[2 * k + 1] = n + sa
+        for m in range(2 * k + 2):  # digamma in place
+            y = psi[m]
+            shift = 0.0
+            while y < 10.0:
+                shift -= 1.0 / y
+                y += 1.0
+            r = 1.0 / (y * y)
+            series = r * (1.0 / 12 - r * (1.0 / 120 - r * (1.0 / 252 - r * (
+                1.0 / 240 - r * (1.0 / 132 - r * (691.0 / 32760 - r / 12))))))
+            psi[m] = shift + math.log(y) - 0.5 / y - series
+        base = psi[2 * k] - psi[2 * k + 1]
+        dc = 0.0
+        for i in range(k):
+            v = p[u, i]
+            g = base + psi[i] - psi[k + i]
+            psi[i] = g
+            dc += g * ((floor if v < floor else v) / total)
+        d_conc[u] = dc
+        for i in range(k):
+            d_probs[u, i] = conc * (psi[i] - dc) / total if p[u, i] > floor else 0.0
 
 
 def fit_concentration(

@@ -39,7 +39,12 @@ import numpy as np
 
 from multiscale.comminution.selection import Selection
 from multiscale.comminution.strength import make_strength
-from multiscale.diagnose._sieve_kernels import _power_matrices, _stage
+from multiscale.diagnose._sieve_kernels import (
+    _power_matrices,
+    _selection_derivatives,
+    _stage,
+    _stage_grad,
+)
 from multiscale.diagnose.covariates import Covariate, factor, family, is_covariate, parse, resolve
 from multiscale.diagnose.covariates import split as split_mechanism
 from multiscale.diagnose.locate import (
@@ -59,6 +64,8 @@ __all__ = ["SieveComponent"]
 _N_PSEUDO = 1000.0
 #: smallest predicted unaccounted mass fraction (balance resolution, sieving losses)
 _LOST_FLOOR = 1e-4
+#: the derivative of the selection in b beyond the grid of b: none
+_NO_DP = np.zeros(0)
 #: Gauss-Legendre points across a parent class of the breakage matrix (the PBM's default)
 _PARENT_POINTS = 8
 
@@ -157,19 +164,15 @@ class _GridSelection:
         with ``m`` the ``log_s`` interval of the argument (0 outside the table and where the
         argument is floored) and 0 for ``b`` beyond an end of ``B_GRID`` (at an end, the
         derivative into the grid). At a node of ``log_s`` the derivative is the right-hand
-        one, at one of ``B_GRID`` the left-hand one. The pan column is 0.
+        one, at one of ``B_GRID`` the left-hand one. The pan column is 0. Compiled
+        (:func:`multiscale.diagnose._sieve_kernels._selection_derivatives`).
         """
-        raw = stress[:, None] * (diameters[None, :] / self.d_ref) ** 2
-        arg = np.log(np.maximum(raw, 1e-30))
         slope, dp = self._slopes(float(b))
-        m = np.searchsorted(self.log_s, arg, side="right") - 1
-        inside = (m >= 0) & (m < self.log_s.size - 1) & (raw > 1e-30)
-        m = np.minimum(np.maximum(m, 0), self.log_s.size - 2)  # np.clip of integers
-        d_log = np.zeros((stress.size, diameters.size + 1))
-        d_log[:, :-1] = np.where(inside, slope[m], 0.0)
-        d_b = np.zeros_like(d_log)
-        if dp is not None:
-            d_b[:, :-1] = np.interp(arg, self.log_s, dp, left=0.0, right=dp[-1])
+        d_log = np.empty((stress.size, diameters.size + 1))
+        d_b = np.empty_like(d_log)
+        _selection_derivatives(np.ascontiguousarray(diameters, dtype=float),
+                               np.ascontiguousarray(stress, dtype=float), float(self.d_ref),
+                               self.log_s, slope, _NO_DP if dp is None else dp, d_log, d_b)
         return d_log, d_b
 
     def _slopes(self, b: float) -> tuple[np.ndarray, np.ndarray | None]:
@@ -500,7 +503,8 @@ class SieveComponent:
         ``+ s (f T M^T)_{pan 0} (M^T - I)`` with secondary breakage) gives ``dl/dT`` and
         ``dl/ds``; the selection's derivatives (:meth:`_GridSelection.derivatives`) the
         stress multiplier's and shape's columns, Janssen's coefficient acting through
-        ``ln sigma`` as the stress multiplier does.
+        ``ln sigma`` as the stress multiplier does. The balance's part is compiled
+        (:func:`multiscale.diagnose._sieve_kernels._stage_grad`).
         """
         parts = self._parts(mechanism)
         if any(pp is not None and pp[1] != "bed_stress" for *_, pp in parts):
@@ -510,40 +514,21 @@ class SieveComponent:
         _, _, lam, conc, _ = self._unpack(base)
         table = self._selection.table(diameters, stress, b)
         feed = self._feed(cut)
-        mt = model.matrix.T
-        gain = self._gain(model)  # (f T) gain = mass change
-        broken = feed * table
-        mass = feed + broken @ gain
-        s = float(named["secondary_breakage"][0]) if "secondary_breakage" in named else None
-        if s is not None:
-            fresh = broken @ mt
-            fresh[:, -1] = 0.0  # the pan is a sink
-            again = fresh @ gain
-            mass = mass + s * again
-        kept = mass[:, :-1] if cut else mass
-        total = feed.sum(axis=1, keepdims=True)
-        out = np.maximum(kept, 0.0) / total  # np.clip(kept, 0.0, None)
-        lost_raw = 1.0 - out.sum(axis=1, keepdims=True)
-        q = np.concatenate([out, np.maximum(lost_raw, _LOST_FLOOR)], axis=1)
-        q_sum = q.sum(axis=1, keepdims=True)
-        probs = q / q_sum
+        matrix = model.matrix
+        s = float(named["secondary_breakage"][0]) if "secondary_breakage" in named else -1.0
+        mass = np.empty_like(feed)
+        probs = np.empty((feed.shape[0], feed.shape[1] + (0 if cut else 1)))
+        _stage(feed, matrix.reshape((1,) + matrix.shape), table, s, cut, _LOST_FLOOR, mass,
+               probs)
         g_p, g_conc = dirichlet_multinomial_grad(self.counts, probs, conc)
-        g_q = (g_p - np.sum(g_p * probs, axis=1, keepdims=True)) / q_sum
-        g_out = g_q[:, :-1] - np.where(lost_raw > _LOST_FLOOR, g_q[:, -1:], 0.0)
-        g_mass = np.zeros_like(mass)
-        g_mass[:, :kept.shape[1]] = np.where(kept > 0, g_out / total, 0.0)
-        g_broken = g_mass @ gain.T
-        by_name = {"concentration": g_conc}
-        if s is not None:
-            by_name["secondary_breakage"] = np.sum(g_mass * again, axis=1)
-            g_fresh = s * g_broken
-            g_fresh[:, -1] = 0.0
-            g_broken = g_broken + g_fresh @ mt.T
-        g_table = feed * g_broken
         d_log, d_b = self._selection.derivatives(diameters, stress, b)
-        g_log = np.sum(g_table * d_log, axis=1)  # per unit change of ln sigma
-        by_name["stress_multiplier"] = g_log / lam
-        by_name["strength_shape"] = np.sum(g_table * d_b, axis=1)
+        g = np.empty((feed.shape[0], 3))
+        _stage_grad(feed, matrix, table, s, cut, _LOST_FLOOR, mass, probs, g_p, d_log, d_b, g)
+        g_log = g[:, 1]  # per unit change of ln sigma
+        by_name = {"concentration": g_conc, "stress_multiplier": g_log / lam,
+                   "strength_shape": g[:, 2]}
+        if s >= 0.0:
+            by_name["secondary_breakage"] = g[:, 0]
         if "wall_friction" in named:
             by_name["wall_friction"] = g_log * (-4.0 * self.depth / self.die)
         names = [p.name for p in self.base_parameters]
@@ -555,18 +540,6 @@ class SieveComponent:
             if name in by_name:
                 out[:, k] = by_name[name]
         return out
-
-    def _gain(self, model: _OneStage) -> np.ndarray:
-        """``B^T - I`` of a model's breakage matrix ``B`` (the mass change per unit of broken
-        mass, classes in columns), kept per model: the gradient asks for it every call."""
-        memo = self.__dict__.setdefault("_gains", {})
-        hit = memo.get(id(model))
-        if hit is None or hit[0] is not model:
-            mt = model.matrix.T
-            if len(memo) > 64:
-                memo.clear()
-            hit = memo[id(model)] = (model, mt - np.eye(mt.shape[0]))
-        return hit[1]
 
     def simulate(self, base, rng: np.random.Generator, ext=None, mechanism=None
                  ) -> SieveComponent:
