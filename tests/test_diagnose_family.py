@@ -111,7 +111,7 @@ def test_per_test_breakage_matrices_equal_the_pbm_matrix():
 
     grid = SizeGrid.sieves([16e-3, 6.3e-3, 2e-3, 1e-3, 0.63e-3, 0.2e-3, 0.0])
     c, r = np.array([0.7, 2.0, 5.0]), np.array([0.9, 0.6, 0.4])
-    m = _test_matrices(grid, c, r, 8)
+    m = _test_matrices(grid.edges, c, r, 8)
     for k in range(3):
         np.testing.assert_allclose(m[k], breakage_matrix(grid, BreakageFunction(c[k], r[k]),
                                                          8), rtol=0, atol=1e-15)

@@ -43,7 +43,7 @@ def test_stage_equals_the_numpy_balance_and_keeps_mass(seed, n_tests, n_sieves, 
     per_test = rng.random() < 0.5
     c = rng.uniform(0.3, 60.0, n_tests if per_test else 1)
     r = rng.uniform(0.2, 1.0, c.size)
-    matrices = _test_matrices(grid, c, r, 8)
+    matrices = _test_matrices(grid.edges, c, r, 8)
     feed = rng.uniform(0.0, 1.0, (n_tests, k))
     feed[:, -1] = 0.0
     if cut:
@@ -73,7 +73,7 @@ def test_power_matrices_equal_the_pbm_matrix_of_the_breakage_function(seed, n_si
         edges = np.array([2e-2, 1e-2])
     grid = SizeGrid(edges)
     c, r = rng.uniform(0.3, 60.0, 3), rng.uniform(0.05, 1.0, 3)
-    ours = _test_matrices(grid, c, r, q)
+    ours = _test_matrices(grid.edges, c, r, q)
     for i in range(3):
         pbm = breakage_matrix(grid, BreakageFunction(float(c[i]), float(r[i])), q)
         np.testing.assert_allclose(ours[i], pbm, rtol=0, atol=2e-15)

@@ -257,3 +257,26 @@ def _selection_derivatives(diameters, stress, d_ref, log_s, slope, dp, d_log, d_
                 else:
                     d_b[u, i] = dp[m] + (arg - log_s[m]) * (dp[m + 1] - dp[m]) / (
                         log_s[m + 1] - log_s[m])
+
+
+@njit
+def _selection_table(diameters, stress, d_ref, log_s, p, out):
+    """The tabulated selection of every (stress, class) pair, ``out`` (T, n + 1) with the pan
+    column 0: ``p`` (S,) interpolated linearly at ``ln(max(sigma d^2 / d_ref^2, 1e-30))`` on
+    the ascending nodes ``log_s`` (S,), 0 below the first and ``p[-1]`` above the last (as
+    ``np.interp(arg, log_s, p, left=0, right=p[-1])``)."""
+    n_s = log_s.size
+    k = diameters.size
+    for u in range(stress.size):
+        for i in range(k):
+            ratio = diameters[i] / d_ref
+            arg = np.log(max(stress[u] * ratio ** 2, 1e-30))
+            m = np.searchsorted(log_s, arg, side="right") - 1
+            if m < 0:
+                out[u, i] = 0.0
+            elif m >= n_s - 1:
+                out[u, i] = p[n_s - 1]
+            else:
+                out[u, i] = p[m] + (arg - log_s[m]) * (p[m + 1] - p[m]) / (
+                    log_s[m + 1] - log_s[m])
+        out[u, k] = 0.0

@@ -42,6 +42,7 @@ from multiscale.comminution.strength import make_strength
 from multiscale.diagnose._sieve_kernels import (
     _power_matrices,
     _selection_derivatives,
+    _selection_table,
     _stage,
     _stage_grad,
 )
@@ -58,6 +59,7 @@ from multiscale.diagnose.locate import (
 from multiscale.diagnose.mechanisms import Parameter
 from multiscale.sieves import class_labels
 from pbm.grid import SizeGrid
+from pbm.matrix import gauss_legendre_unit
 
 __all__ = ["SieveComponent"]
 
@@ -123,10 +125,6 @@ class _GridSelection:
             memo[b] = p
         return p
 
-    def probability(self, arg: np.ndarray, b: float) -> np.ndarray:
-        p = self._at(b)
-        return np.interp(arg, self.log_s, p, left=0.0, right=p[-1])
-
     def table(self, diameters: np.ndarray, stress: np.ndarray, b: float) -> np.ndarray:
         """``(k, n + 1)`` table, pan column 0, for stresses ``(k,)`` (Pa per N of scale).
 
@@ -138,18 +136,14 @@ class _GridSelection:
         memo = self.__dict__.setdefault("_tables_at", {})
         out = memo.get(key)
         if out is None:
-            arg = self._arg(diameters, stress)
-            out = np.zeros((stress.size, diameters.size + 1))
-            out[:, :-1] = self.probability(arg, b)
+            out = np.empty((stress.size, diameters.size + 1))
+            _selection_table(np.ascontiguousarray(diameters, dtype=float),
+                             np.ascontiguousarray(stress, dtype=float), float(self.d_ref),
+                             self.log_s, self._at(b), out)
             if len(memo) >= 8:
                 memo.pop(next(iter(memo)))
             memo[key] = out
         return out
-
-    def _arg(self, diameters: np.ndarray, stress: np.ndarray) -> np.ndarray:
-        """``ln(sigma d^2 / d_ref^2)`` of every (stress, class) pair, floored at ln 1e-30."""
-        return np.log(np.maximum(stress[:, None] * (diameters[None, :] / self.d_ref) ** 2,
-                                 1e-30))
 
     def derivatives(self, diameters: np.ndarray, stress: np.ndarray, b: float
                     ) -> tuple[np.ndarray, np.ndarray]:
@@ -387,25 +381,27 @@ class SieveComponent:
         return out
 
     def _model(self, c: float, r: float, d_cut: float
-               ) -> tuple[_OneStage, SizeGrid, bool, np.ndarray]:
+               ) -> tuple[_OneStage, np.ndarray, bool, np.ndarray]:
         """The single-break PBM of ``B = x^c``, ``d_max = r d_p``, on the sieve grid, with the
-        pan split at ``d_cut`` when that lies between 0.1 um and the finest sieve; its grid,
-        whether it is cut, and the selection's class diameters. The last few are kept: a
+        pan split at ``d_cut`` when that lies between 0.1 um and the finest sieve; its class
+        edges (descending, the pan below the last), whether it is cut, and the classes'
+        diameters (the selection's). The last few are kept: a
         fit's steps in the other parameters ask for the same one again.
 
-        The matrix is :func:`_power_matrices`'s (compiled), so a fitted cut diameter or
+        The matrix is :func:`_test_matrices`'s (compiled), so a fitted cut diameter or
         breakage gets a model of its own at every step.
         """
         cut = 1e-7 < d_cut < self.apertures[-2]
         key = (c, r, d_cut if cut else 0.0)
         out = self._models.get(key)
         if out is None:
-            grid = SizeGrid(np.concatenate([self.grid.edges, [d_cut]])) if cut else self.grid
-            stage = _OneStage(_test_matrices(grid, np.array([c]), np.array([r]),
+            edges = np.append(self.grid.edges, d_cut) if cut else self.grid.edges.copy()
+            stage = _OneStage(_test_matrices(edges, np.array([c]), np.array([r]),
                                              _PARENT_POINTS)[0])
             if len(self._models) >= 64:
                 self._models.pop(next(iter(self._models)))
-            out = self._models[key] = (stage, grid, cut, grid.diameters[:-1])
+            # the classes' diameters, as SizeGrid(edges).diameters[:-1]
+            out = self._models[key] = (stage, edges, cut, np.sqrt(edges[:-1] * edges[1:]))
         return out
 
     def _parts(self, mechanism: str | None) -> list[tuple[str, int, int, tuple | None]]:
@@ -424,7 +420,7 @@ class SieveComponent:
 
     def _inputs(self, base, ext, mechanism) -> tuple:
         """What :meth:`predict` needs before the mass balance: the mechanism's parameters
-        by part ``named``, the PBM ``model``, its ``grid``, whether a cut class is added
+        by part ``named``, the PBM ``model``, its class ``edges``, whether a cut class is added
         (``cut``), the selection's ``diameters``, the bed ``stress`` per sample (Pa per N of
         strength scale), the shape ``b``, and per-test breakage (``per_test``, ``c_t``,
         ``r_t``, shapes (t,))."""
@@ -436,7 +432,7 @@ class SieveComponent:
         # a cut above the finest sieve loses the whole pan (and the sieve data cannot say
         # more): clamp just below it
         d_cut = min(d_cut, 0.999 * self.apertures[-2])
-        model, grid, cut, diameters = self._model(c, r, d_cut)
+        model, edges, cut, diameters = self._model(c, r, d_cut)
         stress = lam * self.sigma0
         if "wall_friction" in named:
             stress = stress * np.exp(-4.0 * float(named["wall_friction"][0]) * self.depth /
@@ -458,7 +454,7 @@ class SieveComponent:
                     r_t = np.clip(r_t * f, 0.05, 1.0)
                 per_test = per_test or parameter != "bed_stress"
         per_test = per_test and (np.ptp(c_t) > 0 or np.ptp(r_t) > 0)
-        return named, model, grid, cut, diameters, stress, b, per_test, c_t, r_t
+        return named, model, edges, cut, diameters, stress, b, per_test, c_t, r_t
 
     def _feed(self, cut: bool) -> np.ndarray:
         """The feed per sample, with an empty class below the cut when there is one."""
@@ -467,12 +463,12 @@ class SieveComponent:
 
     def predict(self, base, ext, mechanism) -> np.ndarray:
         """Predicted after-fractions per sample and the unaccounted mass, shape (t, a + 1)."""
-        named, model, grid, cut, diameters, stress, b, per_test, c_t, r_t = self._inputs(
+        named, model, edges, cut, diameters, stress, b, per_test, c_t, r_t = self._inputs(
             base, ext, mechanism)
         table = self._selection.table(diameters, stress, b)
         feed = self._feed(cut)
         if per_test:  # one breakage matrix per test (breakage varying with a covariate)
-            matrices = _test_matrices(grid, np.clip(c_t, 0.05, 200.0), r_t,
+            matrices = _test_matrices(edges, np.clip(c_t, 0.05, 200.0), r_t,
                                       model.parent_points)
         else:
             matrices = model.matrix.reshape((1,) + model.matrix.shape)
@@ -667,21 +663,20 @@ def _intact_feed(ds) -> tuple[np.ndarray, list[str]]:
     return np.concatenate([feed, mass], axis=1), [text]
 
 
-def _test_matrices(grid: SizeGrid, c: np.ndarray, r: np.ndarray, parent_points: int
+def _test_matrices(edges: np.ndarray, c: np.ndarray, r: np.ndarray, parent_points: int
                    ) -> np.ndarray:
-    """Breakage matrices of B = (d/d_max)^c, d_max = r d_p, one per test: shape (t, n+1, n+1).
+    """Breakage matrices of B = (d/d_max)^c, d_max = r d_p, one per test, on the classes of
+    the descending ``edges`` (n + 1,) and a pan: shape (t, n + 1, n + 1).
 
     The class integration of :func:`pbm.matrix.breakage_matrix` (Gauss-Legendre points in
     log d_p across each parent class, the pan as the residual), compiled
     (:func:`multiscale.diagnose._sieve_kernels._power_matrices`); for equal parameters it
     equals that matrix to rounding (tested).
     """
-    from pbm.matrix import gauss_legendre_unit
-
     t, w = gauss_legendre_unit(parent_points)
     c = np.ascontiguousarray(c, dtype=float)
-    out = np.empty((c.size, grid.n_classes + 1, grid.n_classes + 1))
-    _power_matrices(grid.edges, c, np.ascontiguousarray(r, dtype=float), t, w, out)
+    out = np.empty((c.size, edges.size, edges.size))
+    _power_matrices(edges, c, np.ascontiguousarray(r, dtype=float), t, w, out)
     return out
 
 
