@@ -53,7 +53,8 @@ def test_stage_equals_the_numpy_balance_and_keeps_mass(seed, n_tests, n_sieves, 
     s = s if secondary else -1.0
     mass = np.empty_like(feed)
     out = np.empty((n_tests, k + (0 if cut else 1)))
-    _stage(feed, matrices, table, s, cut, _LOST_FLOOR, mass, out)
+    again = np.zeros_like(feed)
+    _stage(feed, matrices, table, s, cut, _LOST_FLOOR, mass, out, again)
     ref_mass, ref_out = _numpy_stage(feed, np.broadcast_to(matrices, (n_tests, k, k)), table,
                                      s, cut)
     np.testing.assert_allclose(mass, ref_mass, rtol=1e-12, atol=1e-14)

@@ -70,7 +70,7 @@ def _power_matrices(edges, c, r, t, w, out):
 
 
 @njit
-def _stage(feed, matrices, table, s, cut, lost_floor, mass, out):
+def _stage(feed, matrices, table, s, cut, lost_floor, mass, out, again):
     """One PBM stage per sample, and the predicted fractions.
 
     Parameters
@@ -93,6 +93,9 @@ def _stage(feed, matrices, table, s, cut, lost_floor, mass, out):
     out : ndarray, shape (T, K - cut + 1)
         Filled with the predicted fractions of the feed: the recorded classes (clipped at
         0), then the unaccounted mass ``max(1 - sum, lost_floor)``, renormalised to sum 1.
+    again : ndarray, shape (T, K)
+        With ``s >= 0``, filled with the mass change per unit of ``s``, ``B F - F`` (what
+        :func:`_stage_grad` needs); untouched otherwise.
     """
     n_t, k = feed.shape
     broken = np.empty(k)
@@ -111,6 +114,11 @@ def _stage(feed, matrices, table, s, cut, lost_floor, mass, out):
             mass[u, i] = feed[u, i] - broken[i] + acc
         if s >= 0.0:
             fresh[k - 1] = 0.0  # the pan is a sink
+            for i in range(k):
+                acc = 0.0
+                for j in range(k):
+                    acc += m[i, j] * fresh[j]
+                again[u, i] = acc - fresh[i]
             for i in range(k):
                 fresh[i] *= s
             for i in range(k):
@@ -134,18 +142,18 @@ def _stage(feed, matrices, table, s, cut, lost_floor, mass, out):
 
 
 @njit
-def _stage_grad(feed, matrix, table, s, cut, lost_floor, mass, probs, g_probs, d_log, d_b,
+def _stage_grad(feed, matrix, s, cut, lost_floor, mass, probs, again, g_probs, d_log, d_b,
                 out):
     """Backwards through :func:`_stage` (one matrix for all samples): the derivatives of a
     likelihood whose derivatives in the predicted fractions are ``g_probs``.
 
     Parameters
     ----------
-    feed, table : ndarray, shape (T, K)
+    feed : ndarray, shape (T, K)
     matrix : ndarray, shape (K, K)
     s, cut, lost_floor
         As :func:`_stage` took them.
-    mass, probs : ndarray, shape (T, K) and (T, K - cut + 1)
+    mass, probs, again : ndarray, shape (T, K), (T, K - cut + 1) and (T, K)
         What :func:`_stage` gave.
     g_probs : ndarray, shape (T, K - cut + 1)
         Derivatives of each sample's likelihood in its ``probs`` (as given, before the
@@ -160,8 +168,7 @@ def _stage_grad(feed, matrix, table, s, cut, lost_floor, mass, probs, g_probs, d
     """
     n_t, k = feed.shape
     kept = k - 1 if cut else k
-    broken = np.empty(k)
-    fresh = np.empty(k)
+    g_fresh = np.empty(k)
     g_mass = np.empty(k)
     g_broken = np.empty(k)
     for u in range(n_t):
@@ -189,24 +196,13 @@ def _stage_grad(feed, matrix, table, s, cut, lost_floor, mass, probs, g_probs, d
         g_s = 0.0
         if s >= 0.0:
             for i in range(k):
-                broken[i] = feed[u, i] * table[u, i]
-            for i in range(k):
-                acc = 0.0
-                for j in range(k):
-                    acc += matrix[i, j] * broken[j]
-                fresh[i] = acc
-            fresh[k - 1] = 0.0  # the pan is a sink
-            for i in range(k):
-                acc = 0.0
-                for j in range(k):
-                    acc += matrix[i, j] * fresh[j]
-                g_s += g_mass[i] * (acc - fresh[i])
+                g_s += g_mass[i] * again[u, i]
             for i in range(k):  # dl/dF, the pan's 0, into dl/d(f T) through F = (f T) B^T
-                fresh[i] = s * g_broken[i] if i < k - 1 else 0.0
+                g_fresh[i] = s * g_broken[i] if i < k - 1 else 0.0
             for j in range(k):
                 acc = 0.0
                 for i in range(k):
-                    acc += fresh[i] * matrix[i, j]
+                    acc += g_fresh[i] * matrix[i, j]
                 g_broken[j] += acc
         g_log = 0.0
         g_b = 0.0

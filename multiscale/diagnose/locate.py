@@ -172,8 +172,9 @@ def dirichlet_multinomial_loglik(
     x = _as_counts(counts)
     term = dirichlet_counts_term(x) if counts_term is None else counts_term
     out = np.empty(x.shape[0])
-    _dm_loglik_rows(x, _probs_like(probs, x), float(concentration), _FLOOR,
-                    np.ascontiguousarray(term, dtype=float), out)
+    _dm_rows(x, _probs_like(probs, x), float(concentration), _FLOOR,
+             np.ascontiguousarray(term, dtype=float), False, np.empty(2 * x.shape[1] + 2), out,
+             _NO_ROWS, out)
     return out
 
 
@@ -183,29 +184,6 @@ def _probs_like(probs, x: np.ndarray) -> np.ndarray:
     if p.shape != x.shape:
         p = np.broadcast_to(p, x.shape)
     return p if p.flags.c_contiguous else np.ascontiguousarray(p)
-
-
-@njit
-def _dm_loglik_rows(x, p, conc, floor, counts_term, out):
-    """:func:`dirichlet_multinomial_loglik` of each row of ``x`` (n, k) with probabilities
-    ``p`` (n, k) floored at ``floor`` and renormalised, into ``out`` (n,). A NaN
-    probability gives NaN, as numpy's maximum would."""
-    n_u, k = x.shape
-    for u in range(n_u):
-        total = 0.0
-        for i in range(k):
-            v = p[u, i]
-            total += floor if v < floor else v
-        n = 0.0
-        sa = 0.0
-        acc = 0.0
-        for i in range(k):
-            v = p[u, i]
-            a = conc * ((floor if v < floor else v) / total)
-            sa += a
-            n += x[u, i]
-            acc += math.lgamma(x[u, i] + a) - math.lgamma(a)
-        out[u] = math.lgamma(sa) - math.lgamma(n + sa) + acc + counts_term[u]
 
 
 def dirichlet_multinomial_grad(
@@ -232,15 +210,24 @@ def dirichlet_multinomial_grad(
     x = _as_counts(counts)
     d_probs = np.empty(x.shape)
     d_conc = np.empty(x.shape[0])
-    _dm_grad_rows(x, _probs_like(probs, x), float(concentration), _FLOOR,
-                  np.empty(2 * x.shape[1] + 2), d_probs, d_conc)
+    _dm_rows(x, _probs_like(probs, x), float(concentration), _FLOOR, d_conc, True,
+             np.empty(2 * x.shape[1] + 2), d_conc, d_probs, d_conc)
     return d_probs, d_conc
 
 
+#: a (0, 0) array where a kernel's output is not asked for
+_NO_ROWS = np.zeros((0, 0))
+
+
 @njit
-def _dm_grad_rows(x, p, conc, floor, psi, d_probs, d_conc):
-    """:func:`dirichlet_multinomial_grad` of each row of ``x`` (n, k) into ``d_probs``
-    (n, k) and ``d_conc`` (n,); ``psi`` (2 k + 2,) is scratch for the digamma arguments.
+def _dm_rows(x, p, conc, floor, counts_term, grad, psi, loglik, d_probs, d_conc):
+    """The Dirichlet-multinomial of each row of ``x`` (n, k) with probabilities ``p``
+    (n, k) floored at ``floor`` and renormalised: its log-likelihood into ``loglik`` (n,)
+    (:func:`dirichlet_multinomial_loglik`, with the counts' term ``counts_term`` (n,)), or
+    with ``grad`` its derivatives into ``d_probs`` (n, k) and ``d_conc`` (n,)
+    (:func:`dirichlet_multinomial_grad`; ``loglik`` and ``counts_term`` unused). ``psi``
+    (2 k + 2,) is scratch for the digamma arguments. A NaN probability gives NaN, as numpy's
+    maximum would.
 
     The digamma function: the recurrence ``psi(y) = psi(y + 1) - 1/y`` up to ``y >= 10``,
     then its asymptotic series to ``y^-14`` (Abramowitz & Stegun 6.3.18; truncation error
@@ -253,13 +240,20 @@ def _dm_grad_rows(x, p, conc, floor, psi, d_probs, d_conc):
             total += floor if v < floor else v
         sa = 0.0
         n = 0.0
+        acc = 0.0
         for i in range(k):
             v = p[u, i]
             a = conc * ((floor if v < floor else v) / total)
-            psi[i] = x[u, i] + a
-            psi[k + i] = a
             sa += a
             n += x[u, i]
+            if grad:
+                psi[i] = x[u, i] + a
+                psi[k + i] = a
+            else:
+                acc += math.lgamma(x[u, i] + a) - math.lgamma(a)
+        if not grad:
+            loglik[u] = math.lgamma(sa) - math.lgamma(n + sa) + acc + counts_term[u]
+            continue
         psi[2 * k] = sa
         psi[2 * k + 1] = n + sa
         for m in range(2 * k + 2):  # digamma in place

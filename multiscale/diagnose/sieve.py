@@ -475,7 +475,7 @@ class SieveComponent:
         s = float(named["secondary_breakage"][0]) if "secondary_breakage" in named else -1.0
         mass = np.empty_like(feed)
         out = np.empty((feed.shape[0], feed.shape[1] + (0 if cut else 1)))
-        _stage(feed, matrices, table, s, cut, _LOST_FLOOR, mass, out)
+        _stage(feed, matrices, table, s, cut, _LOST_FLOOR, mass, out, np.empty_like(feed))
         return out
 
     def loglik(self, base, ext, mechanism) -> np.ndarray:
@@ -513,13 +513,14 @@ class SieveComponent:
         matrix = model.matrix
         s = float(named["secondary_breakage"][0]) if "secondary_breakage" in named else -1.0
         mass = np.empty_like(feed)
+        again = np.empty_like(feed)
         probs = np.empty((feed.shape[0], feed.shape[1] + (0 if cut else 1)))
         _stage(feed, matrix.reshape((1,) + matrix.shape), table, s, cut, _LOST_FLOOR, mass,
-               probs)
+               probs, again)
         g_p, g_conc = dirichlet_multinomial_grad(self.counts, probs, conc)
         d_log, d_b = self._selection.derivatives(diameters, stress, b)
         g = np.empty((feed.shape[0], 3))
-        _stage_grad(feed, matrix, table, s, cut, _LOST_FLOOR, mass, probs, g_p, d_log, d_b, g)
+        _stage_grad(feed, matrix, s, cut, _LOST_FLOOR, mass, probs, again, g_p, d_log, d_b, g)
         g_log = g[:, 1]  # per unit change of ln sigma
         by_name = {"concentration": g_conc, "stress_multiplier": g_log / lam,
                    "strength_shape": g[:, 2]}
@@ -693,7 +694,7 @@ def _one_stage(feed: np.ndarray, matrix: np.ndarray, table: np.ndarray) -> np.nd
     mass = np.empty_like(feed)
     out = np.empty((feed.shape[0], feed.shape[1] + 1))
     _stage(feed, np.ascontiguousarray(matrix, dtype=float)[None], np.ascontiguousarray(
-        table, dtype=float), -1.0, False, _LOST_FLOOR, mass, out)
+        table, dtype=float), -1.0, False, _LOST_FLOOR, mass, out, np.empty_like(feed))
     return mass
 
 
