@@ -18,7 +18,6 @@ from scipy import stats
 from multiscale.diagnose import fitting
 from multiscale.diagnose.crushing import _standard_logpdf_logsf
 from multiscale.diagnose.curves import CurvesComponent
-from multiscale.diagnose.fragments import _poisson_logpmf
 from multiscale.diagnose.locate import dirichlet_counts_term, dirichlet_multinomial_loglik
 from multiscale.diagnose.run import build_components
 from multiscale.recordings import read_recording_folder
@@ -147,6 +146,25 @@ def test_scipy_inner_methods_equal_public_ones(frozen):
     edge = np.array([0.0, 1.0, np.inf])  # outside the open support: the public methods
     lp, ls = _standard_logpdf_logsf(frozen, edge)
     assert np.array_equal(lp, frozen.logpdf(edge)) and np.array_equal(ls, frozen.logsf(edge))
-    k = rng.poisson(3.0, 200)
-    mu = np.exp(rng.normal(1, 1, 200))
-    assert np.array_equal(_poisson_logpmf(k, mu), stats.poisson.logpmf(k, mu))
+
+
+@pytest.mark.parametrize("mech", [None, "bimodal_breakage"])
+def test_compiled_fragments_likelihood_equals_the_scipy_formula(components, mech):
+    """The kernel (multiscale/diagnose/_fragments_kernel.py) against the density, the
+    normaliser and scipy's Poisson, as the likelihood was computed with numpy (2026-12-21),
+    on the recorded fragments and on a simulated set."""
+    comp = components["fragments"]
+    rng = np.random.default_rng(5)
+    sims = [comp, comp.simulate(comp.base_start(), rng)]
+    for sim in sims:
+        for _ in range(20):
+            base = np.array([rng.uniform(0.3, 12.0)])
+            ext = np.array([rng.uniform(0, 0.5), rng.uniform(0.3, 12.0)]) if mech else \
+                np.zeros(0)
+            ld = sim._log_density(base, ext, mech, sim.x, sim.x_det[sim.unit])
+            ld = np.where(np.isfinite(ld), ld, -1e300)
+            sizes = np.bincount(sim.unit, weights=ld, minlength=sim.n_units)
+            mu = np.maximum(sim.expected_count(base, ext, mech), 1e-12)
+            ref = sizes + stats.poisson.logpmf(sim.n_small, mu)
+            np.testing.assert_allclose(sim.loglik(base, ext, mech), ref, rtol=1e-13,
+                                       atol=1e-12)

@@ -38,6 +38,7 @@ import xarray as xr
 from scipy import stats
 
 from multiscale.comminution.breakage import BreakageFunction, fit_breakage
+from multiscale.diagnose._fragments_kernel import _fragments_rows
 from multiscale.diagnose.locate import Comparison, trend_comparison
 from multiscale.diagnose.mechanisms import Parameter
 
@@ -55,27 +56,6 @@ def _power_integral(p: float, lo: np.ndarray) -> np.ndarray:
     if abs(p + 1.0) < 1e-9:
         return -np.log(lo)
     return (1.0 - lo ** (p + 1.0)) / (p + 1.0)
-
-
-def _power_integral_dp(p: float, lo: np.ndarray) -> np.ndarray:
-    """``d/dp int_lo^1 x^p dx = int_lo^1 x^p ln x dx`` (vectorised in ``lo``)."""
-    log_lo = np.log(lo)
-    if abs(p + 1.0) < 1e-9:
-        return -0.5 * log_lo**2
-    q = lo ** (p + 1.0)
-    return -q * log_lo / (p + 1.0) - (1.0 - q) / (p + 1.0) ** 2
-
-
-def _poisson_logpmf(k: np.ndarray, mu: np.ndarray) -> np.ndarray:
-    """``scipy.stats.poisson.logpmf(k, mu)`` for counts ``k >= 0`` (integers) and finite
-    ``mu > 0``: the distribution's own ``_logpmf``, which the public method evaluates there,
-    bit for bit, without its argument checks (they cost more than the evaluation). Other
-    arguments go through the public method."""
-    k, mu = np.asarray(k), np.asarray(mu, dtype=float)
-    if not (k.ndim == 1 and k.shape == mu.shape and np.issubdtype(k.dtype, np.integer)
-            and np.all(k >= 0) and np.all(np.isfinite(mu) & (mu > 0))):
-        return stats.poisson.logpmf(k, mu)
-    return stats.poisson._logpmf(k, mu)
 
 
 class FragmentsComponent:
@@ -163,13 +143,22 @@ class FragmentsComponent:
         return z / self.r3
 
     def loglik(self, base, ext, mechanism) -> np.ndarray:
-        ld = self._log_density(base, ext, mechanism, self.x, self.x_det[self.unit])
-        ld = np.where(np.isfinite(ld), ld, -1e300)
-        sizes = np.bincount(self.unit, weights=ld, minlength=self.n_units)
-        if not self.use_counts:
-            return sizes
-        mu = np.maximum(self.expected_count(base, ext, mechanism), 1e-12)
-        return sizes + _poisson_logpmf(self.n_small, mu)
+        return self._rows(self._term_derivatives(base, ext, mechanism), False)
+
+    def _rows(self, terms, grad: bool) -> np.ndarray:
+        """:func:`multiscale.diagnose._fragments_kernel._fragments_rows` of the terms of
+        :meth:`_term_derivatives`: the log-likelihood per particle (n_units,) or, with
+        ``grad``, its derivatives (n_units, n_parameters)."""
+        k = np.array([t[0] for t in terms])
+        c = np.array([t[1] for t in terms])
+        dk = np.array([t[2] for t in terms])
+        dc = np.array([t[3] for t in terms])
+        n_u = self.n_units
+        out = np.empty((n_u, dk.shape[1] if grad else 1))
+        _fragments_rows(self.x, self.unit, self.x_det, self.n_small.astype(float), self.r3,
+                        k, c, self.use_counts, grad, dk, dc, np.empty((n_u, k.size, 2)),
+                        np.empty(n_u), np.empty((n_u, dk.shape[1])), out)
+        return out if grad else out[:, 0]
 
     def _term_derivatives(self, base, ext, mechanism) -> list[tuple[float, float, list, list]]:
         """Per term of :meth:`_terms`: ``(k_j, c_j, dk_j, dc_j)``, the derivatives in the
@@ -189,39 +178,10 @@ class FragmentsComponent:
         ``I(p) = int_{x_det}^1 x^p dx``: each fragment adds
         ``d ln b - d ln Z``, ``d b = sum_j (dk_j + k_j ln x dc_j) x^(c_j - 4)``,
         ``d Z = sum_j dk_j I + k_j I'(c_j - 4) dc_j``; the count term
-        ``(N / mu - 1) d mu``, ``mu = Z / r^3``.
+        ``(N / mu - 1) d mu``, ``mu = Z / r^3`` (compiled, as :meth:`loglik`:
+        :mod:`multiscale.diagnose._fragments_kernel`).
         """
-        terms = self._term_derivatives(base, ext, mechanism)
-        x, lo = self.x, self.x_det[self.unit]
-        log_x = np.log(x)
-        # per term: x^(c_j - 4), and I, I' at each fragment's and each particle's limit
-        pw = [x ** (cj - 4.0) for _, cj, _, _ in terms]
-        i_f = [_power_integral(cj - 4.0, lo) for _, cj, _, _ in terms]
-        di_f = [_power_integral_dp(cj - 4.0, lo) for _, cj, _, _ in terms]
-        num = sum(k * w for (k, *_), w in zip(terms, pw, strict=True))
-        z = sum(k * i for (k, *_), i in zip(terms, i_f, strict=True))
-        if self.use_counts:
-            i_u = [_power_integral(cj - 4.0, self.x_det) for _, cj, _, _ in terms]
-            di_u = [_power_integral_dp(cj - 4.0, self.x_det) for _, cj, _, _ in terms]
-            mu = sum(k * i for (k, *_), i in zip(terms, i_u, strict=True)) / self.r3
-            count_weight = np.where(mu > 1e-12, (self.n_small / mu - 1.0) / self.r3, 0.0)
-        out = np.empty((self.n_units, len(terms[0][2])))
-        for i in range(out.shape[1]):
-            d_num = d_z = 0.0
-            d_zu = 0.0
-            for j, (k, _, dk, dc) in enumerate(terms):
-                if dk[i] == 0.0 and dc[i] == 0.0:
-                    continue
-                d_num = d_num + (dk[i] + k * dc[i] * log_x) * pw[j]
-                d_z = d_z + dk[i] * i_f[j] + k * dc[i] * di_f[j]
-                if self.use_counts:
-                    d_zu = d_zu + dk[i] * i_u[j] + k * dc[i] * di_u[j]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                out[:, i] = np.bincount(self.unit, weights=d_num / num - d_z / z,
-                                        minlength=self.n_units)
-            if self.use_counts:
-                out[:, i] += count_weight * d_zu
-        return out
+        return self._rows(self._term_derivatives(base, ext, mechanism), True)
 
     def _cdf(self, base, ext, mechanism, x, x_det_unit) -> np.ndarray:
         """Number fraction of the small fragments below ``x`` (same shapes)."""
