@@ -25,6 +25,7 @@ import numpy as np
 import xarray as xr
 
 from multiscale.curves import analyse_curve, effective_modulus
+from multiscale.diagnose._curves_kernel import _fit_contact_rows
 from multiscale.diagnose.locate import Comparison, trend_comparison, unit_mean_comparison
 from multiscale.errors import MultiscaleError, RecordingError
 
@@ -101,23 +102,6 @@ def _per_curve(yield_pressure):
         np.asarray(yield_pressure, dtype=float)[:, None]
 
 
-def _contact_jacobian(delta, diameter, log_k, yield_pressure):
-    """Force and its derivatives in ``(contact shift, log E*)`` of a batch of curves
-    (:func:`_batch_force`): ``f`` (c, n) and ``jac`` (c, n, 2)."""
-    alpha, f, k, r, yp = _batch_force(delta, diameter, log_k, yield_pressure)
-    jac = np.empty(delta.shape + (2,))
-    jac[..., 0] = -k * np.sqrt(r) * np.sqrt(alpha)  # d/d shift = -(1/2) dF/dalpha
-    jac[..., 1] = f
-    if yp is not None:
-        ay, fy = yp
-        p_y = _per_curve(yield_pressure)
-        plastic = alpha > ay
-        jac[..., 0] = np.where(plastic, -0.5 * np.pi * p_y * r, jac[..., 0])
-        jac[..., 1] = np.where(plastic, -2.0 * fy + 2.0 * np.pi * p_y * r * ay,
-                               jac[..., 1])
-    return f, jac
-
-
 def _elastic_below(delta, diameter, log_k) -> np.ndarray:
     """Per curve, the yield pressure below which some sample of ``delta`` (c, n) would be
     plastic at modulus ``exp(log_k)`` (c,): ``alpha <= alpha_y`` everywhere above it, where
@@ -132,58 +116,24 @@ def _fit_contact(delta, force, diameter, log_k, yield_pressure, reach, max_iter=
     of a batch of curves of equal length (``yield_pressure`` one value or one per curve).
 
     Levenberg-Marquardt with the analytic Jacobian, each curve on its own (its own damping,
-    acceptance and stop, exactly as one curve alone would run), the curves' linear algebra
-    stacked. ``delta``, ``force`` (c, n); ``diameter``, ``log_k``, ``reach`` (c,). Returns
-    ``(shift, log E*)``, each shape (c,), and with ``track`` the largest
+    acceptance and stop), compiled (:mod:`multiscale.diagnose._curves_kernel`, which has the
+    iteration). ``delta``, ``force`` (c, n); ``diameter``, ``log_k``, ``reach`` (c,).
+    Returns ``(shift, log E*)``, each shape (c,), and with ``track`` the largest
     :func:`_elastic_below` over every point the fit evaluated, per curve (else None): a
     Thornton fit with a yield pressure above it evaluates the same elastic forces at every
     step, so it takes the same steps to the same result, bit for bit.
     """
     n_c = delta.shape[0]
-    u = np.zeros((n_c, 2))
-    u[:, 1] = log_k
-    lo = np.stack([-reach, log_k - 2.5], axis=1)
-    hi = np.stack([reach, log_k + 2.5], axis=1)
-    f, jac = _contact_jacobian(delta, diameter, u[:, 1], yield_pressure)
-    bound = _elastic_below(delta, diameter, u[:, 1]) if track else None
-    res = f - force
-    rss = np.matmul(res[:, None, :], res[:, :, None])[:, 0, 0]
-    lam = np.full(n_c, 1e-3)
-    active = np.ones(n_c, dtype=bool)
-    for _ in range(max_iter):
-        a = np.flatnonzero(active)
-        if a.size == 0:
-            break
-        ja, ra = jac[a], res[a]
-        jt = ja.transpose(0, 2, 1)
-        jtj = np.matmul(jt, ja)
-        g = np.matmul(jt, ra[:, :, None])
-        damp = np.zeros_like(jtj)
-        damp[:, [0, 1], [0, 1]] = np.diagonal(jtj, axis1=1, axis2=2) + 1e-300
-        step = np.linalg.solve(jtj + lam[a, None, None] * damp, -g)[:, :, 0]
-        ua = u[a]
-        trial = np.clip(ua + step, lo[a], hi[a])
-        delta_t = delta[a] - trial[:, :1]
-        f_t, jac_t = _contact_jacobian(delta_t, diameter[a], trial[:, 1],
-                                       yield_pressure if np.ndim(yield_pressure) == 0
-                                       else yield_pressure[a])
-        if track:
-            bound[a] = np.maximum(bound[a], _elastic_below(delta_t, diameter[a], trial[:, 1]))
-        res_t = f_t - force[a]
-        rss_t = np.matmul(res_t[:, None, :], res_t[:, :, None])[:, 0, 0]
-        rss_a = rss[a]
-        better = rss_t <= rss_a
-        done = better & (rss_a - rss_t <= 1e-12 * rss_a) & np.all(
-            np.abs(trial - ua) < [1e-12, 1e-9], axis=1)
-        take = a[better]
-        u[take], res[take], jac[take], rss[take] = (trial[better], res_t[better],
-                                                     jac_t[better], rss_t[better])
-        lam[take] = np.maximum(lam[take] / 10.0, 1e-12)
-        worse = a[~better]
-        lam[worse] *= 10.0
-        active[a[done]] = False
-        active[worse[lam[worse] > 1e12]] = False
-    return u[:, 0], u[:, 1], bound
+    shift, log_e, bound = np.empty(n_c), np.empty(n_c), np.empty(n_c)
+    _fit_contact_rows(np.ascontiguousarray(delta, dtype=float),
+                      np.ascontiguousarray(force, dtype=float),
+                      np.ascontiguousarray(diameter, dtype=float),
+                      np.ascontiguousarray(log_k, dtype=float),
+                      np.ascontiguousarray(np.broadcast_to(np.asarray(yield_pressure,
+                                                                      dtype=float), (n_c,))),
+                      np.ascontiguousarray(reach, dtype=float), int(max_iter), bool(track),
+                      shift, log_e, bound)
+    return shift, log_e, bound if track else None
 
 
 class CurvesComponent:
@@ -315,7 +265,7 @@ class CurvesComponent:
         Hertz analysis' point): held at the Hertz point it biased ``p_y`` by ~1 % (the Hertz
         fit of a Thornton curve puts the contact late) while the likelihood of many samples
         per curve claims a few 0.1 %.  Levenberg-Marquardt in ``(delta0, log E*)`` with the
-        analytic Jacobian (:func:`_contact_jacobian`), curves of equal length stacked (each
+        analytic Jacobian (:func:`_fit_contact`, compiled), curves of equal length stacked (each
         fitted as it would be alone, bit for bit).  Returns ``(delta0, E, residuals)`` per
         curve, in order; residuals = model - recorded (N).
 
