@@ -13,10 +13,10 @@ keyed by the source file of each compiled function, and it goes stale only for a
 calls compiled functions of *another* file. The kernels of this layer
 (``multiscale.comminution.breakage._tile_kernel``,
 ``multiscale.comminution.selection._interpolate_in_place``, the diagnosis's in
-``multiscale.diagnose._sieve_kernels``, ``_fragments_kernel``, ``_curves_kernel`` and
-``multiscale.diagnose.locate``) call none, so numba's own check of their file's modification
-time and size is enough. A kernel added here that calls compiled code of
-another module must bring that invalidation with it.
+``multiscale.diagnose._sieve_kernels``, ``_fragments_kernel``, ``_curves_kernel``,
+``_crushing_kernel`` and ``multiscale.diagnose.locate``) call none, so numba's own check
+of their file's modification time and size is enough. A kernel added here that calls
+compiled code of another module must bring that invalidation with it.
 
 :func:`njit` compiles at the first call (numba is imported then, see :class:`_Kernel`), so a
 kernel of this layer is a Python object until then: compiled code cannot call it.
@@ -35,8 +35,8 @@ class _Kernel:
 
     numba is imported then, not when the module defining the kernel is: its import and
     the first dispatch of any compiled function (~0.3 s each on one core) are paid only by
-    a run that calls a kernel (a diagnosis of crushing tests alone calls none). The compiled
-    dispatcher (numba's, with its on-disk cache) is :attr:`dispatcher`.
+    a run that calls a kernel. The compiled dispatcher (numba's, with its on-disk cache) is
+    :attr:`dispatcher`.
     """
 
     def __init__(self, py_func) -> None:

@@ -23,6 +23,7 @@ import xarray as xr
 from scipy import special
 
 from multiscale.comminution.strength import fit_strength, make_strength
+from multiscale.diagnose._crushing_kernel import _strength_rows
 from multiscale.diagnose.covariates import Covariate, factor, family, is_covariate, parse, resolve
 from multiscale.diagnose.covariates import split as split_mechanism
 from multiscale.diagnose.locate import (
@@ -168,6 +169,11 @@ class CrushingComponent:
                 out = out * factor(form, self.family_covariates[name], float(e[0]))
         return out
 
+    def _per_test(self, b) -> np.ndarray:
+        """A shape (one value, or one per test) as a C-ordered array of one per test."""
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(b, dtype=float),
+                                                    (self.n_units,)))
+
     def _never_breaks(self, ext, mechanism) -> float | None:
         for part, e in self._parts(ext, mechanism):
             if part == "non_breaking_fraction":
@@ -210,9 +216,16 @@ class CrushingComponent:
             return logpdf, logsf
 
     def _unmixed(self, base, ext, mechanism) -> np.ndarray:
-        """Log-likelihood of each test before a non-breaking fraction mixes in."""
+        """Log-likelihood of each test before a non-breaking fraction mixes in (compiled for
+        the log-logistic and Weibull forms where every test lies inside the support:
+        :mod:`multiscale.diagnose._crushing_kernel`)."""
         s = np.maximum(self._scale(float(base[0]), ext, mechanism), 1e-300)
         b = self._shape(float(base[1]), ext, mechanism)
+        if self.form in ("logistic", "weibull"):
+            out = np.empty(self.n_units)
+            if _strength_rows(self.force, s, float(base[0]), self._per_test(b), self.broken,
+                              self.form == "weibull", False, out, out, out):
+                return out
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
             y = self.force / s
             logpdf, logsf = self._logpdf_logsf((float(base[0]), b), y)
@@ -245,18 +258,11 @@ class CrushingComponent:
             return None
         a, b0 = float(base[0]), float(base[1])
         s = np.maximum(self._scale(a, ext, mechanism), 1e-300)
-        b = np.broadcast_to(self._shape(b0, ext, mechanism), (self.n_units,))
-        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-            log_ratio = np.log(self.force / s / a)
-            t = np.exp(b * log_ratio)
-            if self.form == "logistic":
-                tl_pdf, tl_sf = -2.0 * t / (1.0 + t), -t / (1.0 + t)
-            else:
-                tl_pdf, tl_sf = -t, -t
-            # per unit change of ln s (or ln a), and of b_i
-            d_log_s = -b * np.where(self.broken, 1.0 + tl_pdf, tl_sf)
-            d_b = np.where(self.broken, log_ratio * (1.0 + tl_pdf) + 1.0 / b,
-                           log_ratio * tl_sf)
+        b = self._per_test(self._shape(b0, ext, mechanism))
+        # per unit change of ln s (or ln a), and of b_i (compiled)
+        d_log_s, d_b = np.empty(self.n_units), np.empty(self.n_units)
+        _strength_rows(self.force, s, a, b, self.broken, self.form == "weibull", True, d_b,
+                       d_log_s, d_b)
         cols = [d_log_s / a, d_b * b / b0]
         phi = self._never_breaks(ext, mechanism)
         for part, e in parts:
