@@ -28,13 +28,19 @@ def test_crushing_likelihood_equals_scipy(seed, form, n, with_zero):
     got = comp.loglik(np.array([a, b]), np.array([k]), "size_effect")
     np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
     grad = comp.loglik_grad(np.array([a, b]), np.array([k]), "size_effect")
-    if not with_zero:  # the derivatives against central differences in (a, b, k)
+    if not with_zero:  # the derivatives against central differences in (a, b, k),
+        # Richardson-extrapolated (error O(h^4): the likelihood of a sharp strength, b ~ 8,
+        # curves enough for a plain central difference to be off by 1e-5)
         x = np.array([a, b, k])
-        for i in range(3):
-            h = 1e-6 * max(abs(x[i]), 1.0)
+
+        def central(i, h):
             up, dn = x.copy(), x.copy()
             up[i] += h
             dn[i] -= h
-            num = (comp.loglik(up[:2], up[2:], "size_effect")
-                   - comp.loglik(dn[:2], dn[2:], "size_effect")) / (2 * h)
-            np.testing.assert_allclose(grad[:, i], num, rtol=1e-5, atol=1e-6)
+            return (comp.loglik(up[:2], up[2:], "size_effect")
+                    - comp.loglik(dn[:2], dn[2:], "size_effect")) / (2 * h)
+
+        for i in range(3):
+            h = 1e-3 * max(abs(x[i]), 1.0)
+            num = (4.0 * central(i, h / 2) - central(i, h)) / 3.0
+            np.testing.assert_allclose(grad[:, i], num, rtol=1e-6, atol=1e-8)

@@ -81,28 +81,48 @@ def test_power_matrices_equal_the_pbm_matrix_of_the_breakage_function(seed, n_si
         np.testing.assert_allclose(ours[i].sum(axis=0), 1.0, rtol=0, atol=4e-16 * (edges.size + 1))
 
 
-@settings(max_examples=40, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.integers(1, 12), st.integers(1, 15), st.floats(-0.2, 1.7))
-def test_selection_derivatives_equal_the_numpy_ones(seed, n_classes, n_tests, log_b):
+selection_cases = st.builds(
+    lambda seed, n_classes, n_tests, log_b: _selection_case(seed, n_classes, n_tests, log_b),
+    st.integers(0, 2**32 - 1), st.integers(1, 12), st.integers(1, 15), st.floats(-0.2, 1.7))
+
+
+def _selection_case(seed, n_classes, n_tests, log_b):
+    """A selection table, class diameters, stresses, a shape and the table's arguments."""
     from multiscale.diagnose.sieve import _GridSelection
 
     rng = np.random.default_rng(seed)
     sel = _GridSelection(5e-3)
     d = np.sort(rng.uniform(1e-4, 2e-2, n_classes))[::-1]
     stress = 10.0 ** rng.uniform(-6, 9, n_tests)
-    b = 10.0 ** log_b
+    raw = stress[:, None] * (d[None, :] / sel.d_ref) ** 2
+    return sel, d, stress, 10.0 ** log_b, raw, np.log(np.maximum(raw, 1e-30))
+
+
+@settings(max_examples=40, deadline=None)
+@given(selection_cases)
+def test_selection_derivatives_equal_the_numpy_ones(case):
+    sel, d, stress, b, raw, arg = case
     d_log, d_b = sel.derivatives(d, stress, b)
     # as numpy computed them (2026-12-21)
-    raw = stress[:, None] * (d[None, :] / sel.d_ref) ** 2
-    arg = np.log(np.maximum(raw, 1e-30))
     slope, dp = sel._slopes(b)
     m = np.searchsorted(sel.log_s, arg, side="right") - 1
     inside = (m >= 0) & (m < sel.log_s.size - 1) & (raw > 1e-30)
     m = np.minimum(np.maximum(m, 0), sel.log_s.size - 2)
-    ref_log = np.zeros((n_tests, n_classes + 1))
+    ref_log = np.zeros((stress.size, d.size + 1))
     ref_log[:, :-1] = np.where(inside, slope[m], 0.0)
     ref_b = np.zeros_like(ref_log)
     if dp is not None:
         ref_b[:, :-1] = np.interp(arg, sel.log_s, dp, left=0.0, right=dp[-1])
     np.testing.assert_array_equal(d_log, ref_log)
     np.testing.assert_allclose(d_b, ref_b, rtol=1e-12, atol=1e-15 * np.abs(ref_b).max(initial=1))
+
+
+@settings(max_examples=40, deadline=None)
+@given(selection_cases)
+def test_selection_table_equals_numpy_interp(case):
+    sel, d, stress, b, _, arg = case
+    table = sel.table(d, stress, b)
+    p = sel._at(b)
+    ref = np.zeros((stress.size, d.size + 1))
+    ref[:, :-1] = np.interp(arg, sel.log_s, p, left=0.0, right=p[-1])
+    np.testing.assert_allclose(table, ref, rtol=1e-13, atol=1e-16)

@@ -15,7 +15,10 @@ arithmetic:
   residual a plain sum rather than an exactly rounded one;
 * :func:`_stage`: one stage ``m = f - T f + B (T f)`` per sample, optionally with a fraction
   ``s`` of the fresh fragments broken once more, the mass below a cut dropped, and the
-  predicted class fractions with the unaccounted mass (floored) as the last category.
+  predicted class fractions with the unaccounted mass (floored) as the last category;
+* :func:`_stage_grad`: the derivatives of a likelihood backwards through the stage;
+* :func:`_selection_rows`: the tabulated selection of every (stress, class) pair, or its
+  derivatives in ``ln sigma`` and the strength shape.
 
 Compiled with :data:`multiscale._jit.JIT_OPTIONS` at the first call; they call no compiled
 code of another module (see :mod:`multiscale._jit`).
@@ -216,9 +219,11 @@ def _stage_grad(feed, matrix, s, cut, lost_floor, mass, probs, again, g_probs, d
 
 
 @njit
-def _selection_derivatives(diameters, stress, d_ref, log_s, slope, dp, d_log, d_b):
-    """Derivatives of the tabulated selection in ``ln sigma`` and in its shape ``b``
-    (:meth:`multiscale.diagnose.sieve._GridSelection.derivatives`, which documents them).
+def _selection_rows(diameters, stress, d_ref, log_s, p, slope, derivatives, out, d_b):
+    """The tabulated selection of every (stress, class) pair or, with ``derivatives``, its
+    derivatives in ``ln sigma`` and in the strength shape ``b``
+    (:meth:`multiscale.diagnose.sieve._GridSelection.table` and ``derivatives``, which
+    document them). The pan column is 0.
 
     Parameters
     ----------
@@ -227,52 +232,40 @@ def _selection_derivatives(diameters, stress, d_ref, log_s, slope, dp, d_log, d_
     d_ref : float
     log_s : ndarray, shape (S,)
         Ascending nodes of the table in ``ln(sigma d^2 / d_ref^2)``.
+    p : ndarray, shape (S,) or (0,)
+        The selection at the nodes (table) or its derivative in ``b`` (derivatives; empty:
+        ``b`` beyond the grid, 0), interpolated linearly at
+        ``ln(max(sigma d^2 / d_ref^2, 1e-30))``, 0 below the first node and ``p[-1]`` above
+        the last (as ``np.interp(arg, log_s, p, left=0, right=p[-1])``).
     slope : ndarray, shape (S - 1,)
-        The selection's slope on each interval.
-    dp : ndarray, shape (S,) or (0,)
-        Its derivative in ``b`` at the nodes; empty: ``b`` beyond the grid (0).
-    d_log, d_b : ndarray, shape (T, n + 1)
-        Filled; the pan column 0.
+        The selection's slope on each interval (read with ``derivatives``).
+    derivatives : bool
+    out, d_b : ndarray, shape (T, n + 1)
+        ``out`` the table, or with ``derivatives`` the derivative in ``ln sigma`` (the slope
+        of the argument's interval, 0 outside the table and where the argument is floored)
+        and ``d_b`` the one in ``b``.
     """
     n_s = log_s.size
-    d_log[:, :] = 0.0
-    d_b[:, :] = 0.0
+    k = diameters.size
     for u in range(stress.size):
-        for i in range(diameters.size):
+        for i in range(k + 1):
+            out[u, i] = 0.0
+            if derivatives:
+                d_b[u, i] = 0.0
+        for i in range(k):
             ratio = diameters[i] / d_ref
             raw = stress[u] * ratio ** 2
             arg = np.log(max(raw, 1e-30))
             m = np.searchsorted(log_s, arg, side="right") - 1
-            if 0 <= m < n_s - 1 and raw > 1e-30:
-                d_log[u, i] = slope[m]
-            if dp.size:
-                if m < 0:
-                    d_b[u, i] = 0.0
-                elif m >= n_s - 1:
-                    d_b[u, i] = dp[n_s - 1]
-                else:
-                    d_b[u, i] = dp[m] + (arg - log_s[m]) * (dp[m + 1] - dp[m]) / (
-                        log_s[m + 1] - log_s[m])
-
-
-@njit
-def _selection_table(diameters, stress, d_ref, log_s, p, out):
-    """The tabulated selection of every (stress, class) pair, ``out`` (T, n + 1) with the pan
-    column 0: ``p`` (S,) interpolated linearly at ``ln(max(sigma d^2 / d_ref^2, 1e-30))`` on
-    the ascending nodes ``log_s`` (S,), 0 below the first and ``p[-1]`` above the last (as
-    ``np.interp(arg, log_s, p, left=0, right=p[-1])``)."""
-    n_s = log_s.size
-    k = diameters.size
-    for u in range(stress.size):
-        for i in range(k):
-            ratio = diameters[i] / d_ref
-            arg = np.log(max(stress[u] * ratio ** 2, 1e-30))
-            m = np.searchsorted(log_s, arg, side="right") - 1
-            if m < 0:
-                out[u, i] = 0.0
+            if derivatives and 0 <= m < n_s - 1 and raw > 1e-30:
+                out[u, i] = slope[m]
+            if p.size == 0 or m < 0:
+                value = 0.0
             elif m >= n_s - 1:
-                out[u, i] = p[n_s - 1]
+                value = p[n_s - 1]
             else:
-                out[u, i] = p[m] + (arg - log_s[m]) * (p[m + 1] - p[m]) / (
-                    log_s[m + 1] - log_s[m])
-        out[u, k] = 0.0
+                value = p[m] + (arg - log_s[m]) * (p[m + 1] - p[m]) / (log_s[m + 1] - log_s[m])
+            if derivatives:
+                d_b[u, i] = value
+            else:
+                out[u, i] = value

@@ -41,8 +41,7 @@ from multiscale.comminution.selection import Selection
 from multiscale.comminution.strength import make_strength
 from multiscale.diagnose._sieve_kernels import (
     _power_matrices,
-    _selection_derivatives,
-    _selection_table,
+    _selection_rows,
     _stage,
     _stage_grad,
 )
@@ -137,9 +136,9 @@ class _GridSelection:
         out = memo.get(key)
         if out is None:
             out = np.empty((stress.size, diameters.size + 1))
-            _selection_table(np.ascontiguousarray(diameters, dtype=float),
-                             np.ascontiguousarray(stress, dtype=float), float(self.d_ref),
-                             self.log_s, self._at(b), out)
+            _selection_rows(np.ascontiguousarray(diameters, dtype=float),
+                            np.ascontiguousarray(stress, dtype=float), float(self.d_ref),
+                            self.log_s, self._at(b), self._d_log_s, False, out, out)
             if len(memo) >= 8:
                 memo.pop(next(iter(memo)))
             memo[key] = out
@@ -159,14 +158,14 @@ class _GridSelection:
         argument is floored) and 0 for ``b`` beyond an end of ``B_GRID`` (at an end, the
         derivative into the grid). At a node of ``log_s`` the derivative is the right-hand
         one, at one of ``B_GRID`` the left-hand one. The pan column is 0. Compiled
-        (:func:`multiscale.diagnose._sieve_kernels._selection_derivatives`).
+        (:func:`multiscale.diagnose._sieve_kernels._selection_rows`).
         """
         slope, dp = self._slopes(float(b))
         d_log = np.empty((stress.size, diameters.size + 1))
         d_b = np.empty_like(d_log)
-        _selection_derivatives(np.ascontiguousarray(diameters, dtype=float),
-                               np.ascontiguousarray(stress, dtype=float), float(self.d_ref),
-                               self.log_s, slope, _NO_DP if dp is None else dp, d_log, d_b)
+        _selection_rows(np.ascontiguousarray(diameters, dtype=float),
+                        np.ascontiguousarray(stress, dtype=float), float(self.d_ref),
+                        self.log_s, _NO_DP if dp is None else dp, slope, True, d_log, d_b)
         return d_log, d_b
 
     def _slopes(self, b: float) -> tuple[np.ndarray, np.ndarray | None]:
