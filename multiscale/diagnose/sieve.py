@@ -4,7 +4,10 @@ Base model: the population-balance model of :mod:`pbm` (one stage: every particl
 once to the bed stress, a single-break PBM) with the selection of
 :class:`multiscale.comminution.selection.Selection` (strength from the crushing tests when
 present) and the breakage function ``B = x^c`` (:class:`~multiscale.comminution.breakage.
-BreakageFunction`, ``c`` fitted to the products).  The feed of each sieved sample is its
+BreakageFunction`, ``c`` fitted to the products; the matrix and the stage are compiled in
+:mod:`multiscale.diagnose._sieve_kernels`, equal to :func:`pbm.matrix.breakage_matrix` of a
+``BreakageFunction`` and to :class:`pbm.compression.CompressionModel`'s stage to rounding,
+tested).  The feed of each sieved sample is its
 recorded ``before`` analysis; the prediction is compared with its ``after`` analysis by a
 Dirichlet-multinomial likelihood on the class mass fractions of the before mass, plus the
 mass unaccounted for (before - after; pseudo-counts ``N p`` with ``N = 1000``, concentration
