@@ -72,3 +72,14 @@ def test_any_single_recording_kind_runs(tmp_path, kinds):
     assert rep.mechanism == "none" or rep.mechanism in CATALOGUE
     assert {c["data"] for c in rep.candidates} == {
         {"fragments": "fragments", "curves": "curves", "sieve": "sieve"}[kinds[0]]}
+
+
+def test_figure_labels_of_family_members_are_short():
+    from multiscale.diagnose.covariates import identifier
+    from multiscale.diagnose.report import _short_mechanism
+
+    fam = identifier("sieve", "dmax_ratio", "strain_rate", "exponential")
+    assert _short_mechanism(fam) == "dmax_ratio ~ strain_rate (exp)"
+    assert _short_mechanism(f"secondary_breakage + {fam}") == \
+        "secondary_breakage + dmax_ratio ~ strain_rate (exp)"
+    assert _short_mechanism("size_effect") == "size_effect"

@@ -9,6 +9,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from multiscale.diagnose.covariates import is_covariate, parse, split
+
 if TYPE_CHECKING:
     import xarray as xr
 
@@ -246,16 +248,19 @@ class DiagnosisReport:
         ax.axvline(0, color="k", lw=0.5)
         ax.set_xlabel("standardized residual (red: significant, BH)")
         ax.legend(fontsize=7)
-        ax = axes[1]
+        ax = axes[1]  # one bar per scored candidate, labelled in rows (dozens of them)
         cands = [c for c in self.candidates if "score" in c]
-        ax.bar(range(len(cands)), [c["score"] for c in cands],
-               color=["tab:green" if c["verdict"].startswith("named") else "tab:gray"
-                      for c in cands])
-        ax.axhline(self.calibration["threshold"], color="tab:red", ls="--",
-                   label="calibrated threshold")
-        ax.set_xticks(range(len(cands)), [f"{c['mechanism']}\n({c['data']})" for c in cands],
-                      rotation=60, fontsize=7)
-        ax.set_ylabel("score  -log p(LR gain)")
+        y = np.arange(len(cands))
+        ax.barh(y, [c["score"] for c in cands],
+                color=["tab:green" if c["verdict"].startswith("named") else "tab:gray"
+                       for c in cands])
+        ax.axvline(self.calibration["threshold"], color="tab:red", ls="--",
+                   label="calibrated threshold (round 1)")
+        ax.set_yticks(y, [f"{_short_mechanism(c['mechanism'])} ({c['data']}, round "
+                          f"{c.get('round', 1)})"[:60] for c in cands],
+                      fontsize=max(3, min(7, 240 // max(len(cands), 1))))
+        ax.invert_yaxis()
+        ax.set_xlabel("score  -log p(LR gain) (green: named)")
         ax.legend(fontsize=7)
         ax = axes[2]
         fd = self.figure_data
@@ -274,3 +279,17 @@ class DiagnosisReport:
         from multiscale.figures import save  # atomic: temporary name, then rename
 
         return save(fig, path, dpi=120, bbox_inches=None)
+
+
+def _short_mechanism(mechanism: str) -> str:
+    """A mechanism as a figure labels it: a covariate-family member
+    ``covariate|data|parameter|covariate|form`` as ``parameter ~ covariate (form)``, the
+    parts of a combination joined by ``+``."""
+    parts = []
+    for part in split(mechanism):
+        if is_covariate(part):
+            _, parameter, covariate, form = parse(part)
+            parts.append(f"{parameter} ~ {covariate} ({form[:3]})")
+        else:
+            parts.append(part)
+    return " + ".join(parts)
