@@ -8,11 +8,12 @@ from multiscale.comminution.breakage import BreakageFunction
 from multiscale.comminution.strength import make_strength
 from multiscale.curves import effective_modulus, hertz_force
 from multiscale.diagnose import CATALOGUE, fitting
+from multiscale.diagnose._sieve_kernels import _stage
 from multiscale.diagnose.covariates import resolve
 from multiscale.diagnose.crushing import CrushingComponent
 from multiscale.diagnose.curves import CurvesComponent, contact_force
 from multiscale.diagnose.fragments import FragmentsComponent, _power_integral
-from multiscale.diagnose.sieve import SieveComponent, _one_stage
+from multiscale.diagnose.sieve import _LOST_FLOOR, SieveComponent
 from multiscale.sieves import DEFAULT_APERTURES, sieve_analysis
 from pbm.compression import CompressionModel
 from pbm.grid import SizeGrid
@@ -96,7 +97,9 @@ def test_one_stage_update_equals_the_pbm():
     feed[:, -1] = 0
     path = StressPath(np.array([5e-3]), np.array([7e5]))
     table = model.table(path)
-    ours = _one_stage(feed, model.matrix, np.repeat(table, 3, axis=0))
+    ours = np.empty_like(feed)  # the stage the sieve component computes, no secondary
+    _stage(feed, np.ascontiguousarray(model.matrix)[None], np.repeat(table, 3, axis=0), -1.0,
+           False, _LOST_FLOOR, ours, np.empty((3, feed.shape[1] + 1)), np.empty_like(feed))
     for i in range(3):
         np.testing.assert_allclose(ours[i], model.predict(feed[i], path).mass[-1], rtol=1e-12,
                                    atol=1e-15)

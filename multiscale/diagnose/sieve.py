@@ -36,7 +36,6 @@ Extensions:
 from __future__ import annotations
 
 import bisect
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -383,8 +382,9 @@ class SieveComponent:
         return out
 
     def _model(self, c: float, r: float, d_cut: float
-               ) -> tuple[_OneStage, np.ndarray, bool, np.ndarray]:
-        """The single-break PBM of ``B = x^c``, ``d_max = r d_p``, on the sieve grid, with the
+               ) -> tuple[np.ndarray, np.ndarray, bool, np.ndarray]:
+        """The breakage matrix of the single-break PBM of ``B = x^c``, ``d_max = r d_p``
+        (shape (n + 1, n + 1)), on the sieve grid with the
         pan split at ``d_cut`` when that lies between 0.1 um and the finest sieve; its class
         edges (descending, the pan below the last), whether it is cut, and the classes'
         diameters (the selection's). The last few are kept: a
@@ -398,12 +398,11 @@ class SieveComponent:
         out = self._models.get(key)
         if out is None:
             edges = np.append(self.grid.edges, d_cut) if cut else self.grid.edges.copy()
-            stage = _OneStage(_test_matrices(edges, np.array([c]), np.array([r]),
-                                             _PARENT_POINTS)[0])
+            matrix = _test_matrices(edges, np.array([c]), np.array([r]), _PARENT_POINTS)[0]
             if len(self._models) >= 64:
                 self._models.pop(next(iter(self._models)))
             # the classes' diameters, as SizeGrid(edges).diameters[:-1]
-            out = self._models[key] = (stage, edges, cut, np.sqrt(edges[:-1] * edges[1:]))
+            out = self._models[key] = (matrix, edges, cut, np.sqrt(edges[:-1] * edges[1:]))
         return out
 
     def _parts(self, mechanism: str | None) -> list[tuple[str, int, int, tuple | None]]:
@@ -422,7 +421,8 @@ class SieveComponent:
 
     def _inputs(self, base, ext, mechanism) -> tuple:
         """What :meth:`predict` needs before the mass balance: the mechanism's parameters
-        by part ``named``, the PBM ``model``, its class ``edges``, whether a cut class is added
+        by part ``named``, the PBM's breakage ``matrix``, its class ``edges``, whether a cut
+        class is added
         (``cut``), the selection's ``diameters``, the bed ``stress`` per sample (Pa per N of
         strength scale), the shape ``b``, and per-test breakage (``per_test``, ``c_t``,
         ``r_t``, shapes (t,))."""
@@ -434,7 +434,7 @@ class SieveComponent:
         # a cut above the finest sieve loses the whole pan (and the sieve data cannot say
         # more): clamp just below it
         d_cut = min(d_cut, 0.999 * self.apertures[-2])
-        model, edges, cut, diameters = self._model(c, r, d_cut)
+        matrix, edges, cut, diameters = self._model(c, r, d_cut)
         stress = lam * self.sigma0
         if "wall_friction" in named:
             stress = stress * np.exp(-4.0 * float(named["wall_friction"][0]) * self.depth /
@@ -456,7 +456,7 @@ class SieveComponent:
                     r_t = np.clip(r_t * f, 0.05, 1.0)
                 per_test = per_test or parameter != "bed_stress"
         per_test = per_test and (np.ptp(c_t) > 0 or np.ptp(r_t) > 0)
-        return named, model, edges, cut, diameters, stress, b, per_test, c_t, r_t
+        return named, matrix, edges, cut, diameters, stress, b, per_test, c_t, r_t
 
     def _feed(self, cut: bool) -> np.ndarray:
         """The feed per sample, with an empty class below the cut when there is one."""
@@ -465,20 +465,26 @@ class SieveComponent:
 
     def predict(self, base, ext, mechanism) -> np.ndarray:
         """Predicted after-fractions per sample and the unaccounted mass, shape (t, a + 1)."""
-        named, model, edges, cut, diameters, stress, b, per_test, c_t, r_t = self._inputs(
-            base, ext, mechanism)
+        return self._forward(self._inputs(base, ext, mechanism))[1]
+
+    def _forward(self, inputs: tuple) -> tuple:
+        """The stage (:func:`multiscale.diagnose._sieve_kernels._stage`) at :meth:`_inputs`
+        ``inputs``: ``(mass, probs, again, feed, s)``, the mass after the stage, the
+        predicted fractions, the mass change per unit of secondary breakage (with it), the
+        feed, and ``s`` (-1 without secondary breakage)."""
+        named, matrix, edges, cut, diameters, stress, b, per_test, c_t, r_t = inputs
         table = self._selection.table(diameters, stress, b)
         feed = self._feed(cut)
         if per_test:  # one breakage matrix per test (breakage varying with a covariate)
-            matrices = _test_matrices(edges, np.clip(c_t, 0.05, 200.0), r_t,
-                                      model.parent_points)
+            matrices = _test_matrices(edges, np.clip(c_t, 0.05, 200.0), r_t, _PARENT_POINTS)
         else:
-            matrices = model.matrix.reshape((1,) + model.matrix.shape)
+            matrices = matrix.reshape((1,) + matrix.shape)
         s = float(named["secondary_breakage"][0]) if "secondary_breakage" in named else -1.0
         mass = np.empty_like(feed)
-        out = np.empty((feed.shape[0], feed.shape[1] + (0 if cut else 1)))
-        _stage(feed, matrices, table, s, cut, _LOST_FLOOR, mass, out, np.empty_like(feed))
-        return out
+        again = np.empty_like(feed)
+        probs = np.empty((feed.shape[0], feed.shape[1] + (0 if cut else 1)))
+        _stage(feed, matrices, table, s, cut, _LOST_FLOOR, mass, probs, again)
+        return mass, probs, again, feed, s
 
     def loglik(self, base, ext, mechanism) -> np.ndarray:
         if getattr(self, "_counts_term_of", None) is not self.counts:
@@ -507,18 +513,10 @@ class SieveComponent:
         parts = self._parts(mechanism)
         if any(pp is not None and pp[1] != "bed_stress" for *_, pp in parts):
             return None
-        named, model, _, cut, diameters, stress, b, _, _, _ = self._inputs(base, ext,
-                                                                            mechanism)
+        inputs = self._inputs(base, ext, mechanism)
+        named, matrix, _, cut, diameters, stress, b, _, _, _ = inputs
         _, _, lam, conc, _ = self._unpack(base)
-        table = self._selection.table(diameters, stress, b)
-        feed = self._feed(cut)
-        matrix = model.matrix
-        s = float(named["secondary_breakage"][0]) if "secondary_breakage" in named else -1.0
-        mass = np.empty_like(feed)
-        again = np.empty_like(feed)
-        probs = np.empty((feed.shape[0], feed.shape[1] + (0 if cut else 1)))
-        _stage(feed, matrix.reshape((1,) + matrix.shape), table, s, cut, _LOST_FLOOR, mass,
-               probs, again)
+        mass, probs, again, feed, s = self._forward(inputs)
         g_p, g_conc = dirichlet_multinomial_grad(self.counts, probs, conc)
         d_log, d_b = self._selection.derivatives(diameters, stress, b)
         g = np.empty((feed.shape[0], 3))
@@ -681,33 +679,6 @@ def _test_matrices(edges: np.ndarray, c: np.ndarray, r: np.ndarray, parent_point
     out = np.empty((c.size, edges.size, edges.size))
     _power_matrices(edges, c, np.ascontiguousarray(r, dtype=float), t, w, out)
     return out
-
-
-def _one_stage(feed: np.ndarray, matrix: np.ndarray, table: np.ndarray) -> np.ndarray:
-    """One PBM stage for many samples at once: ``m = f - T f + B (T f)``.
-
-    ``feed`` (t, n + 1), ``matrix`` the PBM breakage matrix (n + 1, n + 1), ``table`` the
-    cumulative selection (t, n + 1).  For a single stage from an unloaded feed this is what
-    :meth:`pbm.compression.CompressionModel.predict` computes (the tests check it equal);
-    compiled (:func:`multiscale.diagnose._sieve_kernels._stage`, which :meth:`predict` calls
-    with the rest of the prediction) because it sits inside the likelihood.
-    """
-    feed = np.ascontiguousarray(feed, dtype=float)
-    mass = np.empty_like(feed)
-    out = np.empty((feed.shape[0], feed.shape[1] + 1))
-    _stage(feed, np.ascontiguousarray(matrix, dtype=float)[None], np.ascontiguousarray(
-        table, dtype=float), -1.0, False, _LOST_FLOOR, mass, out, np.empty_like(feed))
-    return mass
-
-
-@dataclass(frozen=True, eq=False)
-class _OneStage:
-    """A single-break PBM (:class:`pbm.compression.CompressionModel`'s one stage,
-    :func:`_one_stage`): its breakage matrix ``(n + 1, n + 1)`` and the Gauss-Legendre
-    points across a parent class it was integrated with."""
-
-    matrix: np.ndarray
-    parent_points: int = _PARENT_POINTS
 
 
 def _simulated_fractions(simulation: dict, apertures: np.ndarray):
