@@ -16,7 +16,6 @@ import pytest
 from scipy import stats
 
 from multiscale.diagnose import fitting
-from multiscale.diagnose.crushing import _standard_logpdf_logsf
 from multiscale.diagnose.curves import CurvesComponent
 from multiscale.diagnose.locate import dirichlet_counts_term, dirichlet_multinomial_loglik
 from multiscale.diagnose.run import build_components
@@ -134,18 +133,6 @@ def test_dirichlet_counts_term_equals_inline():
     term = dirichlet_counts_term(counts)
     assert np.array_equal(dirichlet_multinomial_loglik(counts, probs, 50.0, term),
                           dirichlet_multinomial_loglik(counts, probs, 50.0))
-
-
-@pytest.mark.parametrize("frozen", [stats.fisk(c=1.0, scale=1.0),
-                                    stats.weibull_min(c=1.0, scale=1.0)])
-def test_scipy_inner_methods_equal_public_ones(frozen):
-    rng = np.random.default_rng(4)
-    t = np.exp(rng.normal(0, 3, 500))
-    lp, ls = _standard_logpdf_logsf(frozen, t)
-    assert np.array_equal(lp, frozen.logpdf(t)) and np.array_equal(ls, frozen.logsf(t))
-    edge = np.array([0.0, 1.0, np.inf])  # outside the open support: the public methods
-    lp, ls = _standard_logpdf_logsf(frozen, edge)
-    assert np.array_equal(lp, frozen.logpdf(edge)) and np.array_equal(ls, frozen.logsf(edge))
 
 
 @pytest.mark.parametrize("mech", [None, "bimodal_breakage"])

@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
-from scipy import optimize, special, stats
+from scipy import optimize, special
 
 from multiscale.errors import MultiscaleError
 
@@ -213,7 +213,12 @@ class StrengthDistribution:
         return np.exp(mu + self._size_shift(diameter))
 
     def scipy(self, diameter=None):
-        """The frozen :mod:`scipy.stats` distribution (at ``diameter`` when size-dependent)."""
+        """The frozen :mod:`scipy.stats` distribution (at ``diameter`` when size-dependent).
+
+        :mod:`scipy.stats` is imported here, at the first call: its import costs ~0.4 s,
+        which nothing else of this class needs."""
+        from scipy import stats
+
         s = self.scale(diameter)
         if self.form == "weibull":
             return stats.weibull_min(c=self.b, scale=s)
@@ -255,8 +260,13 @@ class StrengthDistribution:
         return self.scipy(diameter).pdf(np.asarray(force, dtype=float))
 
     def ppf(self, q, diameter=None) -> np.ndarray:
-        """Force (N) at breakage probability ``q``."""
-        return self.scipy(diameter).ppf(np.asarray(q, dtype=float))
+        """Force (N) at breakage probability ``q`` (0 at ``q = 0``, ``inf`` at 1):
+        ``exp(mu(d) + sigma z(q))`` with ``z`` the standard quantile of the form, the
+        inversion :meth:`sample` draws by (equal to :meth:`scipy` ``.ppf`` to rounding)."""
+        mu, sigma = self._mu_sigma()
+        with np.errstate(divide="ignore", invalid="ignore"):
+            y = mu + self._size_shift(diameter) + sigma * self._z_ppf(np.asarray(q, dtype=float))
+        return np.exp(y)
 
     def median(self, diameter=None) -> np.ndarray | float:
         """Median strength (N): ``a`` for the logistic, ``exp(a)`` lognormal, ``a ln2^(1/b)``."""

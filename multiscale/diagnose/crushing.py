@@ -35,43 +35,84 @@ from multiscale.diagnose.locate import (
     unit_mean_comparison,
 )
 from multiscale.diagnose.mechanisms import Parameter
+from multiscale.diagnose.pvalues import norm_cdf
 
 __all__ = ["CrushingComponent"]
 
 _RESERVED = {"diameter", "crushing_force", "broken", "particle_id"}
 
 
-def _standard_logpdf_logsf(unit, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``unit.logpdf(t)``, ``unit.logsf(t)`` of a frozen standard (loc 0, scale 1) scipy
-    distribution on ``(0, inf)``.
+def _reduced_shape(inside: np.ndarray) -> np.ndarray:
+    """The shape ``c = 1`` as scipy's ``argsreduce`` hands it to a distribution's formula:
+    broadcast to the arguments' size when every argument lies in the support, else one
+    element. numpy raises an array to a one-element exponent by its scalar-power path
+    (``x ** -1.0`` is ``1 / x``) and to an array exponent by ``pow``: other last bits."""
+    return np.ones(inside.size) if inside.all() else np.ones(1)
 
-    With every ``t`` inside the open support this is the distribution's own ``_logpdf`` and
-    ``_logsf`` - what the public methods compute there (``(t - 0) / 1`` is ``t``, and they
-    subtract ``log 1 = 0``), bit for bit, without their argument checks, which cost more
-    than the evaluation; for the log-logistic (``fisk``, scipy's ``burr`` with ``d = 1``)
-    and Weibull forms their formulas are written out here (the same operations on the same
-    arrays, without scipy's ``apply_where`` dispatch). Any ``t`` at or beyond the support's
-    ends (or nan) goes through the public methods.
+
+def _standard_logpdf_logsf(form: str, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``logpdf(t)``, ``logsf(t)`` of the standard (``a = b = 1``) log-logistic or Weibull
+    form as scipy.stats computes them (``fisk(c=1)``, ``weibull_min(c=1)``; scipy 1.17), bit
+    for bit, without importing :mod:`scipy.stats`; ``t`` any shape.
+
+    Inside the open support ``(0, inf)`` these are the distributions' own ``_logpdf`` and
+    ``_logsf``, what the public methods compute there (``(t - 0) / 1`` is ``t``, and they
+    subtract ``log 1 = 0``), without their argument checks, which cost more than the
+    evaluation: burr's formulas with ``d = 1`` for the log-logistic (``fisk``), the Weibull's
+    own, on the same arrays (the density's ``apply_where`` broadcasts ``c`` and ``d`` to the
+    arguments; the survival function gets ``c`` as :func:`_reduced_shape` does). At the
+    ends the public methods' values: at ``t = 0`` both 0 (the density's ``t = 0`` branch
+    gives ``log 1``), at ``t < 0`` ``-inf`` and 0, at ``inf`` both ``-inf``, nan at nan.
     """
     t = np.asarray(t, dtype=float)
-    if t.ndim != 1 or not ((t > 0.0) & (t < np.inf)).all():
-        return unit.logpdf(t), unit.logsf(t)
-    # the shapes broadcast to the arguments' shape, as scipy's argsreduce passes them (a
-    # scalar exponent would take numpy's scalar-power path: other last bits)
-    shapes = [np.broadcast_to(np.asarray(v, dtype=float), t.shape).ravel()
-              for v in unit.dist._parse_args(*unit.args, **unit.kwds)[0]]
-    name = unit.dist.name
-    if name == "fisk":  # burr._logpdf/_logsf with d = 1 at t > 0, without apply_where
-        (c,) = shapes
-        d = np.ones_like(c)  # apply_where broadcasts burr's d = 1.0 in the log density
-        logpdf = (np.log(c) + np.log(d) + special.xlogy(-c - 1, t)
-                  - special.xlog1py(d + 1, t ** (-c)))
-        return logpdf, np.log1p(-(1 + t ** (-c)) ** (-1.0))
-    if name == "weibull_min":
-        (c,) = shapes
-        power = pow(t, c)
-        return np.log(c) + special.xlogy(c - 1, t) - power, -power
-    return unit.dist._logpdf(t, *shapes), unit.dist._logsf(t, *shapes)
+    inside = (t > 0.0) & (t < np.inf)
+    x = t[inside] if not inside.all() else t
+    cd = np.ones(x.shape)
+    if form == "logistic":
+        logpdf = (np.log(cd) + np.log(cd) + special.xlogy(-cd - 1, x)
+                  - special.xlog1py(cd + 1, x ** (-cd)))
+        logsf = np.log1p(-(1 + x ** (-_reduced_shape(inside))) ** (-1.0))
+    else:
+        power = pow(x, cd)  # x ** 1 is x by either path
+        logpdf, logsf = np.log(cd) + special.xlogy(cd - 1, x) - power, -power
+    if x is t:
+        return logpdf, logsf
+    out_pdf = np.where(t == 0.0, 0.0, -np.inf)
+    out_sf = np.where(t <= 0.0, 0.0, -np.inf)
+    nan = np.isnan(t)
+    out_pdf[nan] = out_sf[nan] = np.nan
+    out_pdf[inside], out_sf[inside] = logpdf, logsf
+    return out_pdf, out_sf
+
+
+def _standard_cdf(form: str, t: np.ndarray) -> np.ndarray:
+    """``cdf(t)`` of the standard log-logistic or Weibull form as ``scipy.stats``'s
+    ``fisk(c=1)`` / ``weibull_min(c=1)`` compute it: burr's ``(1 + t^-c)^-d`` (``d = 1``)
+    or ``-expm1(-t^c)`` on the open support, 0 at ``t <= 0``, 1 at ``inf``, nan at nan."""
+    t = np.asarray(t, dtype=float)
+    out = np.where(t >= np.inf, 1.0, 0.0)
+    out[np.isnan(t)] = np.nan
+    inside = (t > 0.0) & (t < np.inf)
+    x, c = t[inside], _reduced_shape(inside)
+    out[inside] = (1 + x ** (-c)) ** (-1.0) if form == "logistic" else -special.expm1(-pow(x, c))
+    return out
+
+
+def _standard_ppf(form: str, q: np.ndarray) -> np.ndarray:
+    """``ppf(q)`` of the standard log-logistic or Weibull form as ``scipy.stats``'s
+    ``fisk(c=1)`` / ``weibull_min(c=1)`` compute it: burr's ``(q^(-1/d) - 1)^(-1/c)``
+    (``d = 1``) or ``(-log1p(-q))^(1/c)`` inside ``(0, 1)``, 0 at ``q = 0``, ``inf`` at 1,
+    nan elsewhere."""
+    q = np.asarray(q, dtype=float)
+    out = np.full(q.shape, np.nan)
+    out[q == 0.0] = 0.0
+    out[q == 1.0] = np.inf
+    inside = (q > 0.0) & (q < 1.0)
+    x, c = q[inside], _reduced_shape(inside)
+    d = 1.0  # burr's d of fisk, a Python float as scipy passes it
+    out[inside] = ((x ** (-1.0 / d) - 1) ** (-1.0 / c) if form == "logistic"
+                   else pow(-special.log1p(-x), 1.0 / c))
+    return out
 
 
 class CrushingComponent:
@@ -118,7 +159,6 @@ class CrushingComponent:
             Parameter("b", 0.3, 200.0, 1.0, "1", "strength shape"),
         )
         self._start: np.ndarray | None = None
-        self._unit = None
 
     @classmethod
     def from_dataset(cls, ds: xr.Dataset, form: str = "logistic") -> CrushingComponent:
@@ -206,12 +246,10 @@ class CrushingComponent:
         if self.form == "lognormal":
             dist = make_strength(self.form, a, b).scipy()
             return dist.logpdf(y), dist.logsf(y)
-        if self._unit is None:
-            self._unit = make_strength(self.form, 1.0, 1.0).scipy()
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
             log_ratio = np.log(y / a)
             t = np.exp(b * log_ratio)
-            logpdf, logsf = _standard_logpdf_logsf(self._unit, t)
+            logpdf, logsf = _standard_logpdf_logsf(self.form, t)
             logpdf = logpdf + np.log(b) + (b - 1.0) * log_ratio - np.log(a)
             return logpdf, logsf
 
@@ -295,10 +333,8 @@ class CrushingComponent:
         """P(y) of the base form with scale ``a`` and shape ``b`` (scalar or per test)."""
         if self.form == "lognormal":
             return make_strength(self.form, a, float(b)).cdf(y)
-        if self._unit is None:
-            self._unit = make_strength(self.form, 1.0, 1.0).scipy()
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-            return self._unit.cdf(np.exp(b * np.log(y / a)))
+            return _standard_cdf(self.form, np.exp(b * np.log(y / a)))
 
     def simulate(self, base, rng: np.random.Generator, ext=None, mechanism=None
                  ) -> CrushingComponent:
@@ -314,10 +350,8 @@ class CrushingComponent:
         if self.form == "lognormal":
             strength = make_strength(self.form, a, float(base[1])).ppf(u) * scale
         else:
-            if self._unit is None:
-                self._unit = make_strength(self.form, 1.0, 1.0).scipy()
             b = self._shape(float(base[1]), ext, mechanism)
-            strength = a * scale * self._unit.ppf(u) ** (1.0 / b)
+            strength = a * scale * _standard_ppf(self.form, u) ** (1.0 / b)
         phi = self._never_breaks(ext, mechanism)
         if phi is not None:
             strength = np.where(rng.random(self.n_units) < phi, np.inf, strength)
@@ -336,9 +370,7 @@ class CrushingComponent:
     def comparisons(self, base, ext, mechanism, rng) -> list[Comparison]:
         u = self.cdf(base, ext, mechanism)
         z = pit_normal_scores(u, ~self.broken, rng)
-        from scipy import stats
-
-        pit = stats.norm.cdf(z)
+        pit = norm_cdf(z)
         dist = make_strength(self.form, float(base[0]), float(base[1]))
         edges = dist.ppf(np.linspace(0, 1, 6))
         labels = [f"F in [{lo:.3g}, {hi:.3g}] N" for lo, hi in zip(edges[:-1], edges[1:],

@@ -25,11 +25,12 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from scipy import optimize, stats
+from scipy import optimize
 
 from multiscale.diagnose.covariates import combine, is_covariate, resolve, split
 from multiscale.diagnose.locate import Comparison
 from multiscale.diagnose.mechanisms import Parameter
+from multiscale.diagnose.pvalues import chi2_logsf, chi2_ppf
 
 __all__ = [
     "Component",
@@ -416,7 +417,7 @@ def score(base_fit: Fit, ext_fit: Fit) -> tuple[float, float]:
     """Likelihood-ratio gain ``G`` and score ``T = -log p`` (nominal chi-square p-value)."""
     g = max(0.0, 2.0 * (ext_fit.loglik - base_fit.loglik))
     df = max(ext_fit.n_parameters - base_fit.n_parameters, 1)
-    t = float(-stats.chi2.logsf(g, df)) + 0.0  # + 0.0: no -0.0 at G = 0
+    t = -chi2_logsf(g, df) + 0.0  # + 0.0: no -0.0 at G = 0
     return g, t if np.isfinite(t) else g / 2.0  # -log p ~ G/2 in the far tail
 
 
@@ -499,7 +500,7 @@ def profile_interval(
     """
     mech = best.mechanism
     p = resolve(mech).parameters[index]
-    crit = stats.chi2.ppf(level, 1) / 2.0
+    crit = chi2_ppf(level, 1) / 2.0
     x_hat = float(best.ext[index])
 
     def drop(v: float) -> float:

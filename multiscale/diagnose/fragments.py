@@ -35,12 +35,12 @@ from __future__ import annotations
 
 import numpy as np
 import xarray as xr
-from scipy import stats
 
 from multiscale.comminution.breakage import BreakageFunction, fit_breakage
 from multiscale.diagnose._fragments_kernel import _fragments_rows
 from multiscale.diagnose.locate import Comparison, trend_comparison
 from multiscale.diagnose.mechanisms import Parameter
+from multiscale.diagnose.pvalues import norm_ppf, norm_sf
 
 __all__ = ["FragmentsComponent"]
 
@@ -224,10 +224,10 @@ class FragmentsComponent:
             z = (observed[j] - expected[j]) / np.sqrt(max(expected[j], 1e-9))
             out.append(Comparison("fragment_class", f"d_f/d_max in [{e[j]:.3f}, {e[j + 1]:.3f})",
                                   self.kind, observed[j], float(expected[j]), float(z),
-                                  float(2 * stats.norm.sf(abs(z)))))
+                                  float(2 * norm_sf(abs(z)))))
         # per-particle PIT mean: fines excess of each particle, trend with its size
         u = self._cdf(base, ext, mechanism, self.x, self.x_det[self.unit])
-        score = np.bincount(self.unit, weights=stats.norm.ppf(np.clip(u, 1e-9, 1 - 1e-9)),
+        score = np.bincount(self.unit, weights=norm_ppf(np.clip(u, 1e-9, 1 - 1e-9)),
                             minlength=self.n_units) / np.maximum(self.n_small, 1)
         c = trend_comparison(score, self.parent * 1e3, "parent_diameter", self.kind, "mm")
         if c is not None:

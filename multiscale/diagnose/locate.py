@@ -28,9 +28,10 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy import optimize, special, stats
+from scipy import optimize, special
 
 from multiscale._jit import njit
+from multiscale.diagnose.pvalues import norm_isf, norm_ppf, norm_sf, spearman, t_sf
 
 __all__ = [
     "Comparison",
@@ -88,7 +89,7 @@ class Comparison:
 
 
 def _two_sided(z: float) -> float:
-    return float(2.0 * stats.norm.sf(abs(z))) if np.isfinite(z) else 1.0
+    return float(2.0 * norm_sf(abs(z))) if np.isfinite(z) else 1.0
 
 
 def benjamini_hochberg(p_values: np.ndarray, q: float = 0.05) -> np.ndarray:
@@ -339,7 +340,7 @@ def pit_normal_scores(
     u = np.asarray(cdf_at_value, dtype=float).copy()
     c = np.asarray(censored, dtype=bool)
     u[c] = u[c] + (1.0 - u[c]) * rng.uniform(size=int(c.sum()))
-    return stats.norm.ppf(np.clip(u, 1e-9, 1 - 1e-9))
+    return norm_ppf(np.clip(u, 1e-9, 1 - 1e-9))
 
 
 def uniform_bin_comparisons(
@@ -377,9 +378,9 @@ def trend_comparison(
     r, x = r[ok], x[ok]
     if r.size < 4 or np.ptp(x) == 0 or np.ptp(r) == 0:
         return None
-    rho, p = stats.spearmanr(x, r)
+    rho, p = spearman(x, r)
     p = float(p) if np.isfinite(p) else 1.0
-    z = float(np.sign(rho) * stats.norm.isf(max(p, 1e-300) / 2))
+    z = float(np.sign(rho) * norm_isf(max(p, 1e-300) / 2))
     where = f"trend with {name}" + (f" ({unit})" if unit else "")
     return Comparison(name, where, data, float(rho), 0.0, z, p)
 
@@ -398,8 +399,8 @@ def unit_mean_comparison(
         if s == 0:
             return None
         t = mean / (s / np.sqrt(v.size))
-        p = float(2 * stats.t.sf(abs(t), v.size - 1))
-        z = float(np.sign(t) * stats.norm.isf(max(p, 1e-300) / 2))
+        p = float(2 * t_sf(abs(t), v.size - 1))
+        z = float(np.sign(t) * norm_isf(max(p, 1e-300) / 2))
     else:
         z = mean / (sd / np.sqrt(v.size))
         p = _two_sided(z)
@@ -432,7 +433,7 @@ def extreme_comparisons(u: np.ndarray, data: str, values: np.ndarray | None = No
         p = float(min(1.0, 2 * min(cdf, 1.0 - cdf)))
         # further out than expected: a large maximum (cdf near 1), a small minimum (near 0)
         sign = (1.0 if cdf > 0.5 else -1.0) * (1.0 if which == "largest" else -1.0)
-        z = float(sign * stats.norm.isf(max(p, 1e-300) / 2))
+        z = float(sign * norm_isf(max(p, 1e-300) / 2))
         expected = 0.5 ** (1.0 / n) if which == "largest" else 1.0 - 0.5 ** (1.0 / n)
         observed = float(v[i]) if v is not None else level
         where = f"{which} of {n} tests" + (f" ({observed:.4g} {unit})" if unit else "")

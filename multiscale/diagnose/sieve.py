@@ -58,6 +58,7 @@ from multiscale.diagnose.locate import (
     trend_comparison,
 )
 from multiscale.diagnose.mechanisms import Parameter
+from multiscale.diagnose.pvalues import norm_sf
 from multiscale.sieves import class_labels
 from pbm.grid import SizeGrid
 from pbm.matrix import gauss_legendre_unit
@@ -553,20 +554,18 @@ class SieveComponent:
         return sim
 
     def comparisons(self, base, ext, mechanism, rng) -> list[Comparison]:
-        from scipy import stats
-
         p = self.predict(base, ext, mechanism)
         a = self._unpack(base)[3]
         labels = class_labels(self.apertures) + ["unaccounted mass (before - after)"]
         obs, exp, z = class_residuals(self.counts, p, a)
         out = [Comparison("sieve_class", lab, self.kind, float(o), float(e), float(zz),
-                          float(2 * stats.norm.sf(abs(zz))))
+                          float(2 * norm_sf(abs(zz))))
                for lab, o, e, zz in zip(labels, obs, exp, z, strict=True)]
         if self.simulated is not None and mechanism is None:
             frac = self.fractions[:, :-1] / self.fractions[:, :-1].sum(axis=1, keepdims=True)
             obs, exp, z = class_residuals(frac * _N_PSEUDO, self.simulated, a)
             out += [Comparison("sieve_class_vs_simulation", lab, self.kind, float(o), float(e),
-                               float(zz), float(2 * stats.norm.sf(abs(zz))))
+                               float(zz), float(2 * norm_sf(abs(zz))))
                     for lab, o, e, zz in zip(labels, obs, exp, z, strict=False)]
         # per-sample breakage excess: fraction below the feed's smallest class, obs - model
         fine = self._fine_mask()
