@@ -12,7 +12,12 @@ For each folder the script runs, pinned to one core (``os.sched_setaffinity``; `
   imports or compilation, the analysis) and ``warm_s`` (the same call again in that process:
   the analysis alone, with everything imported), with their CPU times ``first_cpu_s`` and
   ``warm_cpu_s`` (``time.process_time``). ``same_result`` says whether the two calls
-  gave the same report (mechanisms, AIC, parameters), as they must.
+  gave the same report (mechanisms, AIC, parameters), as they must. ``heavy_imports``
+  lists which of ``scipy.stats``, ``dask`` and ``pint`` the process had imported by then:
+  the diagnosis itself imports none of them (``tests/test_diagnose_pvalues.py``), but
+  xarray imports ``dask.array`` (~0.3 s) at its first ``Variable`` when dask is installed
+  (the ``ensemble`` extra) and ``pint`` (~0.1 s) at its first index, to recognise their
+  arrays.
 
 Folders: the built-in peppercorn folder (crushing, curves, fragments, sieve, bed curve) and,
 when present, the real rock folders of ``<repo>/../shared/real/rae2020`` (``--real DIR``;
@@ -66,6 +71,8 @@ def key(d):
 print(json.dumps({"import_s": t1 - t0, "first_s": first, "warm_s": warm,
                   "first_cpu_s": first_cpu, "warm_cpu_s": warm_cpu,
                   "same_result": key(a) == key(b),
+                  "heavy_imports": [m for m in ("scipy.stats", "dask", "pint")
+                                    if sys.modules.get(m) is not None],
                   "mechanisms": [m["mechanism"] + " (" + m["data"] + ")"
                                  for m in a["mechanisms"]]}))
 """
@@ -136,6 +143,7 @@ def main(argv=None) -> int:
               f"   import {r['import_s']:5.2f} s   first {r['first_s']:6.2f} s   "
               f"warm {r['warm_s']:6.2f} s (CPU {r['warm_cpu_s']:6.2f} s)   "
               f"{', '.join(r['mechanisms']) or 'none'}"
+              f"   imported: {', '.join(r['heavy_imports']) or 'none of scipy.stats/dask/pint'}"
               + ("" if r["same_result"] else "   (RESULTS DIFFER between calls)"))
     return 0
 
