@@ -66,6 +66,10 @@ class Scheduler:
         self._drop_cancelled()
         return sum(1 for item in self._queue if not item[3].cancelled)
 
+    def has_pending(self, priority: int) -> bool:
+        """Whether an event of ``priority`` (``BREAK``, ``CONTROL``, ...) waits to run."""
+        return any(item[1] == priority and not item[3].cancelled for item in self._queue)
+
     def step(self) -> Event:
         """Pop and run the next event; a failing handler raises :class:`EventError`."""
         self._drop_cancelled()

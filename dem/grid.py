@@ -23,6 +23,48 @@ import numpy as np
 from dem._jit import njit
 
 
+def cell_order(x: np.ndarray, box: np.ndarray, cell_size: float) -> np.ndarray:
+    """Particles in rows of cells of the search grid: the order in which the pair loop runs
+    fastest.
+
+    With the axes ranked by the particles' extent (``a0`` the longest, ``a2`` the shortest),
+    the particles are ordered by their cell along ``a0`` (slowest), then by their cell
+    along ``a2``, then by their coordinate along ``a1``: each row of cells along ``a1`` is
+    swept in order, and each thread's range of particles is a slab across the longest axis,
+    whose faces (where pairs cross from one range into the next) are the smallest.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n, 3)
+        Positions (m), inside ``box``.
+    box : ndarray, shape (2, 3)
+        Lower and upper corner of the search grid (m).
+    cell_size : float
+        Edge of a cell (m), as :func:`_sort_into_cells` divides ``box``.
+
+    Returns
+    -------
+    order : ndarray of int64, shape (n,)
+        ``order[k]`` is the particle that comes k-th (ties by index).
+
+    On 30 000 spheres of a flat bed numbered at random (``studies/benchmarks/numbering.py``,
+    one process, orders taking turns, particle-steps per second on one / two threads): this
+    order 1.28e7 / 2.2e7, the benchmark's tile order 1.18e7 / 2.17e7; the cells numbered x
+    fastest (LAMMPS's ``atom_modify sort`` bins) 9.5e6 with the particles of a cell in
+    index order and 1.25e7 / 1.67e7 with them by x (slabs across the short axis cut many
+    pairs on two threads); rows along the short axis 8.6e6 on one; a Morton (Z-curve)
+    order, which puts a pair's two spheres closest in the arrays (median 8 rows apart),
+    8.5e6; at random 6.2e6 / 6.5e6.
+    """
+    x = np.asarray(x, dtype=float)
+    n_cells = np.maximum(((box[1] - box[0]) / cell_size).astype(np.int64), 1)
+    edge = (box[1] - box[0]) / n_cells
+    ijk = np.clip(np.floor((x - box[0]) / edge).astype(np.int64), 0, n_cells - 1)
+    extent = x.max(axis=0) - x.min(axis=0) if x.shape[0] else np.zeros(3)
+    a0, a1, a2 = np.argsort(-extent, kind="stable")
+    return np.lexsort((x[:, a1], ijk[:, a2], ijk[:, a0])).astype(np.int64)
+
+
 @njit
 def _sort_into_cells(n, x, box, cell_size, err):
     """The cell of each particle and a counting sort of the particles by cell: (cell (n,),

@@ -139,6 +139,34 @@ class Particles:
         self.n = m
         return new_index
 
+    def permute(self, order) -> np.ndarray:
+        """Renumber the particles: new row ``k`` holds old row ``order[k]``.
+
+        Parameters
+        ----------
+        order : array_like of int, shape (n,)
+            A permutation of ``0..n-1``.
+
+        Returns
+        -------
+        new_index : ndarray of int64, shape (n,)
+            The new index of each old one (``new_index[order[k]] == k``).
+
+        ``break_index`` is not a per-particle field but the kernel's list of the particles
+        that broke in its last call, read by the break handler before anything else runs;
+        it is left as it is.
+        """
+        order = np.asarray(order, dtype=np.int64)
+        if order.shape != (self.n,) or not np.array_equal(np.sort(order), np.arange(self.n)):
+            raise DemInputError(f"order must be a permutation of the {self.n} particle indices")
+        for name in VECTOR_FIELDS + FLOAT_FIELDS + INT_FIELDS:
+            if name != "break_index":
+                arr = getattr(self, name)
+                arr[: self.n] = arr[: self.n][order]
+        new_index = np.empty(self.n, dtype=np.int64)
+        new_index[order] = np.arange(self.n)
+        return new_index
+
     # convenient read-only views of the active particles
     def view(self, name: str) -> np.ndarray:
         """The first ``n`` rows of field ``name`` (a view)."""

@@ -24,7 +24,7 @@ from dem.errors import DemInputError
 from dem.material import effective_modulus
 from dem.particles import Particles
 from dem.results import TIME_SERIES, build_dataset
-from dem.simulation import Simulation
+from dem.simulation import PARTICLES_PER_THREAD, Simulation
 from dem.walls import Cylinder, floor, platen
 
 #: Default platen speed (m/s). The experiment's 1 mm/min is impractical in DEM; 0.05 m/s is
@@ -376,6 +376,12 @@ def _bed_simulation(p: Particles, cylinder_radius: float, height: float, contact
                       skin=skin, speed_limit=speed_limit)
 
 
+#: Spheres from which :func:`bed` keeps them in rows of cells: one thread's share of a
+#: kernel call (:data:`dem.simulation.PARTICLES_PER_THREAD`). Below it the bed's hot arrays
+#: (~150 B a sphere) stay in the caches in any order, and its results keep their bits.
+SORT_FROM = PARTICLES_PER_THREAD
+
+
 def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
         size_distribution: str = "bins", cylinder_radius: float = 0.020,
         insertion_bottom: float = 0.022, insertion_speed: float = 0.5,
@@ -405,6 +411,10 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
     released from contacts loaded near their strength fly off at 10-30 m/s in a peppercorn
     bed (the elastic energy of a Hertz contact at the crushing force), so breakage runs need
     a higher limit than the 20 m/s default; the overlap check still guards stability.
+    Beds of :data:`SORT_FROM` spheres or more are renumbered in rows of cells
+    (:meth:`dem.simulation.Simulation.sort_particles`) after insertion, whose order is
+    random in space, and again after settling: at that size the arrays outgrow the caches and
+    the bed runs on threads (``studies/benchmarks/numbering.py``).
     ``checkpoint``: a :class:`dem.checkpoint.Checkpointer` - periodic checkpoints, one at the
     end of settling (``settled``) and one at the end of compression (``compressed``), and a
     checkpoint then :class:`~dem.errors.RunInterrupted` on a stop request. ``resume``: a
@@ -422,6 +432,8 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
     p.add(pos, diam / 2.0, density=contact.particle.density, v=vel)
     sim = _bed_simulation(p, cylinder_radius, height, contact, dt, record_contacts, skin,
                           speed_limit)
+    if n_particles >= SORT_FROM:  # inserted in random order: the arrays in rows of cells
+        sim.sort_particles()
     handler = _attach_breakage(sim, breakage)
     m_mean = float(np.mean(p.view("mass")))
     ke_limit = settle_ke_ratio * n_particles * m_mean * 9.81 * float(np.mean(diam))
@@ -463,6 +475,8 @@ def bed(n_particles: int = 300, d_min: float = 3.34e-3, d_max: float = 5.15e-3,
                      settle_ke=sim.kinetic_energy())
         sim.scheduler = type(sim.scheduler)()
         sim.scheduler.now = sim.time
+        if n_particles >= SORT_FROM:  # settling moved them far: sort again for compression
+            sim.sort_particles()
         if handler:
             handler.schedule_fatigue(sim)
         if checkpoint is not None:

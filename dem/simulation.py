@@ -25,6 +25,7 @@ from dem._jit import max_threads, set_threads
 from dem.contact import ContactModel
 from dem.errors import DemError, DemInputError, EscapeError, InstabilityError, TimeStepError
 from dem.events import BREAK, CONTROL, OUTPUT, STOP, Event, Scheduler
+from dem.grid import cell_order
 from dem.material import rayleigh_time
 from dem.particles import Particles
 from dem.walls import Cylinder, Plane, pack_walls
@@ -284,6 +285,66 @@ class Simulation:
             wh[n_new:n_old] = 0.0
         self._particles_changed()
         return new_index
+
+    def renumber(self, order) -> np.ndarray:
+        """Renumber the particles (between kernel calls, from an event too): new index ``k``
+        is old particle ``order[k]``; returns ``new_index`` (n,), the new index of each old
+        one.
+
+        Every per-particle array follows (:meth:`Particles.permute`), and so do the wall
+        shear histories and the pair list: a pair becomes (new i, new j), swapped into
+        ``i < j`` with its shear history negated where the order flips (the history is i's
+        tangential displacement against j), and regrouped by i; the list is then rebuilt at
+        the next step, carrying the histories over as after any rebuild. Forces stay valid
+        (each particle keeps its own). The physics is that of the old numbering; the bits
+        are not, since forces are summed in pair order. Refused while a break event (which
+        holds particle indices) is pending. Indices held outside the simulation go stale:
+        map them with ``new_index`` (particle ``id`` s do not change).
+        """
+        if self.scheduler.has_pending(BREAK):
+            raise DemInputError("a break event is pending: its particle indices would go "
+                                "stale; renumber after it has run")
+        new_index = self.particles.permute(order)
+        order = np.asarray(order, dtype=np.int64)
+        n = self.particles.n
+        npairs = int(self.iparams[K.I_NPAIRS])
+        if npairs:
+            a = new_index[self.pair_i[:npairs]]
+            b = new_index[self.pair_j[:npairs]]
+            flip = a > b
+            h = self.pair_h[:npairs].copy()
+            h[flip] *= -1.0
+            i_new = np.where(flip, b, a)
+            j_new = np.where(flip, a, b)
+            by_i = np.argsort(i_new, kind="stable")
+            self.pair_i[:npairs] = i_new[by_i]
+            self.pair_j[:npairs] = j_new[by_i]
+            self.pair_h[:npairs] = h[by_i]
+        counts = np.bincount(self.pair_i[:npairs], minlength=n)
+        self.pair_start[0] = 0
+        self.pair_start[1: n + 1] = np.cumsum(counts)
+        self.iparams[K.I_NBUILT] = n
+        nw = len(self.walls)
+        if nw:
+            wh = self.wall_h.reshape(-1, nw, 3)
+            wh[:n] = wh[:n][order]
+        self.pw_c[:n] = self.pw_c[:n][order]
+        self.iparams[K.I_REBUILD] = 1
+        return new_index
+
+    def sort_particles(self) -> np.ndarray:
+        """Renumber the particles in rows of cells (:func:`dem.grid.cell_order`,
+        :meth:`renumber`); returns ``new_index``.
+
+        A packing numbered at random (as a packing generator or another code may write it)
+        runs the pair loop in a random order and, on several threads, sends almost every
+        pair across two threads' ranges; at 30 000 spheres that halves the throughput on
+        one thread and cuts it 3x on two (``studies/benchmarks/numbering.py``). One call
+        after loading such a packing restores it; a bed that flows a long way may call it
+        again now and then (LAMMPS sorts every 1000 steps by default).
+        """
+        return self.renumber(cell_order(self.particles.view("x"), self.box,
+                                        float(self.fparams[K.F_CELL])))
 
     def _particles_changed(self) -> None:
         self.iparams[K.I_N] = self.particles.n
