@@ -27,6 +27,7 @@ from typing import Protocol
 import numpy as np
 from scipy import optimize
 
+from multiscale.diagnose._slsqp import minimize_slsqp
 from multiscale.diagnose.covariates import combine, is_covariate, resolve, split
 from multiscale.diagnose.locate import Comparison
 from multiscale.diagnose.mechanisms import Parameter
@@ -358,15 +359,19 @@ def fit(
         first_grad[0] = (np.asarray(unique[0], dtype=float).tobytes(), np.asarray(g0))
     for u0 in unique:
         u0 = np.clip(u0, [b[0] for b in bnds], [b[1] for b in bnds])
-        # SLSQP: L-BFGS-B stalled on the first line search of badly scaled problems
-        res = optimize.minimize(nll, u0, method="SLSQP", bounds=bnds,
-                                jac=jac if use_jac else None,
-                                options={"ftol": 1e-10, "maxiter": 300})
-        if best is None or res.fun < best.fun:
-            best = res
-    b, e = unpack(best.x)
+        # SLSQP: L-BFGS-B stalled on the first line search of badly scaled problems; with
+        # the component's gradient through scipy's SLSQP step directly (minimize's bits)
+        if use_jac:
+            x, f = minimize_slsqp(nll, jac, u0, bnds, ftol=1e-10, maxiter=300)
+        else:
+            res = optimize.minimize(nll, u0, method="SLSQP", bounds=bnds,
+                                    options={"ftol": 1e-10, "maxiter": 300})
+            x, f = res.x, res.fun
+        if best is None or f < best[1]:
+            best = (x, f)
+    b, e = unpack(best[0])
     k = len(free_idx) + getattr(comp, "n_nuisance", 0)
-    return Fit(mechanism, b, e, -float(best.fun), k, int(m.sum()))
+    return Fit(mechanism, b, e, -float(best[1]), k, int(m.sum()))
 
 
 def _nll_value(ll: np.ndarray, mask: np.ndarray | None) -> float:
