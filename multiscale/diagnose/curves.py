@@ -129,8 +129,10 @@ def _fit_contact(delta, force, diameter, log_k, yield_pressure, reach, max_iter=
                       np.ascontiguousarray(force, dtype=float),
                       np.ascontiguousarray(diameter, dtype=float),
                       np.ascontiguousarray(log_k, dtype=float),
-                      np.ascontiguousarray(np.broadcast_to(np.asarray(yield_pressure,
-                                                                      dtype=float), (n_c,))),
+                      # a copy: a read-only view (broadcast_to of an array of n_c values)
+                      # would compile a second specialisation (~1 s on the first run)
+                      np.array(np.broadcast_to(np.asarray(yield_pressure, dtype=float),
+                                               (n_c,))),
                       np.ascontiguousarray(reach, dtype=float), int(max_iter), bool(track),
                       shift, log_e, bound)
     return shift, log_e, bound if track else None
