@@ -97,16 +97,20 @@ def _merge(kind: str, parts: list[xr.Dataset], where: list[str]) -> xr.Dataset:
         return parts[0]
     label = _LABEL[kind]
     if kind == "sieve":
+        # a fault between files is the folder's, and names the files
+        folder = str(Path(where[0]).parent)
+        names = ", ".join(Path(w).name for w in where)
         units = {p["mass_retained"].attrs.get("units") for p in parts}
         if len(units) > 1:
-            raise RecordingError(", ".join(where), None, "sieve tables in masses and in "
-                                 "percentages without a recovered mass cannot be joined")
+            raise RecordingError(folder, None, f"sieve tables {names}: in masses and in "
+                                 "percentages without a recovered mass, they cannot be joined")
         try:
             merged = xr.merge(parts, compat="no_conflicts", join="outer",
                               combine_attrs="drop_conflicts")
         except (ValueError, xr.MergeError) as exc:
-            raise RecordingError(", ".join(where), None, f"sieve tables overlap with "
-                                 f"different values ({exc})") from None
+            reason = str(exc).split(". You can skip")[0]  # xarray's advice is not the user's
+            raise RecordingError(folder, None, f"sieve tables {names} overlap with "
+                                 f"different values ({reason})") from None
         merged = merged.sortby("stage_value").sortby("aperture", ascending=False)
         merged.attrs["source_file"] = "; ".join(where)
         return merged

@@ -305,6 +305,20 @@ def test_folder_and_setup(tmp_path):
         read_recording_folder(tmp_path / "nope")
 
 
+def test_conflicting_sieve_tables_of_a_folder_name_the_folder_and_both_files(tmp_path):
+    """Two sieve tables disagreeing on a test's masses: the fault is between files, so the
+    error names the folder (no line) and both files; found by tests/test_fuzz_shapes.py."""
+    write(tmp_path, "f0 sieve.csv", "test,s >31.5 (mm),22.4 < s < 31.5 (mm)\nA0,0.00,100.00\n")
+    write(tmp_path, "f1 sieve.csv", "test,s >31.5 (mm),22.4 < s < 31.5 (mm),16 < s < 22.4 (mm)"
+          "\nA0,0.00,0.00,100.00\n")
+    with pytest.raises(RecordingError) as info:
+        read_recording_folder(tmp_path)
+    e = info.value
+    assert (e.path, e.line) == (str(tmp_path), None)
+    assert "f0 sieve.csv, f1 sieve.csv overlap with different values" in e.fault
+    assert "mass_retained" in e.fault and "compat=" not in e.fault
+
+
 def test_builtin_unknown_material():
     with pytest.raises(MultiscaleError, match="no built-in"):
         builtin_recordings("gravel")
