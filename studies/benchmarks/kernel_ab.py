@@ -1,6 +1,6 @@
 """The time step of an earlier commit against this checkout's, in one process.
 
-    python studies/benchmarks/kernel_ab.py --base REV [--tiles 10] [--threads 1 2]
+    python studies/benchmarks/kernel_ab.py --base REV [--tiles 10 | --bed] [--threads 1 2]
                                            [--chunks 10] [--steps 150] [--pending-rebuild]
                                            [--json]
 
@@ -14,8 +14,11 @@ each engine and thread count its own copy of the state's arrays, and runs their 
 Printed per engine and thread count: the smallest and the median wall time per
 particle-step, the two-thread efficiency of each engine (from its smallest times), and
 whether every copy ended in the same bits (positions, velocities, angular velocities,
-forces and torques). ``--pending-rebuild`` starts every call with a rebuild pending, as a
-call after break events does (``--steps 1``: the cost of such a call).
+forces and torques). ``--bed`` takes the state of the 300-sphere bed of
+``dem_throughput.py --liggghts`` at the end of its compression (``dem.scenarios.bed()``,
+the platen still moving; one thread) in place of the tiles. ``--pending-rebuild`` starts
+every call with a rebuild pending, as a call after break events does (``--steps 1``: the
+cost of such a call).
 
 The kernels' arguments are matched by name, so a base whose kernels take an array this
 checkout no longer keeps (``pair_c`` before 2026-12-22) gets a zero array of its shape. The
@@ -96,8 +99,17 @@ def call(kernel, arrays: dict, steps: int, threads: int) -> int:
     return int(kernel(*args))
 
 
+def compressed_bed():
+    """The default bed (:func:`dem.scenarios.bed`) at the end of its compression."""
+    from dem.scenarios import bed
+
+    _, sim = bed(progress=False, record_contacts=True)
+    sim.contact_records.clear()
+    return sim
+
+
 def measure(base: str, tiles: int = 10, threads=(1, 2), chunks: int = 10,
-            steps: int = 150, pending_rebuild: bool = False) -> dict:
+            steps: int = 150, pending_rebuild: bool = False, use_bed: bool = False) -> dict:
     with tempfile.TemporaryDirectory(prefix="kernel_ab_") as tmp:
         copy_base(base, Path(tmp))
         sys.path.insert(0, tmp)
@@ -106,10 +118,13 @@ def measure(base: str, tiles: int = 10, threads=(1, 2), chunks: int = 10,
 
         import dem.parallel as P
 
-        sim = dem_throughput.tiles_simulation(tiles, max(threads), liggghts_contact=True)
-        sim.run(sim.time + 50 * sim.dt, progress=False)
-        dem_throughput.platen_phase(sim)
-        sim.run(sim.time + 100 * sim.dt, progress=False)
+        if use_bed:
+            sim = compressed_bed()
+        else:
+            sim = dem_throughput.tiles_simulation(tiles, max(threads), liggghts_contact=True)
+            sim.run(sim.time + 50 * sim.dt, progress=False)
+            dem_throughput.platen_phase(sim)
+            sim.run(sim.time + 100 * sim.dt, progress=False)
         kernels = {"base": (BK._advance, BP._advance_threads), "head": (K._advance,
                                                                        P._advance_threads)}
         cases = [(engine, t) for engine in kernels for t in threads]
@@ -146,6 +161,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--base", required=True, help="the earlier commit (any git revision)")
     ap.add_argument("--tiles", type=int, default=10)
+    ap.add_argument("--bed", action="store_true",
+                    help="the compressed 300-sphere bed in place of the tiles")
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--chunks", type=int, default=10)
     ap.add_argument("--steps", type=int, default=150)
@@ -154,7 +171,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     out = measure(args.base, args.tiles, tuple(args.threads), args.chunks, args.steps,
-                  args.pending_rebuild)
+                  args.pending_rebuild, args.bed)
     if args.json:
         print(json.dumps(out))
         return 0
