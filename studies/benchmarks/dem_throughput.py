@@ -24,10 +24,12 @@ LIGGGHTS contact constants, ``--large-steps`` steps under gravity then as many w
 at 0.05 m/s) with 1 thread pinned to one core (``taskset -c 0``) and with all threads, each in
 its own process, and LIGGGHTS ``tiles30k.in`` with 1 rank (pinned) and 2 MPI ranks
 (``mpirun --allow-run-as-root -np 2``). Rates are particle-steps per wall-clock second of the
-kernel (ours) or of LIGGGHTS's ``Loop time`` line, medians over ``--repeats`` runs. JSON keys:
-large_1t_particle_steps_per_s, large_nt_particle_steps_per_s, threads, parallel_efficiency,
-large_1t / large_nt / liggghts_1rank / liggghts_2ranks (per phase), ratio_1core_gravity,
-ratio_1core_platen, ratio_2cores_gravity, ratio_2cores_platen.
+kernel (ours) or of LIGGGHTS's ``Loop time`` line; the four runs take turns, ``--repeats``
+rounds of them, and the figures are medians. JSON keys: large_1t_particle_steps_per_s,
+large_nt_particle_steps_per_s, threads, parallel_efficiency, large_1t / large_nt /
+liggghts_1rank / liggghts_2ranks (per phase), ratio_1core_gravity, ratio_1core_platen,
+ratio_2cores_gravity, ratio_2cores_platen, and ``runs``: each round's rates, ratios and
+efficiency.
 
     python studies/benchmarks/dem_throughput.py [--json] [--liggghts] [--scaling [--plot F.png]]
                                                 [--breakage] [--repeats 3]
@@ -234,74 +236,100 @@ def _pinned(cores: int) -> list[str]:
     return [taskset, "-c", str(min(os.sched_getaffinity(0)))] if cores == 1 and taskset else []
 
 
+RATE_KEYS = ("gravity_particle_steps_per_s", "platen_particle_steps_per_s")
+
+
+def _large_run(threads: int, steps: int) -> dict:
+    """One :func:`large_worker` run in its own process (pinned to one core for one thread)."""
+    cmd = [*_pinned(threads), sys.executable, str(Path(__file__).resolve()), "--large-worker",
+           str(threads), "--large-steps", str(steps)]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _large_ratios(ours1: dict, oursn: dict, lig1: dict, lig2: dict, nt: int) -> dict:
+    """The ratios and the parallel efficiency of one set of the four runs (or of medians)."""
+    res = {"parallel_efficiency": oursn["particle_steps_per_s"]
+           / (nt * ours1["particle_steps_per_s"])}
+    for phase in ("gravity", "platen"):
+        key = f"{phase}_particle_steps_per_s"
+        res[f"ratio_1core_{phase}"] = ours1[key] / lig1[key]
+        res[f"ratio_2cores_{phase}"] = oursn[key] / lig2[key]
+    return res
+
+
 def measure_large(steps: int = 3000, repeats: int = 1, threads: int | None = None) -> dict:
     """``--large``: ours with 1 thread (pinned to one core) and all threads, and LIGGGHTS
-    ``tiles30k.in`` on 1 rank (pinned) and 2 MPI ranks, medians over ``repeats``."""
+    ``tiles30k.in`` on 1 rank (pinned) and 2 MPI ranks, the four runs in turn ``repeats``
+    times; medians, and the ratios and efficiency of each round (``runs``: on a host whose
+    load changes, a run is best compared with the ones next to it)."""
 
     from dem._jit import max_threads
 
     nt = max_threads() if threads is None else threads
-    ours = {}
-    for t in (1, nt):
-        runs = []
-        for _ in range(repeats):
-            cmd = [*_pinned(t), sys.executable, str(Path(__file__).resolve()), "--large-worker",
-                   str(t), "--large-steps", str(steps)]
-            out = subprocess.run(cmd, check=True, capture_output=True, text=True)
-            runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
-        ours[t] = {k: statistics.median(r[k] for r in runs) for k in
-                   ("gravity_particle_steps_per_s", "platen_particle_steps_per_s",
-                    "particle_steps_per_s", "platen_force_N")}
-    lig = {ranks: liggghts_tiles30k(ranks, steps, repeats) for ranks in (1, 2)}
-    res = {"threads": nt, "n_particles": 30000, "steps_per_phase": steps, "repeats": repeats,
-           "large_1t_particle_steps_per_s": ours[1]["particle_steps_per_s"],
-           "large_nt_particle_steps_per_s": ours[nt]["particle_steps_per_s"],
-           "large_1t": ours[1], "large_nt": ours[nt],
-           "liggghts_1rank": lig[1], "liggghts_2ranks": lig[2]}
-    res["parallel_efficiency"] = (res["large_nt_particle_steps_per_s"]
-                                  / (nt * res["large_1t_particle_steps_per_s"]))
-    for phase in ("gravity", "platen"):
-        key = f"{phase}_particle_steps_per_s"
-        res[f"ratio_1core_{phase}"] = ours[1][key] / lig[1][key]
-        res[f"ratio_2cores_{phase}"] = ours[nt][key] / lig[2][key]
+    rounds = []
+    for _ in range(max(1, repeats)):
+        rounds.append({"ours_1t": _large_run(1, steps), "ours_nt": _large_run(nt, steps),
+                       "liggghts_1rank": _liggghts_tiles30k_run(1, steps),
+                       "liggghts_2ranks": _liggghts_tiles30k_run(2, steps)})
+
+    def median(name: str, keys) -> dict:
+        return {k: statistics.median(r[name][k] for r in rounds) for k in keys}
+
+    ours1 = median("ours_1t", (*RATE_KEYS, "particle_steps_per_s", "platen_force_N"))
+    oursn = median("ours_nt", (*RATE_KEYS, "particle_steps_per_s", "platen_force_N"))
+    lig1 = {"ranks": 1, **median("liggghts_1rank", RATE_KEYS)}
+    lig2 = {"ranks": 2, **median("liggghts_2ranks", RATE_KEYS)}
+    res = {"threads": nt, "n_particles": 30000, "steps_per_phase": steps,
+           "repeats": len(rounds),
+           "large_1t_particle_steps_per_s": ours1["particle_steps_per_s"],
+           "large_nt_particle_steps_per_s": oursn["particle_steps_per_s"],
+           "large_1t": ours1, "large_nt": oursn, "liggghts_1rank": lig1,
+           "liggghts_2ranks": lig2, **_large_ratios(ours1, oursn, lig1, lig2, nt)}
+    res["runs"] = [{**{name: {k: r[name][k] for k in RATE_KEYS} for name in r},
+                    **_large_ratios(r["ours_1t"], r["ours_nt"], r["liggghts_1rank"],
+                                    r["liggghts_2ranks"], nt)} for r in rounds]
     return res
 
 
-def liggghts_tiles30k(ranks: int, steps: int = 3000, repeats: int = 1) -> dict:
-    """LIGGGHTS ``tiles30k.in`` on ``ranks`` MPI ranks (1: pinned to one core, no mpirun):
-    particle-steps per second of its gravity and platen runs (atoms x steps / loop time)."""
+def _liggghts_tiles30k_run(ranks: int, steps: int = 3000) -> dict:
+    """One LIGGGHTS ``tiles30k.in`` run on ``ranks`` MPI ranks (1: pinned to one core, no
+    mpirun): particle-steps per second of its gravity and platen runs (atoms x steps / loop
+    time)."""
     import shutil
 
     lr = _liggghts_rate()
     binary = lr.find_binary()
     ref = lr.find_reference_dir() / "tiles30k"
-    runs = []
-    for _ in range(repeats):
-        with tempfile.TemporaryDirectory(prefix="liggghts_tiles30k_") as tmp:
-            work = Path(tmp)
-            shutil.copy(ref / "tiles30k.in", work / "tiles30k.in")
-            subprocess.run([sys.executable, str(ref / "make_data.py"),
-                            str(work / "tiles30k.data")], check=True, capture_output=True)
-            cmd = [binary, "-in", "tiles30k.in", "-var", "NSTEP", str(steps)]
-            if ranks == 1:
-                cmd = [*_pinned(1), *cmd]
-            else:
-                cmd = [shutil.which("mpirun") or "mpirun", "--allow-run-as-root", "-np",
-                       str(ranks), *cmd]
-            env = dict(os.environ, OMP_NUM_THREADS="1")
-            proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, env=env)
-            log = (work / "log.liggghts").read_text(errors="replace") \
-                if (work / "log.liggghts").exists() else proc.stdout
-            if proc.returncode != 0:
-                raise RuntimeError(f"LIGGGHTS failed ({proc.returncode}): {' '.join(cmd)}\n"
-                                   f"{proc.stdout[-2000:]}{proc.stderr[-2000:]}")
-            loops = lr.parse_loop_times(log)
-            if len(loops) != 2:
-                raise RuntimeError(f"expected 2 LIGGGHTS runs in tiles30k.in, found {len(loops)}")
-            runs.append({f"{ph}_particle_steps_per_s": r["atoms"] * r["steps"] / r["loop_time"]
-                         for ph, r in zip(("gravity", "platen"), loops, strict=True)})
-    keys = ("gravity_particle_steps_per_s", "platen_particle_steps_per_s")
-    return {"ranks": ranks, **{k: statistics.median(r[k] for r in runs) for k in keys}}
+    with tempfile.TemporaryDirectory(prefix="liggghts_tiles30k_") as tmp:
+        work = Path(tmp)
+        shutil.copy(ref / "tiles30k.in", work / "tiles30k.in")
+        subprocess.run([sys.executable, str(ref / "make_data.py"),
+                        str(work / "tiles30k.data")], check=True, capture_output=True)
+        cmd = [binary, "-in", "tiles30k.in", "-var", "NSTEP", str(steps)]
+        if ranks == 1:
+            cmd = [*_pinned(1), *cmd]
+        else:
+            cmd = [shutil.which("mpirun") or "mpirun", "--allow-run-as-root", "-np",
+                   str(ranks), *cmd]
+        env = dict(os.environ, OMP_NUM_THREADS="1")
+        proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, env=env)
+        log = (work / "log.liggghts").read_text(errors="replace") \
+            if (work / "log.liggghts").exists() else proc.stdout
+        if proc.returncode != 0:
+            raise RuntimeError(f"LIGGGHTS failed ({proc.returncode}): {' '.join(cmd)}\n"
+                               f"{proc.stdout[-2000:]}{proc.stderr[-2000:]}")
+        loops = lr.parse_loop_times(log)
+        if len(loops) != 2:
+            raise RuntimeError(f"expected 2 LIGGGHTS runs in tiles30k.in, found {len(loops)}")
+        return {f"{ph}_particle_steps_per_s": r["atoms"] * r["steps"] / r["loop_time"]
+                for ph, r in zip(("gravity", "platen"), loops, strict=True)}
+
+
+def liggghts_tiles30k(ranks: int, steps: int = 3000, repeats: int = 1) -> dict:
+    """:func:`_liggghts_tiles30k_run` ``repeats`` times: the medians."""
+    runs = [_liggghts_tiles30k_run(ranks, steps) for _ in range(max(1, repeats))]
+    return {"ranks": ranks, **{k: statistics.median(r[k] for r in runs) for k in RATE_KEYS}}
 
 
 def _liggghts_rate():
@@ -389,6 +417,12 @@ def _print_large(res: dict) -> None:
     print(f"  ratio {nt} cores  gravity {res['ratio_2cores_gravity']:.2f}x, platen "
           f"{res['ratio_2cores_platen']:.2f}x")
     print(f"  parallel efficiency {100 * res['parallel_efficiency']:.0f} % on {nt} threads")
+    if len(res["runs"]) > 1:
+        print(f"  round by round (1 core gravity / platen, {nt} cores gravity / platen, "
+              "efficiency): " + "; ".join(
+                  f"{r['ratio_1core_gravity']:.2f}x / {r['ratio_1core_platen']:.2f}x, "
+                  f"{r['ratio_2cores_gravity']:.2f}x / {r['ratio_2cores_platen']:.2f}x, "
+                  f"{100 * r['parallel_efficiency']:.0f} %" for r in res["runs"]))
 
 
 def main(argv=None) -> int:
