@@ -237,6 +237,8 @@ def _pinned(cores: int) -> list[str]:
 
 
 RATE_KEYS = ("gravity_particle_steps_per_s", "platen_particle_steps_per_s")
+#: What a run of ours gives beyond the rates (:func:`large_worker`).
+OURS_KEYS = (*RATE_KEYS, "particle_steps_per_s", "platen_force_N")
 
 
 def _large_run(threads: int, steps: int) -> dict:
@@ -251,8 +253,8 @@ def _large_ratios(ours1: dict, oursn: dict, lig1: dict, lig2: dict, nt: int) -> 
     """The ratios and the parallel efficiency of one set of the four runs (or of medians)."""
     res = {"parallel_efficiency": oursn["particle_steps_per_s"]
            / (nt * ours1["particle_steps_per_s"])}
-    for phase in ("gravity", "platen"):
-        key = f"{phase}_particle_steps_per_s"
+    for key in RATE_KEYS:
+        phase = key.split("_", 1)[0]
         res[f"ratio_1core_{phase}"] = ours1[key] / lig1[key]
         res[f"ratio_2cores_{phase}"] = oursn[key] / lig2[key]
     return res
@@ -276,8 +278,8 @@ def measure_large(steps: int = 3000, repeats: int = 1, threads: int | None = Non
     def median(name: str, keys) -> dict:
         return {k: statistics.median(r[name][k] for r in rounds) for k in keys}
 
-    ours1 = median("ours_1t", (*RATE_KEYS, "particle_steps_per_s", "platen_force_N"))
-    oursn = median("ours_nt", (*RATE_KEYS, "particle_steps_per_s", "platen_force_N"))
+    ours1 = median("ours_1t", OURS_KEYS)
+    oursn = median("ours_nt", OURS_KEYS)
     lig1 = {"ranks": 1, **median("liggghts_1rank", RATE_KEYS)}
     lig2 = {"ranks": 2, **median("liggghts_2ranks", RATE_KEYS)}
     res = {"threads": nt, "n_particles": 30000, "steps_per_phase": steps,

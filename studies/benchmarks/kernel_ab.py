@@ -16,7 +16,8 @@ particle-step, the two-thread efficiency of each engine (from its smallest times
 whether every copy ended in the same bits (positions, velocities, angular velocities,
 forces and torques). ``--bed`` takes the state of the 300-sphere bed of
 ``dem_throughput.py --liggghts`` at the end of its compression (``dem.scenarios.bed()``,
-the platen still moving; one thread) in place of the tiles. ``--pending-rebuild`` starts
+the platen still moving) in place of the tiles; the bed runs on one thread, so give it
+``--threads 1``. ``--pending-rebuild`` starts
 every call with a rebuild pending, as a call after break events does (``--steps 1``: the
 cost of such a call).
 
