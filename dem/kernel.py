@@ -12,6 +12,12 @@ Order of operations in one step (the only order; HOOMD-style pseudocode)::
     step += 1 ; wall-force sums ; family reset      # bookkeeping
     checks: non-finite velocity (6), speed limit (2), break criterion (1)
 
+Without a break test (``break_mode`` 0) the second half kick of a step and the first half kick
+and drift of the next run as one pass over the particles (:func:`_kick_kick_drift`: the same
+operations in the same order, so the same bits), but in the last step of a call. When a check
+of that step then stops the run (an error status), the pass is undone, so the state is that
+of the end of the step to rounding (:func:`_undo_kick_drift`), as after a failed rebuild.
+
 Status codes returned by :func:`_advance` (see :data:`STATUS_NAMES`):
 0 reached the requested number of steps, 1 BREAK (indices in ``break_idx[:iparams[N_BREAK]]``),
 2 energy blow-up (a particle exceeded the speed limit; index in ``err[0]``), 3 particle
@@ -176,6 +182,39 @@ def _half_kick(p0, p1, vf, ff, inv_mass, hdt):
 
 
 @njit
+def _drift(t0, t1, xf, vf, rf, dt, maxd2):
+    """Drift of particles t0 <= i < t1 (flat (3 n,) views, vectorised), then the largest
+    |x - x_ref|^2 of them and ``maxd2``."""
+    for q in range(U3 * np.uint64(t0), U3 * np.uint64(t1)):
+        xf[q] += dt * vf[q]
+    for i in range(t0, t1):
+        b = U3 * np.uint64(i)
+        q0 = xf[b] - rf[b]
+        q1 = xf[b + U1] - rf[b + U1]
+        q2 = xf[b + U2] - rf[b + U2]
+        dq = q0 * q0 + q1 * q1 + q2 * q2
+        if dq > maxd2:
+            maxd2 = dq
+    return maxd2
+
+
+@njit
+def _speeds(t0, t1, vf, vmax2, imax, bad):
+    """The speed checks of particles t0 <= i < t1 after their second half kick, carried on from
+    (vmax2, imax, bad): the largest speed^2, the first particle with it, the first particle
+    with a non-finite speed or -1."""
+    for i in range(t0, t1):
+        b = U3 * np.uint64(i)
+        s = vf[b] * vf[b] + vf[b + U1] * vf[b + U1] + vf[b + U2] * vf[b + U2]
+        if s > vmax2:
+            vmax2 = s
+            imax = i
+        if bad < 0 and not (s - s == 0.0):  # NaN or Inf (inf - inf is NaN)
+            bad = i
+    return vmax2, imax, bad
+
+
+@njit
 def _kick_drift(p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, dt):
     """First half kick and drift of particles p0 <= i < p1; returns max |x - x_ref|^2.
     Tile by tile (:data:`KICK_TILE`): the kicks (:func:`_half_kick`) and the drift vectorised,
@@ -188,16 +227,7 @@ def _kick_drift(p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, dt):
         t1 = min(t0 + KICK_TILE, p1)
         _half_kick(t0, t1, vf, ff, inv_mass, hdt)
         _half_kick(t0, t1, wf, tf, inv_inertia, hdt)
-        for q in range(U3 * np.uint64(t0), U3 * np.uint64(t1)):
-            xf[q] += dt * vf[q]
-        for i in range(t0, t1):
-            b = U3 * np.uint64(i)
-            q0 = xf[b] - rf[b]
-            q1 = xf[b + U1] - rf[b + U1]
-            q2 = xf[b + U2] - rf[b + U2]
-            dq = q0 * q0 + q1 * q1 + q2 * q2
-            if dq > maxd2:
-                maxd2 = dq
+        maxd2 = _drift(t0, t1, xf, vf, rf, dt, maxd2)
     return maxd2
 
 
@@ -233,18 +263,38 @@ def _kick(p0, p1, v, w, f, tq, inv_mass, inv_inertia, hdt, mode, strength, damag
         t1 = min(t0 + KICK_TILE, p1)
         _half_kick(t0, t1, vf, ff, inv_mass, hdt)
         _half_kick(t0, t1, wf, tf, inv_inertia, hdt)
-        for i in range(t0, t1):
-            b = U3 * np.uint64(i)
-            s = vf[b] * vf[b] + vf[b + U1] * vf[b + U1] + vf[b + U2] * vf[b + U2]
-            if s > vmax2:
-                vmax2 = s
-                imax = i
-            if bad < 0 and not (s - s == 0.0):  # NaN or Inf (inf - inf is NaN)
-                bad = i
-            if mode > 0 and _breaks(mode, max_fn[i], sum_fn[i], n_fn[i], strength[i],
-                                    damage[i]):
-                n_break += 1
+        vmax2, imax, bad = _speeds(t0, t1, vf, vmax2, imax, bad)
+        if mode > 0:
+            for i in range(t0, t1):
+                if _breaks(mode, max_fn[i], sum_fn[i], n_fn[i], strength[i], damage[i]):
+                    n_break += 1
     return vmax2, imax, bad, n_break
+
+
+@njit
+def _kick_kick_drift(p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, dt):
+    """The second half kick of this step (:func:`_kick` without a break test) and the first
+    half kick and drift of the next (:func:`_kick_drift`) of particles p0 <= i < p1 in one
+    pass, tile by tile: the same operations in the same order, so the same bits, with the
+    particle arrays read once per step in place of twice. Returns (largest speed^2 after the
+    second kick, the first particle with it, the first non-finite or -1, max
+    |x - x_ref|^2 after the drift). :func:`_undo_kick_drift` goes back to the end of this
+    step (to rounding) when the checks stop the run."""
+    xf, vf, wf, ff, tf = _flat_state(x, v, w, f, tq)
+    rf = x_ref.reshape(x_ref.size)
+    vmax2 = 0.0
+    imax = p0
+    bad = -1
+    maxd2 = 0.0
+    for t0 in range(p0, p1, KICK_TILE):
+        t1 = min(t0 + KICK_TILE, p1)
+        _half_kick(t0, t1, vf, ff, inv_mass, hdt)
+        _half_kick(t0, t1, wf, tf, inv_inertia, hdt)
+        vmax2, imax, bad = _speeds(t0, t1, vf, vmax2, imax, bad)
+        _half_kick(t0, t1, vf, ff, inv_mass, hdt)
+        _half_kick(t0, t1, wf, tf, inv_inertia, hdt)
+        maxd2 = _drift(t0, t1, xf, vf, rf, dt, maxd2)
+    return vmax2, imax, bad, maxd2
 
 
 @njit
@@ -268,13 +318,20 @@ def _move_walls(n, x, radius, wall_kind, wall_geom, wall_vel, wall_h, dt, skin, 
 
 
 @njit
-def _undo_drift(n, x, v, w, f, tq, inv_mass, inv_inertia, wall_geom, wall_vel, dt, hdt):
-    """Undo this step's kick and drift, so that the state is that of the last full step."""
-    for i in range(n):
+def _undo_kick_drift(p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, dt, hdt):
+    """Undo the last first half kick and drift of particles p0 <= i < p1 (to rounding)."""
+    for i in range(p0, p1):
         for a in range(3):
             x[i, a] -= dt * v[i, a]
             v[i, a] -= hdt * f[i, a] * inv_mass[i]
             w[i, a] -= hdt * tq[i, a] * inv_inertia[i]
+
+
+@njit
+def _undo_drift(n, x, v, w, f, tq, inv_mass, inv_inertia, wall_geom, wall_vel, dt, hdt):
+    """Undo this step's kick and drift and the walls' move, so that the state is that of the
+    last full step (to rounding)."""
+    _undo_kick_drift(0, n, x, v, w, f, tq, inv_mass, inv_inertia, dt, hdt)
     for k in range(wall_geom.shape[0]):
         for a in range(3):
             wall_geom[k, a] -= dt * wall_vel[k, a]
@@ -367,8 +424,11 @@ def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, stren
                 n < 0)  # not rebuilt (n < 0, not the literal False: a second signature)
     if st != 0:
         return st
-    for _step in range(n_steps):
-        maxd2 = _kick_drift(0, n, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, dt)
+    advanced = False  # this step's first kick and drift done by the last step's pass
+    maxd2 = 0.0
+    for step in range(n_steps):
+        if not advanced:
+            maxd2 = _kick_drift(0, n, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, dt)
         travel = _move_walls(n, x, radius, wall_kind, wall_geom, wall_vel, wall_h, dt, skin,
                              travel, scratch)
         if maxd2 > half_skin2:
@@ -386,11 +446,19 @@ def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, stren
                              n_fn, pw_c, pair_i, pair_j, pair_h, pair_start,
                              iparams[I_NPAIRS], wall_kind, wall_geom, wall_vel, wall_h,
                              wall_force, consts, fparams, iparams, dt, err, scratch)
-        vmax2, imax, bad, n_break = _kick(0, n, v, w, f, tq, inv_mass, inv_inertia, hdt, mode,
-                                          strength, damage, max_fn, sum_fn, n_fn)
+        advanced = mode == 0 and step < n_steps - 1
+        if advanced:
+            vmax2, imax, bad, maxd2 = _kick_kick_drift(0, n, x, v, w, f, tq, inv_mass,
+                                                       inv_inertia, x_ref, hdt, dt)
+            n_break = 0
+        else:
+            vmax2, imax, bad, n_break = _kick(0, n, v, w, f, tq, inv_mass, inv_inertia, hdt,
+                                              mode, strength, damage, max_fn, sum_fn, n_fn)
         st = _end_step(n, vmax2, imax, bad, n_break, st, strength, damage, max_fn, sum_fn,
                        n_fn, wall_force, wall_force_sum, fparams, iparams, break_idx, err)
         if st >= 0:
+            if advanced:  # an error status: back to the end of this step
+                _undo_kick_drift(0, n, x, v, w, f, tq, inv_mass, inv_inertia, dt, hdt)
             return st
     return 0
 

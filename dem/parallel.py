@@ -4,9 +4,10 @@
 into ``n_chunks`` ranges run by numba's ``prange`` (OpenMP first, :mod:`dem._jit`):
 
 * kicks and drift are per particle (the second half kick of a range right after its forces,
-  in the same parallel loop); the largest displacement, the largest speed (first
-  particle with it), the first non-finite speed and the break count are combined over the
-  ranges in range order, which gives what one loop finds;
+  in the same parallel loop, and without a break test the next step's first half kick and
+  drift too, :func:`dem.kernel._kick_kick_drift`); the largest displacement, the largest
+  speed (first particle with it), the first non-finite speed and the break count are
+  combined over the ranges in range order, which gives what one loop finds;
 * forces take the two passes of :mod:`dem.forces`: the pairs that cross from one range into
   a later one into the pair buffer, then each range in the one-thread order (buffered pairs
   read back where they fall) and its walls; the forces on the walls are summed in particle
@@ -52,9 +53,11 @@ from dem.kernel import (
     _end_step,
     _kick,
     _kick_drift,
+    _kick_kick_drift,
     _move_walls,
     _start,
     _undo_drift,
+    _undo_kick_drift,
 )
 
 
@@ -63,13 +66,17 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
                             n_fn, pw_c, pair_i, pair_j, pair_h, pair_start, n_pairs,
                             wall_kind, wall_geom, wall_vel, wall_h, wall_force, consts,
                             fparams, iparams, hist_dt, err, scratch, chunk_out, kick, inv_mass,
-                            inv_inertia, hdt, strength, damage, chunk_max, chunk_idx):
+                            inv_inertia, hdt, strength, damage, chunk_max, chunk_idx, x_ref,
+                            drift):
     """:func:`dem.kernel._compute_forces` in ``chunk_out.shape[0]`` ranges (module docstring).
     chunk_out (C, 5) int64: work space for the per-range results.
 
     With ``kick`` each range then gives its particles the second half kick
     (:func:`dem.kernel._kick`; their forces are complete once their range is done), its
     results in ``chunk_max[:, 1]`` and ``chunk_idx`` (C, 3): one parallel loop fewer per step.
+    With ``drift`` as well, the first half kick and drift of the next step follow
+    (:func:`dem.kernel._kick_kick_drift`, no break test), the largest displacement in
+    ``chunk_max[:, 0]``: the next step then needs no parallel loop of its own for them.
     """
     (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, cross, blk_n, blk,
      wtouch) = scratch
@@ -106,10 +113,15 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
         chunk_out[c, 2] = wall_over
         chunk_out[c, 3] = n_family
         chunk_out[c, 4] = n_touch
-        if kick:
+        if kick and drift:
+            vmax2_c, imax_c, bad_c, chunk_max[c, 0] = _kick_kick_drift(
+                p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, fparams[F_DT])
+            n_break_c = 0
+        elif kick:
             vmax2_c, imax_c, bad_c, n_break_c = _kick(
                 p0, p1, v, w, f, tq, inv_mass, inv_inertia, hdt, iparams[I_BREAK_MODE],
                 strength, damage, max_fn, sum_fn, n_fn)
+        if kick:
             chunk_max[c, 1] = vmax2_c
             chunk_idx[c, 0] = imax_c
             chunk_idx[c, 1] = bad_c
@@ -215,10 +227,14 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
                 rebuilt)
     if st != 0:
         return st
-    for _step in range(n_steps):
-        for c in prange(n_chunks):
-            chunk_max[c, 0] = _kick_drift(n * c // n_chunks, n * (c + 1) // n_chunks, x, v, w,
-                                          f, tq, inv_mass, inv_inertia, x_ref, hdt, dt)
+    mode = iparams[I_BREAK_MODE]
+    advanced = False  # this step's first kick and drift done by the last step's forces
+    for step in range(n_steps):
+        if not advanced:
+            for c in prange(n_chunks):
+                chunk_max[c, 0] = _kick_drift(n * c // n_chunks, n * (c + 1) // n_chunks, x,
+                                              v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt,
+                                              dt)
         maxd2 = 0.0
         for c in range(n_chunks):
             if chunk_max[c, 0] > maxd2:
@@ -236,12 +252,14 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
                 if st == 5:
                     iparams[I_REBUILD] = 1
                 return st
+        advanced = mode == 0 and step < n_steps - 1
         st = _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn,
                                      sum_fn, n_fn, pw_c, pair_i, pair_j, pair_h,
                                      pair_start, iparams[I_NPAIRS], wall_kind, wall_geom,
                                      wall_vel, wall_h, wall_force, consts, fparams, iparams,
                                      dt, err, scratch, chunk_out, True, inv_mass, inv_inertia,
-                                     hdt, strength, damage, chunk_max, chunk_idx)
+                                     hdt, strength, damage, chunk_max, chunk_idx, x_ref,
+                                     advanced)
         vmax2 = 0.0
         imax = 0
         bad = -1
@@ -256,5 +274,7 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
         st = _end_step(n, vmax2, imax, bad, n_break, st, strength, damage, max_fn, sum_fn,
                        n_fn, wall_force, wall_force_sum, fparams, iparams, break_idx, err)
         if st >= 0:
+            if advanced:  # an error status: back to the end of this step
+                _undo_kick_drift(0, n, x, v, w, f, tq, inv_mass, inv_inertia, dt, hdt)
             return st
     return 0

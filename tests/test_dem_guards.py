@@ -84,3 +84,30 @@ def test_nan_position_is_not_mistaken_for_a_finite_state():
     sim.particles.x[1, 0] = math.nan
     with pytest.raises((InstabilityError, EscapeError), match="non-finite state"):
         sim.run(1e-4)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_guard_inside_a_kernel_call_stops_at_the_end_of_the_failing_step(threads):
+    """Without a break test the second half kick of a step and the first of the next run as
+    one pass (``dem.kernel._kick_kick_drift``), undone when the checks stop the run. A break
+    test turns that pass off (its separate kicks stop exactly at the end of the step): both
+    runs stop at the same step, on the same particle, in the same state to rounding."""
+    from dem.kernel import I_STEP
+
+    runs = {}
+    for criterion in (None, "max"):  # strengths are infinite: nothing breaks
+        p = Particles(4)
+        p.add(np.array([[0.0, 0, 0], [0.005, 0, 0]]), 1e-3, density=1200.0,
+              v=np.array([[0.0, 0, 0], [0, 0, 49.5]]))
+        sim = Simulation(p, [], dt=1e-7, gravity=(0, 0, 1e5), box=BOX, speed_limit=50.0,
+                         break_criterion=criterion, threads=threads)
+        with pytest.raises(InstabilityError) as info:
+            sim.run(1e-4)  # 1000 steps; + 0.01 m/s a step passes the limit at ~50
+        runs[criterion] = sim, str(info.value)
+    (fused, msg_fused), (plain, msg_plain) = runs[None], runs["max"]
+    assert 40 < int(fused.iparams[I_STEP]) == int(plain.iparams[I_STEP]) < 60
+    assert msg_fused.split(" position")[0] == msg_plain.split(" position")[0]
+    assert "particle index 1 " in msg_fused and "runaway kinetic energy" in msg_fused
+    for name in ("x", "v", "omega"):
+        a, b = fused.particles.view(name), plain.particles.view(name)
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-18)

@@ -153,7 +153,8 @@ def test_forces_match_numpy_reference(seed, threads):
         st_ = _compute_forces_threads(*args, np.zeros((threads, 5), dtype=np.int64), False,
                                       p.inv_mass, p.inv_inertia, 0.0, p.strength, p.damage,
                                       np.zeros((threads, 2)),
-                                      np.zeros((threads, 3), dtype=np.int64))
+                                      np.zeros((threads, 3), dtype=np.int64), p.x_ref,
+                                      False)
     assert st_ == 0
     scale = np.abs(f_ref).max()
     np.testing.assert_allclose(p.f[:n], f_ref, rtol=1e-9, atol=1e-12 * scale)
