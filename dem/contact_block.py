@@ -239,10 +239,8 @@ def _scatter(c, blk_n, boundary, pair_j, wf, ff, tf, radius, max_fn, sum_fn, n_f
             tf[bj + _U1] -= m1
             tf[bj + _U2] -= m2
         if fn > 0.0:
-            if fn > max_fn[iu]:
-                max_fn[iu] = fn
-            if fn > max_fn[ju]:
-                max_fn[ju] = fn
+            max_fn[iu] = max(max_fn[iu], fn)
+            max_fn[ju] = max(max_fn[ju], fn)
             if want_mean:
                 sum_fn[iu] += fn
                 sum_fn[ju] += fn

@@ -401,8 +401,7 @@ def _wall_range(p0, p1, direct, x, v, w, f, tq, radius, family, sib, max_fn, sum
                 row_out += 1
                 touching |= 1 << kw
             if fn > 0.0:
-                if fn > max_fn[p]:
-                    max_fn[p] = fn
+                max_fn[p] = max(max_fn[p], fn)
                 sum_fn[p] += fn
                 n_fn[p] += 1
         if not direct:
