@@ -168,6 +168,7 @@ def _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mea
     """Gravity, zero torque and contact statistics of particles p0 <= p < p1, then (for
     p0 > 0) their buffered pairs with particles of earlier ranges (:func:`_incidence`),
     which come first in the pair list."""
+    buffered = p0 > 0 and rev_start[p1] > rev_start[p0]  # any such pairs
     for p in range(p0, p1):
         m = mass[p]
         f[p, 0] = m * gx
@@ -180,7 +181,7 @@ def _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mea
         sum_fn[p] = 0.0
         n_fn[p] = 0
         sib[p] = 0
-        if p0 == 0:
+        if not buffered:
             continue
         for q in range(rev_start[p], rev_start[p + 1]):  # pairs (i < p0, p), increasing i
             k = rev_k[q]
@@ -243,7 +244,8 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, mass, family, sib, m
     last = c - 1
     xf, vf, wf, ff, tf = _flat_state(x, v, w, f, tq)
     hf = pair_h.reshape(pair_h.size)
-    crossing = boundary or p1 < n  # pairs may reach past p1: one thread never tests j
+    # pairs may reach past p1 (one thread never tests j, nor a range without such pairs)
+    crossing = boundary or (p1 < n and cross[p0] >= 0)
     for q in range(p0, p1):  # the pair list is grouped by i: pairs of i are one slice
         i = q
         if boundary:
