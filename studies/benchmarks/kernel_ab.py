@@ -1,6 +1,7 @@
 """The time step of an earlier commit against this checkout's, in one process.
 
-    python studies/benchmarks/kernel_ab.py --base REV [--tiles 10 | --bed] [--threads 1 2]
+    python studies/benchmarks/kernel_ab.py --base REV [--tiles 10 [--sorted] | --bed]
+                                           [--threads 1 2]
                                            [--chunks 10] [--steps 150] [--pending-rebuild]
                                            [--json]
 
@@ -17,7 +18,10 @@ whether every copy ended in the same bits (positions, velocities, angular veloci
 forces and torques). ``--bed`` takes the state of the 300-sphere bed of
 ``dem_throughput.py --liggghts`` at the end of its compression (``dem.scenarios.bed()``,
 the platen still moving) in place of the tiles; the bed runs on one thread, so give it
-``--threads 1``. ``--pending-rebuild`` starts
+``--threads 1``. ``--sorted`` numbers the tiles at random and
+then sorts them into rows of cells (``Simulation.sort_particles``), as ``bed()`` numbers
+4000 spheres or more: unlike the tiles' own order, the threads' ranges then have pairs
+between them. ``--pending-rebuild`` starts
 every call with a rebuild pending, as a call after break events does (``--steps 1``: the
 cost of such a call).
 
@@ -110,7 +114,8 @@ def compressed_bed():
 
 
 def measure(base: str, tiles: int = 10, threads=(1, 2), chunks: int = 10,
-            steps: int = 150, pending_rebuild: bool = False, use_bed: bool = False) -> dict:
+            steps: int = 150, pending_rebuild: bool = False, use_bed: bool = False,
+            sorted_cells: bool = False) -> dict:
     with tempfile.TemporaryDirectory(prefix="kernel_ab_") as tmp:
         copy_base(base, Path(tmp))
         sys.path.insert(0, tmp)
@@ -123,6 +128,9 @@ def measure(base: str, tiles: int = 10, threads=(1, 2), chunks: int = 10,
             sim = compressed_bed()
         else:
             sim = dem_throughput.tiles_simulation(tiles, max(threads), liggghts_contact=True)
+            if sorted_cells:  # numbered as bed() numbers 4000 spheres or more
+                sim.renumber(np.random.default_rng(20261223).permutation(sim.n))
+                sim.sort_particles()
             sim.run(sim.time + 50 * sim.dt, progress=False)
             dem_throughput.platen_phase(sim)
             sim.run(sim.time + 100 * sim.dt, progress=False)
@@ -149,7 +157,8 @@ def measure(base: str, tiles: int = 10, threads=(1, 2), chunks: int = 10,
         sys.path.remove(tmp)
     rows = [{"engine": engine, "threads": t, "min_ns": min(ns[engine, t]),
              "median_ns": statistics.median(ns[engine, t])} for engine, t in cases]
-    out = {"base": base, "n_particles": sim.n, "steps_per_chunk": steps, "chunks": chunks,
+    out = {"base": base, "n_particles": sim.n, "sorted_cells": bool(sorted_cells),
+           "steps_per_chunk": steps, "chunks": chunks,
            "pending_rebuild": bool(pending_rebuild), "same_bits": bool(same), "rows": rows}
     if len(threads) > 1 and 1 in threads:
         t = max(threads)
@@ -164,6 +173,8 @@ def main(argv=None) -> int:
     ap.add_argument("--tiles", type=int, default=10)
     ap.add_argument("--bed", action="store_true",
                     help="the compressed 300-sphere bed in place of the tiles")
+    ap.add_argument("--sorted", action="store_true",
+                    help="the tiles numbered at random, then sorted into rows of cells")
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--chunks", type=int, default=10)
     ap.add_argument("--steps", type=int, default=150)
@@ -172,11 +183,12 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     out = measure(args.base, args.tiles, tuple(args.threads), args.chunks, args.steps,
-                  args.pending_rebuild, args.bed)
+                  args.pending_rebuild, args.bed, args.sorted)
     if args.json:
         print(json.dumps(out))
         return 0
-    print(f"{out['n_particles']} spheres, {out['chunks']} chunks of {out['steps_per_chunk']} "
+    print(f"{out['n_particles']} spheres{' sorted into cells' if out['sorted_cells'] else ''}, "
+          f"{out['chunks']} chunks of {out['steps_per_chunk']} "
           f"steps in turn{', each after a pending rebuild' if out['pending_rebuild'] else ''}; "
           f"base = {out['base']}, head = this checkout")
     for r in out["rows"]:
