@@ -252,8 +252,8 @@ def _kick(p0, p1, v, w, f, tq, inv_mass, inv_inertia, hdt, mode, strength, damag
     Returns (largest speed^2, the first particle with it, the first with a non-finite speed
     or -1, the number that break)."""
     vmax2 = 0.0
-    imax = p0
-    bad = -1
+    imax = p1 - p1 + p0  # not the literals 0 and -1: _speeds would also compile for
+    bad = p1 - p1 - 1    # Literal[int](0) and Literal[int](-1) (cold start)
     n_break = 0
     vf = v.reshape(v.size)
     wf = w.reshape(w.size)
@@ -283,8 +283,8 @@ def _kick_kick_drift(p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, 
     xf, vf, wf, ff, tf = _flat_state(x, v, w, f, tq)
     rf = x_ref.reshape(x_ref.size)
     vmax2 = 0.0
-    imax = p0
-    bad = -1
+    imax = p1 - p1 + p0  # not the literals 0 and -1: _speeds would also compile for
+    bad = p1 - p1 - 1    # Literal[int](0) and Literal[int](-1) (cold start)
     maxd2 = 0.0
     for t0 in range(p0, p1, KICK_TILE):
         t1 = min(t0 + KICK_TILE, p1)
