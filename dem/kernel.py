@@ -272,6 +272,14 @@ def _kick(p0, p1, v, w, f, tq, inv_mass, inv_inertia, hdt, mode, strength, damag
 
 
 @njit
+def _fuses(mode, step, n_steps):
+    """Whether step ``step`` of a call of ``n_steps`` ends with :func:`_kick_kick_drift`: only
+    without a break test and not in the call's last step (module docstring). Both kernels
+    decide by this, so that every thread count takes the same path, error statuses included."""
+    return mode == 0 and step < n_steps - 1
+
+
+@njit
 def _kick_kick_drift(p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, dt):
     """The second half kick of this step (:func:`_kick` without a break test) and the first
     half kick and drift of the next (:func:`_kick_drift`) of particles p0 <= i < p1 in one
@@ -446,7 +454,7 @@ def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, stren
                              n_fn, pw_c, pair_i, pair_j, pair_h, pair_start,
                              iparams[I_NPAIRS], wall_kind, wall_geom, wall_vel, wall_h,
                              wall_force, consts, fparams, iparams, dt, err, scratch)
-        advanced = mode == 0 and step < n_steps - 1
+        advanced = _fuses(mode, step, n_steps)
         if advanced:
             vmax2, imax, bad, maxd2 = _kick_kick_drift(0, n, x, v, w, f, tq, inv_mass,
                                                        inv_inertia, x_ref, hdt, dt)

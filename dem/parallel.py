@@ -51,6 +51,7 @@ from dem.kernel import (
     I_REBUILD,
     _after_build,
     _end_step,
+    _fuses,
     _kick,
     _kick_drift,
     _kick_kick_drift,
@@ -252,7 +253,7 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
                 if st == 5:
                     iparams[I_REBUILD] = 1
                 return st
-        advanced = mode == 0 and step < n_steps - 1
+        advanced = _fuses(mode, step, n_steps)
         st = _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn,
                                      sum_fn, n_fn, pw_c, pair_i, pair_j, pair_h,
                                      pair_start, iparams[I_NPAIRS], wall_kind, wall_geom,

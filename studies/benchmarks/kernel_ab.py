@@ -182,6 +182,8 @@ def main(argv=None) -> int:
                     help="every call starts with a rebuild pending (as after break events)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    if args.sorted and args.bed:
+        ap.error("--sorted renumbers the tiles; the bed (--bed) keeps its own numbering")
     out = measure(args.base, args.tiles, tuple(args.threads), args.chunks, args.steps,
                   args.pending_rebuild, args.bed, args.sorted)
     if args.json:
