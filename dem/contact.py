@@ -223,22 +223,35 @@ def hertz_stiffness(e_star: float, r_star: float) -> float:
 
 
 @njit
-def _pair_constants(ri, rj, mi, mj, e_star, g_star, alpha_n, alpha_t, dt, overlap_frac):
+def _pair_constants(ri, rj, mi, mj, e_star, g_star, alpha_n, alpha_t):
     """Constants of the contact of two spheres (radii ri, rj, masses mi, mj): (kn_c, cn_c,
-    kt_c, ct_c, R*, delta_max) with R* = ri rj / (ri + rj), m* likewise, kn_c = 4/3 E*
-    sqrt(R*), cn_c = alpha_n sqrt(kn_c m*), kt_c = 8 G* sqrt(R*), ct_c = alpha_t sqrt(kt_c m*),
-    and the largest overlap allowed, delta_max = min(overlap_frac min(ri, rj), the overlap at
-    which omega dt = 1 with omega^2 = 1.5 kn_c sqrt(delta) / m*). The contact blocks compute
-    them for every touching pair and step (:mod:`dem.contact_block`); the pair list keeps no
-    constants."""
-    r_star = ri * rj / (ri + rj)
-    m_star = mi * mj / (mi + mj)
+    kt_c, ct_c, R*, m*) with R* = ri rj / (ri + rj), m* likewise, kn_c = 4/3 E* sqrt(R*),
+    cn_c = alpha_n sqrt(kn_c m*), kt_c = 8 G* sqrt(R*), ct_c = alpha_t sqrt(kt_c m*). The
+    contact blocks compute them for every touching pair and step (:mod:`dem.contact_block`);
+    the pair list keeps no constants.
+
+    Square roots and divisions are what the law waits for (one divider serves both): R* and
+    m* come from one reciprocal, and ct_c from cn_c's root, as kt_c m* = (6 G*/E*) kn_c m*
+    (that factor's root is the same for every pair: hoisted out of a block's loop)."""
+    sum_r = ri + rj
+    sum_m = mi + mj
+    inv = 1.0 / (sum_r * sum_m)
+    r_star = ri * rj * sum_m * inv
+    m_star = mi * mj * sum_r * inv
     sr = math.sqrt(r_star)
     kn_c = 4.0 / 3.0 * e_star * sr
-    kt_c = 8.0 * g_star * sr
-    q = m_star / (1.5 * kn_c * dt * dt)
-    return (kn_c, alpha_n * math.sqrt(kn_c * m_star), kt_c, alpha_t * math.sqrt(kt_c * m_star),
-            r_star, min(overlap_frac * min(ri, rj), q * q))
+    root = math.sqrt(kn_c * m_star)
+    return (kn_c, alpha_n * root, 8.0 * g_star * sr,
+            alpha_t * math.sqrt(6.0 * g_star / e_star) * root, r_star, m_star)
+
+
+@njit
+def _too_deep(delta, ri, rj, kn_c, m_star, dt, overlap_frac):
+    """Whether overlap ``delta`` is too large for a stable step: above overlap_frac min(ri, rj),
+    or above the overlap at which omega dt = 1 (omega^2 = 1.5 kn_c sqrt(delta) / m*, so that
+    delta_max = (m* / (1.5 kn_c dt^2))^2: compared without the division)."""
+    b = 1.5 * kn_c * dt * dt
+    return (delta > overlap_frac * min(ri, rj)) | (delta * b * b > m_star * m_star)
 
 
 @njit
@@ -280,9 +293,9 @@ def _tangential_force(h0, h1, h2, vt0, vt1, vt2, e0, e1, e2, sd, q, kt_c, ct_c, 
             f0 *= ratio
             f1 *= ratio
             f2 *= ratio
-            s0 = -f0 / kt
-            s1 = -f1 / kt
-            s2 = -f2 / kt
+            s0 *= ratio  # = -F_t / k_t, without three divisions
+            s1 *= ratio
+            s2 *= ratio
     else:
         ct = ct_c * q
         f0 -= ct * vt0

@@ -35,19 +35,19 @@ import math
 import numpy as np
 
 from dem._jit import njit
-from dem.contact import _contact_force, _pair_constants, _rolling_torque
+from dem.contact import _contact_force, _pair_constants, _rolling_torque, _too_deep
 
-#: Contacts per block: the float buffer (:data:`N_BLOCK_ROWS` rows of :data:`ROW`) is 33 KB at
+#: Contacts per block: the float buffer (:data:`N_BLOCK_ROWS` rows of :data:`ROW`) is 32 KB at
 #: 128.
 BLOCK = 128
 
 #: Rows of the block buffer: inputs of the contact law, then its outputs. A row is
 #: :data:`ROW` values long, a cache line more than a block: rows 4 KB apart would all fall
 #: into the same cache sets (at BLOCK = 512 the pair loop ran 3x slower).
-N_BLOCK_ROWS = 30
+N_BLOCK_ROWS = 29
 ROW = BLOCK + 8
 (_D0, _D1, _D2, _RSUM, _V0, _V1, _V2, _W0, _W1, _W2, _RI, _RJ, _MI, _MJ, _H0, _H1, _H2,
- _FN, _E0, _E1, _E2, _F0, _F1, _F2, _S0, _S1, _S2, _DELTA, _DMAX, _RSTAR) = (
+ _FN, _E0, _E1, _E2, _F0, _F1, _F2, _S0, _S1, _S2, _DEEP, _RSTAR) = (
     np.uint64(r * ROW) for r in range(N_BLOCK_ROWS))
 _U1, _U2, _U3 = (np.uint64(c) for c in range(1, 4))
 _BLOCK_U = np.uint64(BLOCK)
@@ -97,9 +97,10 @@ def _gather(c, blk_n, pair_j, vf, wf, radius, mass, hf, blk):
 def _block_contacts(c, blk, hist_dt, pp_consts, dt, overlap_frac):
     """The contact law for the block's ``c`` contacts, column by column (vectorised):
     overlap, unit normal, the pair's constants (:func:`dem.contact._pair_constants`, from
-    the particle-particle row ``pp_consts`` of the kernel's constants, the time step ``dt``
-    and ``overlap_frac``), normal and tangential force and new shear history, as they were
-    evaluated one pair at a time. Computing the constants costs less than reading them from
+    the particle-particle row ``pp_consts`` of the kernel's constants), normal and tangential
+    force, new shear history and whether the overlap is too large (:func:`dem.contact._too_deep`
+    with the time step ``dt`` and ``overlap_frac``), as they were evaluated one pair at a
+    time. Computing the constants costs less than reading them from
     the pair list, which 30 000 spheres do not keep in cache."""
     e_star = pp_consts[0]
     g_star = pp_consts[1]
@@ -117,9 +118,10 @@ def _block_contacts(c, blk, hist_dt, pp_consts, dt, overlap_frac):
         e0 = d0 * inv
         e1 = d1 * inv
         e2 = d2 * inv
-        kn_c, cn_c, kt_c, ct_c, r_star, delta_max = _pair_constants(
-            blk[_RI + au], blk[_RJ + au], blk[_MI + au], blk[_MJ + au], e_star, g_star,
-            alpha_n, alpha_t, dt, overlap_frac)
+        ri = blk[_RI + au]
+        rj = blk[_RJ + au]
+        kn_c, cn_c, kt_c, ct_c, r_star, m_star = _pair_constants(
+            ri, rj, blk[_MI + au], blk[_MJ + au], e_star, g_star, alpha_n, alpha_t)
         fn, ft0, ft1, ft2, s0, s1, s2 = _contact_force(
             delta, e0, e1, e2, blk[_V0 + au], blk[_V1 + au], blk[_V2 + au], blk[_W0 + au],
             blk[_W1 + au], blk[_W2 + au], kn_c, cn_c, kt_c, ct_c, mu, blk[_H0 + au],
@@ -134,8 +136,7 @@ def _block_contacts(c, blk, hist_dt, pp_consts, dt, overlap_frac):
         blk[_S0 + au] = s0
         blk[_S1 + au] = s1
         blk[_S2 + au] = s2
-        blk[_DELTA + au] = delta
-        blk[_DMAX + au] = delta_max
+        blk[_DEEP + au] = np.float64(_too_deep(delta, ri, rj, kn_c, m_star, dt, overlap_frac))
         blk[_RSTAR + au] = r_star
 
 
@@ -145,7 +146,8 @@ def _scatter(c, blk_n, boundary, pair_j, wf, ff, tf, radius, max_fn, sum_fn, n_f
     """The block's contacts in pair order: new shear history, overlap check, and either their
     forces, torques and statistics added to both particles or (``boundary``) written to the
     pair buffer; a buffered pair (``blk_n[a] < 0``) adds its force to i only. Returns the last
-    pair k with an overlap above its ``delta_max`` (``last`` if none)."""
+    pair k with an overlap too large for a stable step (:func:`dem.contact._too_deep`;
+    ``last`` if none)."""
     for a in range(c):
         au = np.uint64(a)
         k = blk_n[a]
@@ -181,7 +183,7 @@ def _scatter(c, blk_n, boundary, pair_j, wf, ff, tf, radius, max_fn, sum_fn, n_f
         hf[hk] = blk[_S0 + au]
         hf[hk + _U1] = blk[_S1 + au]
         hf[hk + _U2] = blk[_S2 + au]
-        if blk[_DELTA + au] > blk[_DMAX + au]:
+        if blk[_DEEP + au] != 0.0:
             last = k
         fn = blk[_FN + au]
         e0 = blk[_E0 + au]

@@ -232,7 +232,7 @@ def _pair_loop(p0, p1, n, boundary, x, v, w, f, tq, radius, mass, family, sib, m
     The pair's constants are computed from the particles, as the pair list has them
     (:func:`dem.contact._pair_constants`; ``pp_consts`` the particle-particle row of the
     kernel's constants, ``dt`` the time step, ``overlap_frac`` the overlap bound). Returns the
-    last k with an overlap above its ``delta_max``, or -1.
+    last k with an overlap too large for a stable step (:func:`dem.contact._too_deep`), or -1.
 
     The (n, 3) particle arrays and the (P, 3) histories are read through flat views at
     unsigned offsets (3 i + a, 3 k + c): numba then emits no negative-index test and no

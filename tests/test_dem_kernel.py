@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from dem import contact_block as CB
 from dem import kernel as K
 from dem._jit import JIT_OPTIONS, max_threads, njit, set_threads
-from dem.contact import ContactModel, _contact_force, _pair_constants
+from dem.contact import ContactModel, _contact_force, _pair_constants, _too_deep
 from dem.forces import _incidence, _near_walls, _scratch
 from dem.grid import _build_pairs
 from dem.parallel import _build_pairs_threads, _compute_forces_threads
@@ -241,9 +241,10 @@ def _one_at_a_time(c, blk, hist_dt, pp_consts, dt, overlap_frac, out):
         inv = 1.0 / d
         e0, e1, e2 = d0 * inv, d1 * inv, d2 * inv
         delta = blk[CB._RSUM + au] - d
-        kn_c, cn_c, kt_c, ct_c, r_star, delta_max = _pair_constants(
-            blk[CB._RI + au], blk[CB._RJ + au], blk[CB._MI + au], blk[CB._MJ + au],
-            pp_consts[0], pp_consts[1], pp_consts[2], pp_consts[3], dt, overlap_frac)
+        ri, rj = blk[CB._RI + au], blk[CB._RJ + au]
+        kn_c, cn_c, kt_c, ct_c, r_star, m_star = _pair_constants(
+            ri, rj, blk[CB._MI + au], blk[CB._MJ + au], pp_consts[0], pp_consts[1],
+            pp_consts[2], pp_consts[3])
         res = _contact_force(delta, e0, e1, e2, blk[CB._V0 + au], blk[CB._V1 + au],
                              blk[CB._V2 + au], blk[CB._W0 + au], blk[CB._W1 + au],
                              blk[CB._W2 + au], kn_c, cn_c, kt_c, ct_c, pp_consts[4],
@@ -251,8 +252,8 @@ def _one_at_a_time(c, blk, hist_dt, pp_consts, dt, overlap_frac, out):
         out[CB._FN + au], out[CB._F0 + au], out[CB._F1 + au], out[CB._F2 + au] = res[:4]
         out[CB._S0 + au], out[CB._S1 + au], out[CB._S2 + au] = res[4:]
         out[CB._E0 + au], out[CB._E1 + au], out[CB._E2 + au] = e0, e1, e2
-        out[CB._DELTA + au] = delta
-        out[CB._DMAX + au] = delta_max
+        out[CB._DEEP + au] = 1.0 if _too_deep(delta, ri, rj, kn_c, m_star, dt,
+                                              overlap_frac) else 0.0
         out[CB._RSTAR + au] = r_star
 
 
@@ -288,7 +289,11 @@ def test_block_contacts_give_the_bits_of_one_contact_at_a_time(seed, c, mu):
     expected = blk.copy()
     _one_at_a_time(c, blk, 2e-6, pp_consts, 2e-6, 0.05, expected)
     CB._block_contacts(c, blk, 2e-6, pp_consts, 2e-6, 0.05)
-    assert np.array_equal(blk.view(np.uint64), expected.view(np.uint64))
+    # apart pairs (delta < 0, never in a kernel's block) give NaN: where its sign bit is set
+    # depends on which operand LLVM puts first, so NaNs compare as NaN, all else bit for bit
+    nan = np.isnan(expected)
+    assert np.array_equal(np.isnan(blk), nan)
+    assert np.array_equal(blk[~nan].view(np.uint64), expected[~nan].view(np.uint64))
 
 
 @pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"),
