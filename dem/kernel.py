@@ -169,16 +169,30 @@ KICK_TILE = 256
 
 
 @njit
-def _half_kick(p0, p1, vf, ff, inv_mass, hdt):
-    """vf[3 i + a] += hdt ff[3 i + a] inv_mass[i] for p0 <= i < p1 (flat (3 n,) views): the
-    half kick of v (with f, 1/m) or of w (with the torque, 1/I). One array written and two
-    read, so LLVM vectorises it."""
-    for i in range(p0, p1):
+def _kicks(t0, t1, vf, ff, inv_mass, hdt, twice, speeds, s2):
+    """Half kick of particles t0 <= i < t1: vf[3 i + a] += hdt ff[3 i + a] inv_mass[i] (flat
+    (3 n,) views): of v (with f, 1/m) or of w (with the torque, 1/I). With ``twice``, this
+    step's second half kick and the next step's first (the same increment, added twice: the
+    bits of two passes, with v read and written once); with ``speeds``, |v|^2 after the
+    first into ``s2[i - t0]`` (:data:`KICK_TILE`,) for :func:`_speeds`. LLVM vectorises it."""
+    for i in range(t0, t1):
         im = inv_mass[i]
         b = U3 * np.uint64(i)
-        vf[b] += hdt * ff[b] * im
-        vf[b + U1] += hdt * ff[b + U1] * im
-        vf[b + U2] += hdt * ff[b + U2] * im
+        a0 = hdt * ff[b] * im
+        a1 = hdt * ff[b + U1] * im
+        a2 = hdt * ff[b + U2] * im
+        v0 = vf[b] + a0
+        v1 = vf[b + U1] + a1
+        v2 = vf[b + U2] + a2
+        if speeds:
+            s2[i - t0] = v0 * v0 + v1 * v1 + v2 * v2
+        if twice:
+            v0 += a0
+            v1 += a1
+            v2 += a2
+        vf[b] = v0
+        vf[b + U1] = v1
+        vf[b + U2] = v2
 
 
 @njit
@@ -199,13 +213,12 @@ def _drift(t0, t1, xf, vf, rf, dt, maxd2):
 
 
 @njit
-def _speeds(t0, t1, vf, vmax2, imax, bad):
-    """The speed checks of particles t0 <= i < t1 after their second half kick, carried on from
-    (vmax2, imax, bad): the largest speed^2, the first particle with it, the first particle
-    with a non-finite speed or -1."""
+def _speeds(t0, t1, s2, vmax2, imax, bad):
+    """The speed checks of particles t0 <= i < t1 after their second half kick (speed^2 in
+    ``s2[i - t0]``, :func:`_kicks`), carried on from (vmax2, imax, bad): the largest speed^2,
+    the first particle with it, the first particle with a non-finite speed or -1."""
     for i in range(t0, t1):
-        b = U3 * np.uint64(i)
-        s = vf[b] * vf[b] + vf[b + U1] * vf[b + U1] + vf[b + U2] * vf[b + U2]
+        s = s2[i - t0]
         if s > vmax2:
             vmax2 = s
             imax = i
@@ -217,7 +230,7 @@ def _speeds(t0, t1, vf, vmax2, imax, bad):
 @njit
 def _kick_drift(p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, dt):
     """First half kick and drift of particles p0 <= i < p1; returns max |x - x_ref|^2.
-    Tile by tile (:data:`KICK_TILE`): the kicks (:func:`_half_kick`) and the drift vectorised,
+    Tile by tile (:data:`KICK_TILE`): the kicks (:func:`_kicks`) and the drift vectorised,
     then the displacement check (the same operations per element as one loop over all:
     the same bits)."""
     xf, vf, wf, ff, tf = _flat_state(x, v, w, f, tq)
@@ -225,8 +238,8 @@ def _kick_drift(p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, dt):
     maxd2 = 0.0
     for t0 in range(p0, p1, KICK_TILE):
         t1 = min(t0 + KICK_TILE, p1)
-        _half_kick(t0, t1, vf, ff, inv_mass, hdt)
-        _half_kick(t0, t1, wf, tf, inv_inertia, hdt)
+        _kicks(t0, t1, vf, ff, inv_mass, hdt, False, False, rf)
+        _kicks(t0, t1, wf, tf, inv_inertia, hdt, False, False, rf)
         maxd2 = _drift(t0, t1, xf, vf, rf, dt, maxd2)
     return maxd2
 
@@ -259,11 +272,12 @@ def _kick(p0, p1, v, w, f, tq, inv_mass, inv_inertia, hdt, mode, strength, damag
     wf = w.reshape(w.size)
     ff = f.reshape(f.size)
     tf = tq.reshape(tq.size)
+    s2 = np.empty(KICK_TILE)
     for t0 in range(p0, p1, KICK_TILE):
         t1 = min(t0 + KICK_TILE, p1)
-        _half_kick(t0, t1, vf, ff, inv_mass, hdt)
-        _half_kick(t0, t1, wf, tf, inv_inertia, hdt)
-        vmax2, imax, bad = _speeds(t0, t1, vf, vmax2, imax, bad)
+        _kicks(t0, t1, vf, ff, inv_mass, hdt, False, True, s2)
+        _kicks(t0, t1, wf, tf, inv_inertia, hdt, False, False, s2)
+        vmax2, imax, bad = _speeds(t0, t1, s2, vmax2, imax, bad)
         if mode > 0:
             for i in range(t0, t1):
                 if _breaks(mode, max_fn[i], sum_fn[i], n_fn[i], strength[i], damage[i]):
@@ -294,13 +308,12 @@ def _kick_kick_drift(p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, 
     imax = p1 - p1 + p0  # not the literals 0 and -1: _speeds would also compile for
     bad = p1 - p1 - 1    # Literal[int](0) and Literal[int](-1) (cold start)
     maxd2 = 0.0
+    s2 = np.empty(KICK_TILE)
     for t0 in range(p0, p1, KICK_TILE):
         t1 = min(t0 + KICK_TILE, p1)
-        _half_kick(t0, t1, vf, ff, inv_mass, hdt)
-        _half_kick(t0, t1, wf, tf, inv_inertia, hdt)
-        vmax2, imax, bad = _speeds(t0, t1, vf, vmax2, imax, bad)
-        _half_kick(t0, t1, vf, ff, inv_mass, hdt)
-        _half_kick(t0, t1, wf, tf, inv_inertia, hdt)
+        _kicks(t0, t1, vf, ff, inv_mass, hdt, True, True, s2)
+        _kicks(t0, t1, wf, tf, inv_inertia, hdt, True, False, s2)
+        vmax2, imax, bad = _speeds(t0, t1, s2, vmax2, imax, bad)
         maxd2 = _drift(t0, t1, xf, vf, rf, dt, maxd2)
     return vmax2, imax, bad, maxd2
 
