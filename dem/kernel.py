@@ -236,10 +236,11 @@ def _kick_drift(p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, dt):
     xf, vf, wf, ff, tf = _flat_state(x, v, w, f, tq)
     rf = x_ref.reshape(x_ref.size)
     maxd2 = 0.0
+    no = p1 < p0  # not the literal False: _kicks would compile once per literal pattern
     for t0 in range(p0, p1, KICK_TILE):
         t1 = min(t0 + KICK_TILE, p1)
-        _kicks(t0, t1, vf, ff, inv_mass, hdt, False, False, rf)
-        _kicks(t0, t1, wf, tf, inv_inertia, hdt, False, False, rf)
+        _kicks(t0, t1, vf, ff, inv_mass, hdt, no, no, rf)
+        _kicks(t0, t1, wf, tf, inv_inertia, hdt, no, no, rf)
         maxd2 = _drift(t0, t1, xf, vf, rf, dt, maxd2)
     return maxd2
 
@@ -273,10 +274,11 @@ def _kick(p0, p1, v, w, f, tq, inv_mass, inv_inertia, hdt, mode, strength, damag
     ff = f.reshape(f.size)
     tf = tq.reshape(tq.size)
     s2 = np.empty(KICK_TILE)
+    no = p1 < p0  # not the literals: _kicks would compile once per literal pattern
     for t0 in range(p0, p1, KICK_TILE):
         t1 = min(t0 + KICK_TILE, p1)
-        _kicks(t0, t1, vf, ff, inv_mass, hdt, False, True, s2)
-        _kicks(t0, t1, wf, tf, inv_inertia, hdt, False, False, s2)
+        _kicks(t0, t1, vf, ff, inv_mass, hdt, no, not no, s2)
+        _kicks(t0, t1, wf, tf, inv_inertia, hdt, no, no, s2)
         vmax2, imax, bad = _speeds(t0, t1, s2, vmax2, imax, bad)
         if mode > 0:
             for i in range(t0, t1):
@@ -309,10 +311,11 @@ def _kick_kick_drift(p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, 
     bad = p1 - p1 - 1    # Literal[int](0) and Literal[int](-1) (cold start)
     maxd2 = 0.0
     s2 = np.empty(KICK_TILE)
+    no = p1 < p0  # not the literals: _kicks would compile once per literal pattern
     for t0 in range(p0, p1, KICK_TILE):
         t1 = min(t0 + KICK_TILE, p1)
-        _kicks(t0, t1, vf, ff, inv_mass, hdt, True, True, s2)
-        _kicks(t0, t1, wf, tf, inv_inertia, hdt, True, False, s2)
+        _kicks(t0, t1, vf, ff, inv_mass, hdt, not no, not no, s2)
+        _kicks(t0, t1, wf, tf, inv_inertia, hdt, not no, no, s2)
         vmax2, imax, bad = _speeds(t0, t1, s2, vmax2, imax, bad)
         maxd2 = _drift(t0, t1, xf, vf, rf, dt, maxd2)
     return vmax2, imax, bad, maxd2
