@@ -239,6 +239,7 @@ def _kick_drift(p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, dt):
     no = p1 < p0  # not the literal False: _kicks would compile once per literal pattern
     for t0 in range(p0, p1, KICK_TILE):
         t1 = min(t0 + KICK_TILE, p1)
+        # without speeds _kicks never touches its buffer: rf stands in (same type, one compile)
         _kicks(t0, t1, vf, ff, inv_mass, hdt, no, no, rf)
         _kicks(t0, t1, wf, tf, inv_inertia, hdt, no, no, rf)
         maxd2 = _drift(t0, t1, xf, vf, rf, dt, maxd2)
