@@ -1,7 +1,8 @@
 """Where the DEM step spends its time: samples per compiled function and per instruction.
 
     python studies/benchmarks/kernel_profile.py [--tiles 10 | --bed] [--seconds 8]
-                                                [--annotate NAME [--top 40]] [--out DIR]
+                                                [--threads N] [--annotate NAME [--top 40]]
+                                                [--out DIR]
 
 numba's compiled code lives in anonymous memory that ``perf`` cannot name, and a timer around
 each part of a step changes what it times. This script runs the one-thread kernel
@@ -9,7 +10,10 @@ each part of a step changes what it times. This script runs the one-thread kerne
 clock, so it works in virtual machines without hardware counters - pinned to one core, on the
 state of ``kernel_ab.py`` (30 000 spheres in tiles with the platen started, or ``--bed``: the
 300-sphere bed at the end of its compression), each call of 150 steps starting from a copy of
-that state, for ``--seconds``. The subprocess compiles into a fresh ``NUMBA_CACHE_DIR``, so
+that state, for ``--seconds``. With ``--threads N`` it runs the threaded kernel
+(``dem.parallel._advance_threads``, N ranges on N threads; not pinned for N > 1, and perf
+samples every thread): ``--threads 1`` shows what the threaded step costs over
+``_advance`` on one thread. The subprocess compiles into a fresh ``NUMBA_CACHE_DIR``, so
 that each library's object code is in memory: its symbol table (``nm -S``) gives every
 function's size and numba gives its address. From those it writes perf's map of JIT code
 (``/tmp/perf-PID.map``) and a copy of each function's code bytes into ``--out``.
@@ -89,13 +93,18 @@ def _jit_functions() -> list[tuple[int, int, str]]:
     return sorted(rows)
 
 
-def worker(tiles: int, bed: bool, seconds: float, out: Path) -> None:
+def worker(tiles: int, bed: bool, seconds: float, out: Path, threads: int = 0) -> None:
     """The profiled process: build the state, compile, write the JIT map and code bytes, then
-    run 150-step kernel calls from copies of the state for ``seconds``."""
+    run 150-step kernel calls from copies of the state for ``seconds`` (``threads`` 0: the
+    one-thread kernel; else the threaded kernel with that many ranges and threads)."""
     import kernel_ab
     from dem_throughput import platen_phase, tiles_simulation
 
     import dem.kernel as K
+    from dem.parallel import _advance_threads
+
+    kernel = _advance_threads if threads else K._advance
+    threads = max(threads, 1)
 
     if bed:
         sim = kernel_ab.compressed_bed()
@@ -105,7 +114,7 @@ def worker(tiles: int, bed: bool, seconds: float, out: Path) -> None:
         platen_phase(sim)
         sim.run(sim.time + 20 * sim.dt, progress=False)
     start = kernel_ab.state(sim)
-    kernel_ab.call(K._advance, {k: a.copy() for k, a in start.items()}, 1, 1)
+    kernel_ab.call(kernel, {k: a.copy() for k, a in start.items()}, 1, threads)
     rows = _jit_functions()
     out.mkdir(parents=True, exist_ok=True)
     with open(f"/tmp/perf-{os.getpid()}.map", "w") as perf_map, open(out / "map.txt", "w") as m:
@@ -116,7 +125,7 @@ def worker(tiles: int, bed: bool, seconds: float, out: Path) -> None:
     t0 = time.perf_counter()
     steps = 0
     while time.perf_counter() - t0 < seconds:
-        status = kernel_ab.call(K._advance, {k: a.copy() for k, a in start.items()}, 150, 1)
+        status = kernel_ab.call(kernel, {k: a.copy() for k, a in start.items()}, 150, threads)
         if status != K.OK:
             raise SystemExit(f"kernel status {status} ({K.STATUS_NAMES[status]})")
         steps += 150
@@ -175,10 +184,12 @@ def main(argv=None) -> int:
     ap.add_argument("--annotate", default=None)
     ap.add_argument("--top", type=int, default=40)
     ap.add_argument("--out", type=Path, default=Path(tempfile.gettempdir()) / "kernel_profile")
+    ap.add_argument("--threads", type=int, default=0,
+                    help="profile the threaded kernel with this many ranges and threads")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
-        worker(args.tiles, args.bed, args.seconds, args.out)
+        worker(args.tiles, args.bed, args.seconds, args.out, args.threads)
         return 0
     for tool in ("perf", "nm", "objdump"):
         if shutil.which(tool) is None:
@@ -186,11 +197,12 @@ def main(argv=None) -> int:
                              f"binutils)")
     args.out.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "NUMBA_CACHE_DIR": tempfile.mkdtemp(prefix="numba-profile-")}
-    pin = ["taskset", "-c", str(min(os.sched_getaffinity(0)))] if shutil.which("taskset") else []
+    pin = ["taskset", "-c", str(min(os.sched_getaffinity(0)))] \
+        if shutil.which("taskset") and args.threads <= 1 else []
     cmd = [*pin, "perf", "record", "-q", "-e", "cpu-clock", "-F", "5000", "-o",
            str(args.out / "perf.data"), sys.executable, str(Path(__file__).resolve()),
            "--worker", "--tiles", str(args.tiles), "--seconds", str(args.seconds), "--out",
-           str(args.out), *(["--bed"] if args.bed else [])]
+           str(args.out), "--threads", str(args.threads), *(["--bed"] if args.bed else [])]
     try:
         subprocess.run(cmd, check=True, env=env)
     finally:
