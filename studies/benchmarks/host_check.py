@@ -59,15 +59,8 @@ QUIET_SPREAD = 0.05
 def _state(workload: str):
     """(state arrays, number of particles) of a workload (module docstring)."""
     import kernel_ab
-    from dem_throughput import platen_phase, tiles_simulation
 
-    if workload == "cache":
-        sim = kernel_ab.compressed_bed()
-    else:
-        sim = tiles_simulation(10, 1, liggghts_contact=True)
-        sim.run(sim.time + 50 * sim.dt, progress=False)
-        platen_phase(sim)
-        sim.run(sim.time + 100 * sim.dt, progress=False)
+    sim = kernel_ab.compressed_bed() if workload == "cache" else kernel_ab.tiles_state(10)
     return kernel_ab.state(sim), sim.n
 
 

@@ -113,6 +113,22 @@ def compressed_bed():
     return sim
 
 
+def tiles_state(tiles: int = 10, threads: int = 1, sorted_cells: bool = False):
+    """``tiles`` x ``tiles`` tiles of the settled bed in ``tiles30k.in``'s set-up
+    (``dem_throughput.tiles_simulation``), 50 steps under gravity, then the platen started and
+    100 steps more: the state the tiles' benchmarks start from. ``sorted_cells`` numbers the
+    tiles at random and sorts them into rows of cells first, as ``bed()`` numbers 4000 spheres
+    or more."""
+    sim = dem_throughput.tiles_simulation(tiles, threads, liggghts_contact=True)
+    if sorted_cells:
+        sim.renumber(np.random.default_rng(20261223).permutation(sim.n))
+        sim.sort_particles()
+    sim.run(sim.time + 50 * sim.dt, progress=False)
+    dem_throughput.platen_phase(sim)
+    sim.run(sim.time + 100 * sim.dt, progress=False)
+    return sim
+
+
 def measure(base: str, tiles: int = 10, threads=(1, 2), chunks: int = 10,
             steps: int = 150, pending_rebuild: bool = False, use_bed: bool = False,
             sorted_cells: bool = False) -> dict:
@@ -127,13 +143,7 @@ def measure(base: str, tiles: int = 10, threads=(1, 2), chunks: int = 10,
         if use_bed:
             sim = compressed_bed()
         else:
-            sim = dem_throughput.tiles_simulation(tiles, max(threads), liggghts_contact=True)
-            if sorted_cells:  # numbered as bed() numbers 4000 spheres or more
-                sim.renumber(np.random.default_rng(20261223).permutation(sim.n))
-                sim.sort_particles()
-            sim.run(sim.time + 50 * sim.dt, progress=False)
-            dem_throughput.platen_phase(sim)
-            sim.run(sim.time + 100 * sim.dt, progress=False)
+            sim = tiles_state(tiles, max(threads), sorted_cells)
         kernels = {"base": (BK._advance, BP._advance_threads), "head": (K._advance,
                                                                        P._advance_threads)}
         cases = [(engine, t) for engine in kernels for t in threads]

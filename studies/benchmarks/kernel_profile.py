@@ -98,7 +98,6 @@ def worker(tiles: int, bed: bool, seconds: float, out: Path, threads: int = 0) -
     run 150-step kernel calls from copies of the state for ``seconds`` (``threads`` 0: the
     one-thread kernel; else the threaded kernel with that many ranges and threads)."""
     import kernel_ab
-    from dem_throughput import platen_phase, tiles_simulation
 
     import dem.kernel as K
     from dem.parallel import _advance_threads
@@ -106,13 +105,7 @@ def worker(tiles: int, bed: bool, seconds: float, out: Path, threads: int = 0) -
     kernel = _advance_threads if threads else K._advance
     threads = max(threads, 1)
 
-    if bed:
-        sim = kernel_ab.compressed_bed()
-    else:
-        sim = tiles_simulation(tiles, 1, liggghts_contact=True)
-        sim.run(10 * sim.dt, progress=False)
-        platen_phase(sim)
-        sim.run(sim.time + 20 * sim.dt, progress=False)
+    sim = kernel_ab.compressed_bed() if bed else kernel_ab.tiles_state(tiles)
     start = kernel_ab.state(sim)
     kernel_ab.call(kernel, {k: a.copy() for k, a in start.items()}, 1, threads)
     rows = _jit_functions()
