@@ -148,51 +148,52 @@ def _traverse(write, i0, i1, count, x, radius, cell, start, order, nx, ny, nz, s
               pair_j, pair_h, pair_start, old_start, old_j, old_h, n_built):
     """Visit every pair (i, j) closer than r_i + r_j + skin with i0 <= i < i1 (j > i, 27
     cells); count them, or write them from pair ``count`` on (and pair_start[i0:i1]). Returns
-    ``count`` plus their number."""
+    ``count`` plus their number.
+
+    The three cells of a row along x (x fastest in the cell index) are one slice of
+    ``order``, so the 27 cells are visited as 9 slices, in the same order; a count adds each
+    candidate's test without a branch. At 30 000 spheres in tiles (0.55 per cell) a count
+    took 12 ms with a slice per cell and a branch per test, 6.5 ms so, and a write 13 and
+    9.7 ms (``studies/benchmarks/README.md``).
+    """
+    nxy = nx * ny
     for i in range(i0, i1):
         if write:
             pair_start[i] = count
         c = cell[i]
-        iz = c // (nx * ny)
-        iy = (c // nx) % ny
-        ix = c % nx
-        for dz in range(-1, 2):
-            jz = iz + dz
-            if jz < 0 or jz >= nz:
-                continue
-            for dy in range(-1, 2):
-                jy = iy + dy
-                if jy < 0 or jy >= ny:
-                    continue
-                for dx in range(-1, 2):
-                    jx = ix + dx
-                    if jx < 0 or jx >= nx:
-                        continue
-                    cc = jx + nx * (jy + ny * jz)
-                    for s in range(start[cc], start[cc + 1]):
-                        j = order[s]
-                        if j <= i:
-                            continue
-                        cut = radius[i] + radius[j] + skin
-                        d0 = x[i, 0] - x[j, 0]
-                        d1 = x[i, 1] - x[j, 1]
-                        d2 = x[i, 2] - x[j, 2]
-                        if d0 * d0 + d1 * d1 + d2 * d2 >= cut * cut:
-                            continue
-                        if write:
-                            pair_i[count] = i
-                            pair_j[count] = j
-                            pair_h[count, 0] = 0.0
-                            pair_h[count, 1] = 0.0
-                            pair_h[count, 2] = 0.0
-                            if i < n_built:
-                                for q in range(old_start[i], old_start[i + 1]):
-                                    if old_j[q] == j:
-                                        pair_h[count, 0] = old_h[q, 0]
-                                        pair_h[count, 1] = old_h[q, 1]
-                                        pair_h[count, 2] = old_h[q, 2]
-                                        break
-                        count += 1
+        iz = c // nxy
+        iy = (c - iz * nxy) // nx
+        ix = c - iz * nxy - iy * nx
+        jx0 = max(ix - 1, 0)
+        jx1 = min(ix + 1, nx - 1) + 1
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2]
+        ri = radius[i]
+        for jz in range(max(iz - 1, 0), min(iz + 1, nz - 1) + 1):
+            for jy in range(max(iy - 1, 0), min(iy + 1, ny - 1) + 1):
+                row = nx * (jy + ny * jz)
+                for s in range(start[row + jx0], start[row + jx1]):
+                    j = order[s]
+                    cut = ri + radius[j] + skin
+                    d0 = xi0 - x[j, 0]
+                    d1 = xi1 - x[j, 1]
+                    d2 = xi2 - x[j, 2]
+                    near = (j > i) & (not d0 * d0 + d1 * d1 + d2 * d2 >= cut * cut)  # NaN: near
+                    if write and near:
+                        pair_i[count] = i
+                        pair_j[count] = j
+                        pair_h[count, 0] = 0.0
+                        pair_h[count, 1] = 0.0
+                        pair_h[count, 2] = 0.0
+                        if i < n_built:
+                            for q in range(old_start[i], old_start[i + 1]):
+                                if old_j[q] == j:
+                                    pair_h[count, 0] = old_h[q, 0]
+                                    pair_h[count, 1] = old_h[q, 1]
+                                    pair_h[count, 2] = old_h[q, 2]
+                                    break
+                    count += near
     return count
 
 
