@@ -83,3 +83,22 @@ def test_reference_dir_from_environment(monkeypatch, tmp_path):
     (tmp_path / "bed.in").write_text("")
     (tmp_path / "platen.stl").write_text("")
     assert lr.find_reference_dir() == tmp_path
+
+
+@pytest.mark.parametrize("name, procs", [("liggghts_tiles30k_1rank.log", 1),
+                                         ("liggghts_tiles30k_2ranks.log", 2)])
+def test_time_breakdown_adds_up_to_the_loop_time(name, procs):
+    """Screen output of ``tiles30k.in -var NSTEP 2000`` (LIGGGHTS 3.8, Debian), as captured."""
+    text = (Path(__file__).parent / "data" / name).read_text()
+    loops = lr.parse_loop_times(text)
+    parts = lr.parse_time_breakdown(text)
+    assert [r["procs"] for r in loops] == [procs, procs]
+    assert len(parts) == len(loops)
+    for r, p in zip(loops, parts, strict=True):
+        assert set(p) == {"pair", "neigh", "comm", "outpt", "other"}
+        # six printed digits each: the five sections sum to the loop time within rounding
+        assert sum(p.values()) == pytest.approx(r["loop_time"], rel=1e-5)
+
+
+def test_time_breakdown_of_the_bed_excerpt_has_only_what_it_prints():
+    assert [set(p) for p in lr.parse_time_breakdown(EXCERPT)] == [{"pair"}] * 3

@@ -29,7 +29,12 @@ rounds of them, and the figures are medians. JSON keys: large_1t_particle_steps_
 large_nt_particle_steps_per_s, threads, parallel_efficiency, large_1t / large_nt /
 liggghts_1rank / liggghts_2ranks (per phase), ratio_1core_gravity, ratio_1core_platen,
 ratio_2cores_gravity, ratio_2cores_platen, and ``runs``: each round's rates, ratios and
-efficiency.
+efficiency. From the time breakdown LIGGGHTS prints for its rank 0 (``<phase>_pair_s``,
+``_comm_s``, ``_other_s``, ``_loop_s`` under liggghts_1rank / liggghts_2ranks):
+``liggghts_pair_speedup_<phase>``, how much shorter its force loop is on two ranks than on
+one (above 2: half the atoms run faster each), and ``liggghts_other_excess_<phase>``, the
+share of the two-rank loop rank 0 spends in Other beyond half of one rank's (its wait for
+the other rank, which LIGGGHTS 3.8 does not count in Comm).
 
     python studies/benchmarks/dem_throughput.py [--json] [--liggghts] [--scaling [--plot F.png]]
                                                 [--breakage] [--repeats 3]
@@ -215,7 +220,7 @@ def large_worker(threads: int, steps: int) -> dict:
     sim.run(10 * sim.dt, progress=False)  # compiles (or loads) the threaded kernel: not timed
     out = {"n_particles": sim.n, "threads": threads}
     seconds = 0.0
-    for phase in ("gravity", "platen"):
+    for phase in PHASES:
         if phase == "platen":
             platen_phase(sim)
         w0, s0 = sim.kernel_wall_seconds, sim.particle_steps
@@ -236,7 +241,11 @@ def _pinned(cores: int) -> list[str]:
     return [taskset, "-c", str(min(os.sched_getaffinity(0)))] if cores == 1 and taskset else []
 
 
-RATE_KEYS = ("gravity_particle_steps_per_s", "platen_particle_steps_per_s")
+PHASES = ("gravity", "platen")
+RATE_KEYS = tuple(f"{ph}_particle_steps_per_s" for ph in PHASES)
+#: LIGGGHTS's loop time and rank 0's Pair, Comm and Other seconds, per phase
+BREAKDOWN_KEYS = tuple(f"{ph}_{part}_s" for ph in PHASES for part in ("loop", "pair", "comm",
+                                                                       "other"))
 #: What a run of ours gives beyond the rates (:func:`large_worker`).
 OURS_KEYS = (*RATE_KEYS, "particle_steps_per_s", "platen_force_N")
 
@@ -260,6 +269,22 @@ def _large_ratios(ours1: dict, oursn: dict, lig1: dict, lig2: dict, nt: int) -> 
     return res
 
 
+def _liggghts_scaling(lig1: dict, lig2: dict) -> dict:
+    """How LIGGGHTS's two ranks gain on its one, per phase, from rank 0's time breakdown:
+    ``liggghts_pair_speedup_<phase>`` (Pair seconds on 1 rank over Pair on 2: 2 if the
+    force loop halves, more if half the atoms also fit the caches better) and
+    ``liggghts_other_excess_<phase>`` (rank 0's Other on 2 ranks less half of Other on 1, as
+    a fraction of the 2-rank loop: the fixes' share of the work halves too, so the excess is
+    an estimate of rank 0 waiting for rank 1 outside Comm)."""
+    out = {}
+    for ph in PHASES:
+        out[f"liggghts_pair_speedup_{ph}"] = lig1[f"{ph}_pair_s"] / lig2[f"{ph}_pair_s"]
+        out[f"liggghts_other_excess_{ph}"] = ((lig2[f"{ph}_other_s"]
+                                               - 0.5 * lig1[f"{ph}_other_s"])
+                                              / lig2[f"{ph}_loop_s"])
+    return out
+
+
 def measure_large(steps: int = 3000, repeats: int = 1, threads: int | None = None) -> dict:
     """``--large``: ours with 1 thread (pinned to one core) and all threads, and LIGGGHTS
     ``tiles30k.in`` on 1 rank (pinned) and 2 MPI ranks, the four runs in turn ``repeats``
@@ -280,14 +305,15 @@ def measure_large(steps: int = 3000, repeats: int = 1, threads: int | None = Non
 
     ours1 = median("ours_1t", OURS_KEYS)
     oursn = median("ours_nt", OURS_KEYS)
-    lig1 = {"ranks": 1, **median("liggghts_1rank", RATE_KEYS)}
-    lig2 = {"ranks": 2, **median("liggghts_2ranks", RATE_KEYS)}
+    lig1 = {"ranks": 1, **median("liggghts_1rank", RATE_KEYS + BREAKDOWN_KEYS)}
+    lig2 = {"ranks": 2, **median("liggghts_2ranks", RATE_KEYS + BREAKDOWN_KEYS)}
     res = {"threads": nt, "n_particles": 30000, "steps_per_phase": steps,
            "repeats": len(rounds),
            "large_1t_particle_steps_per_s": ours1["particle_steps_per_s"],
            "large_nt_particle_steps_per_s": oursn["particle_steps_per_s"],
            "large_1t": ours1, "large_nt": oursn, "liggghts_1rank": lig1,
-           "liggghts_2ranks": lig2, **_large_ratios(ours1, oursn, lig1, lig2, nt)}
+           "liggghts_2ranks": lig2, **_large_ratios(ours1, oursn, lig1, lig2, nt),
+           **_liggghts_scaling(lig1, lig2)}
     res["runs"] = [{**{name: {k: r[name][k] for k in RATE_KEYS} for name in r},
                     **_large_ratios(r["ours_1t"], r["ours_nt"], r["liggghts_1rank"],
                                     r["liggghts_2ranks"], nt)} for r in rounds]
@@ -324,8 +350,13 @@ def _liggghts_tiles30k_run(ranks: int, steps: int = 3000) -> dict:
         loops = lr.parse_loop_times(log)
         if len(loops) != 2:
             raise RuntimeError(f"expected 2 LIGGGHTS runs in tiles30k.in, found {len(loops)}")
-        return {f"{ph}_particle_steps_per_s": r["atoms"] * r["steps"] / r["loop_time"]
-                for ph, r in zip(("gravity", "platen"), loops, strict=True)}
+        out = {}
+        for ph, r, parts in zip(PHASES, loops, lr.parse_time_breakdown(log), strict=True):
+            out[f"{ph}_particle_steps_per_s"] = r["atoms"] * r["steps"] / r["loop_time"]
+            out[f"{ph}_loop_s"] = r["loop_time"]
+            out.update({f"{ph}_{name}_s": parts.get(name, float("nan"))
+                        for name in ("pair", "comm", "other")})
+        return out
 
 
 def liggghts_tiles30k(ranks: int, steps: int = 3000, repeats: int = 1) -> dict:
@@ -419,6 +450,12 @@ def _print_large(res: dict) -> None:
     print(f"  ratio {nt} cores  gravity {res['ratio_2cores_gravity']:.2f}x, platen "
           f"{res['ratio_2cores_platen']:.2f}x")
     print(f"  parallel efficiency {100 * res['parallel_efficiency']:.0f} % on {nt} threads")
+    print("  LIGGGHTS 2 ranks over 1 (rank 0): Pair time "
+          + ", ".join(f"{res[f'liggghts_pair_speedup_{ph}']:.2f}x shorter ({ph})"
+                      for ph in PHASES)
+          + "; Other beyond half of one rank's "
+          + ", ".join(f"{100 * res[f'liggghts_other_excess_{ph}']:.0f} %" for ph in PHASES)
+          + " of the loop (waiting)")
     if len(res["runs"]) > 1:
         print(f"  round by round (1 core gravity / platen, {nt} cores gravity / platen, "
               "efficiency): " + "; ".join(

@@ -52,6 +52,8 @@ _LOOP_RE = re.compile(
     re.MULTILINE,
 )
 _PHASE_RE = re.compile(r"^PHASE_(?P<phase>[A-Z])_BEGIN\b", re.MULTILINE)
+_SECTION_RE = re.compile(
+    r"^(?P<name>Pair|Neigh|Comm|Outpt|Other)\s+time \(%\) = (?P<t>[-+0-9.eE]+)", re.MULTILINE)
 _VERSION_RE = re.compile(r"^LIGGGHTS \(Version (?P<v>[^,)]+)", re.MULTILINE)
 
 
@@ -84,6 +86,30 @@ def parse_loop_times(log_text: str) -> list[dict]:
             }
         )
     return runs
+
+
+def parse_time_breakdown(log_text: str) -> list[dict]:
+    """The time breakdown LIGGGHTS prints after each ``Loop time`` line (MPI rank 0's own).
+
+    Parameters
+    ----------
+    log_text : str
+        Text of ``log.liggghts`` (or the screen output).
+
+    Returns
+    -------
+    list of dict
+        One dict per ``Loop time`` line, in log order: the seconds (float) of each section
+        printed before the next such line, by lower-case name (``pair``, ``neigh``,
+        ``comm``, ``outpt``, ``other``).
+
+    LIGGGHTS 3.8 prints rank 0's times only. ``Other`` is the loop time minus the rest: the
+    fixes (walls, gravity, integration) and any wait for the other ranks outside ``Comm``.
+    """
+    loops = [m.start() for m in _LOOP_RE.finditer(log_text)] + [len(log_text)]
+    return [{m.group("name").lower(): float(m.group("t"))
+             for m in _SECTION_RE.finditer(log_text, a, b)}
+            for a, b in zip(loops[:-1], loops[1:], strict=True)]
 
 
 def parse_version(log_text: str) -> str | None:
