@@ -194,21 +194,36 @@ def platen_phase(sim, z: float = TILES30K_PLATEN_Z, speed: float = 0.05) -> None
     sim.set_wall("platen", point=(0.0, 0.0, z), velocity=(0.0, 0.0, -speed))
 
 
-def scaling(tiles=(1, 3, 6, 10), steps=2000, threads=(1,)) -> list[dict]:
+def scaling(tiles=(1, 3, 6, 10), steps=2000, threads=(1,), repeats: int = 1) -> list[dict]:
     """Cost per particle-step (kernel wall-clock time) for k x k tiles of the settled packing
     in ``tiles30k.in``'s set-up (its contact constants, the platen pressing at 0.05 m/s), for
-    each thread count (a call uses one thread per ``PARTICLES_PER_THREAD`` particles at most)."""
-    out = []
+    each thread count (a call uses one thread per ``PARTICLES_PER_THREAD`` particles at most).
+
+    Every configuration is built first; then they take turns, ``repeats`` rounds of ``steps``
+    steps each (the platen goes on pressing: 0.2 mm per round of 2000 steps), so that a
+    change in the host's speed falls on all of them. Per configuration: the median
+    (``ns_per_particle_step``, ``particle_steps_per_s``) and the smallest and largest
+    (``ns_min``, ``ns_max``) cost of the rounds."""
+    sims = {}
     for k in tiles:
         for t in threads:
             sim = tiles_simulation(k, t, liggghts_contact=True)
             platen_phase(sim)
             sim.run(sim.time + 50 * sim.dt, progress=False)  # lists, first steps, compilation
+            sims[k, t] = sim
+    costs = {key: [] for key in sims}
+    for _ in range(max(1, repeats)):
+        for key, sim in sims.items():
             c0, s0 = sim.kernel_wall_seconds, sim.particle_steps
             sim.run(sim.time + steps * sim.dt, progress=False)
-            ns = (sim.kernel_wall_seconds - c0) / (sim.particle_steps - s0) * 1e9
-            out.append({"n_particles": sim.n, "threads": t, "kernel_threads": sim.kernel_threads,
-                        "ns_per_particle_step": ns, "particle_steps_per_s": 1e9 / ns})
+            costs[key].append((sim.kernel_wall_seconds - c0) / (sim.particle_steps - s0) * 1e9)
+    out = []
+    for key, sim in sims.items():
+        ns = statistics.median(costs[key])
+        out.append({"n_particles": sim.n, "threads": key[1], "kernel_threads": sim.kernel_threads,
+                    "ns_per_particle_step": ns, "particle_steps_per_s": 1e9 / ns,
+                    "ns_min": min(costs[key]), "ns_max": max(costs[key]),
+                    "rounds": len(costs[key])})
     return out
 
 
@@ -403,8 +418,9 @@ def measure_bed(repeats: int = 1, liggghts: bool = False) -> dict:
 
 
 def plot_scaling(rows: list[dict], liggghts: dict, path) -> None:
-    """PNG: particle-steps per second against particle count, ours per thread count (lines)
-    and LIGGGHTS tiles30k per MPI rank count (markers)."""
+    """PNG: particle-steps per second against particle count, ours per thread count (lines:
+    the median of :func:`scaling`'s rounds, bars from the slowest to the fastest) and
+    LIGGGHTS tiles30k per MPI rank count (markers: its platen phase)."""
     import matplotlib
 
     from dem.simulation import PARTICLES_PER_THREAD
@@ -418,8 +434,11 @@ def plot_scaling(rows: list[dict], liggghts: dict, path) -> None:
         label = f"ours, {t} thread{'s' if t > 1 else ''}"
         if t > 1:
             label += f" (one below {2 * PARTICLES_PER_THREAD} particles)"
-        ax.plot([r["n_particles"] for r in sel], [r["particle_steps_per_s"] for r in sel], "o-",
-                label=label)
+        rate = np.array([r["particle_steps_per_s"] for r in sel])
+        spread = [rate - 1e9 / np.array([r.get("ns_max", r["ns_per_particle_step"]) for r in sel]),
+                  1e9 / np.array([r.get("ns_min", r["ns_per_particle_step"]) for r in sel]) - rate]
+        ax.errorbar([r["n_particles"] for r in sel], rate, yerr=spread, fmt="o-", capsize=3,
+                    label=label)
     for ranks, lg in sorted(liggghts.items()):
         ax.plot([30000], [lg["platen_particle_steps_per_s"]], "s", ms=8,
                 label=f"LIGGGHTS 3.8 tiles30k.in, {ranks} MPI rank{'s' if ranks > 1 else ''}")
@@ -427,8 +446,11 @@ def plot_scaling(rows: list[dict], liggghts: dict, path) -> None:
     ax.set_yscale("log")
     ax.set_xlabel("particles")
     ax.set_ylabel("particle-steps per second (wall clock)")
-    ax.set_title("DEM throughput, 2-core machine: tiles of the settled bed\n"
-                 "under the platen of tiles30k.in (same contact constants)", fontsize=10)
+    rounds = max(r.get("rounds", 1) for r in rows)
+    ax.set_title("DEM throughput, 2-core machine: tiles of the settled bed under\n"
+                 "the platen of tiles30k.in (same contact constants); "
+                 f"median of {rounds} round{'s' if rounds > 1 else ''},\n"
+                 "bars from the slowest to the fastest", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -499,13 +521,13 @@ def main(argv=None) -> int:
         from dem._jit import max_threads
 
         nt = max_threads() if args.threads is None else args.threads
-        sc = scaling(threads=(1, nt) if nt > 1 else (1,))
+        sc = scaling(threads=(1, nt) if nt > 1 else (1,), repeats=args.repeats)
         result["scaling"] = sc
         one = [r for r in sc if r["threads"] == 1]
         result["scaling_cost_ratio"] = (one[-1]["ns_per_particle_step"]
                                         / one[0]["ns_per_particle_step"])
         if args.plot is not None:
-            lig30k = {ranks: liggghts_tiles30k(ranks) for ranks in (1, 2)}
+            lig30k = {ranks: liggghts_tiles30k(ranks, repeats=args.repeats) for ranks in (1, 2)}
             result["scaling_liggghts_tiles30k"] = lig30k
             plot_scaling(sc, lig30k, args.plot)
     if args.breakage:
