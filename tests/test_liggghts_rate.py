@@ -64,7 +64,8 @@ def test_phase_rates_refuses_a_log_without_compression():
 def test_parse_without_phase_markers_and_version():
     text = "Loop time of 1.5e-01 on 1 procs for 1000 steps with 1 atoms\n"
     assert lr.parse_loop_times(text) == [
-        {"loop_time": 0.15, "procs": 1, "steps": 1000, "atoms": 1, "phase": None}
+        {"loop_time": 0.15, "procs": 1, "steps": 1000, "atoms": 1, "phase": None,
+         "sections": {}}
     ]
     assert lr.parse_version(EXCERPT) == "LIGGGHTS-PUBLIC 3.8.0"
     assert lr.parse_version(text) is None
@@ -91,14 +92,14 @@ def test_time_breakdown_adds_up_to_the_loop_time(name, procs):
     """Screen output of ``tiles30k.in -var NSTEP 2000`` (LIGGGHTS 3.8, Debian), as captured."""
     text = (Path(__file__).parent / "data" / name).read_text()
     loops = lr.parse_loop_times(text)
-    parts = lr.parse_time_breakdown(text)
     assert [r["procs"] for r in loops] == [procs, procs]
-    assert len(parts) == len(loops)
-    for r, p in zip(loops, parts, strict=True):
-        assert set(p) == {"pair", "neigh", "comm", "outpt", "other"}
+    for r in loops:
+        assert set(r["sections"]) == {"pair", "neigh", "comm", "outpt", "other"}
         # six printed digits each: the five sections sum to the loop time within rounding
-        assert sum(p.values()) == pytest.approx(r["loop_time"], rel=1e-5)
+        assert sum(r["sections"].values()) == pytest.approx(r["loop_time"], rel=1e-5)
 
 
 def test_time_breakdown_of_the_bed_excerpt_has_only_what_it_prints():
-    assert [set(p) for p in lr.parse_time_breakdown(EXCERPT)] == [{"pair"}] * 3
+    runs = lr.parse_loop_times(EXCERPT)
+    assert [set(r["sections"]) for r in runs] == [{"pair"}] * 3
+    assert runs[1]["sections"]["pair"] == pytest.approx(6.26906)

@@ -29,8 +29,9 @@ rounds of them, and the figures are medians. JSON keys: large_1t_particle_steps_
 large_nt_particle_steps_per_s, threads, parallel_efficiency, large_1t / large_nt /
 liggghts_1rank / liggghts_2ranks (per phase), ratio_1core_gravity, ratio_1core_platen,
 ratio_2cores_gravity, ratio_2cores_platen, and ``runs``: each round's rates, ratios and
-efficiency. From the time breakdown LIGGGHTS prints for its rank 0 (``<phase>_pair_s``,
-``_comm_s``, ``_other_s``, ``_loop_s`` under liggghts_1rank / liggghts_2ranks):
+efficiency. From the time breakdown LIGGGHTS prints for its rank 0
+(``liggghts_rate.parse_loop_times``; ``<phase>_pair_s``, ``_comm_s``, ``_other_s``,
+``_loop_s`` under liggghts_1rank / liggghts_2ranks):
 ``liggghts_pair_speedup_<phase>``, how much shorter its force loop is on two ranks than on
 one (above 2: half the atoms run faster each), and ``liggghts_other_excess_<phase>``, the
 share of the two-rank loop rank 0 spends in Other beyond half of one rank's (its wait for
@@ -366,10 +367,10 @@ def _liggghts_tiles30k_run(ranks: int, steps: int = 3000) -> dict:
         if len(loops) != 2:
             raise RuntimeError(f"expected 2 LIGGGHTS runs in tiles30k.in, found {len(loops)}")
         out = {}
-        for ph, r, parts in zip(PHASES, loops, lr.parse_time_breakdown(log), strict=True):
+        for ph, r in zip(PHASES, loops, strict=True):
             out[f"{ph}_particle_steps_per_s"] = r["atoms"] * r["steps"] / r["loop_time"]
             out[f"{ph}_loop_s"] = r["loop_time"]
-            out.update({f"{ph}_{name}_s": parts.get(name, float("nan"))
+            out.update({f"{ph}_{name}_s": r["sections"].get(name, float("nan"))
                         for name in ("pair", "comm", "other")})
         return out
 

@@ -69,12 +69,20 @@ def parse_loop_times(log_text: str) -> list[dict]:
     -------
     list of dict
         One dict per run, in log order, with ``loop_time`` (s, float), ``procs``, ``steps`` and
-        ``atoms`` (int), and ``phase`` (the letter of the last ``PHASE_X_BEGIN`` print before the
-        loop line, or None when the input prints no phase markers).
+        ``atoms`` (int), ``phase`` (the letter of the last ``PHASE_X_BEGIN`` print before the
+        loop line, or None when the input prints no phase markers) and ``sections``: the
+        seconds (float) of each line of the time breakdown printed after the loop line and
+        before the next one, by lower-case name (``pair``, ``neigh``, ``comm``, ``outpt``,
+        ``other``; those the log has).
+
+    LIGGGHTS 3.8 prints rank 0's breakdown only. Its ``Other`` is the loop time less the rest:
+    the fixes (walls, gravity, integration) and any wait for the other ranks outside ``Comm``.
     """
     phases = [(m.start(), m.group("phase")) for m in _PHASE_RE.finditer(log_text)]
+    loops = list(_LOOP_RE.finditer(log_text))
+    ends = [m.start() for m in loops[1:]] + [len(log_text)]
     runs = []
-    for m in _LOOP_RE.finditer(log_text):
+    for m, end in zip(loops, ends, strict=True):
         before = [p for pos, p in phases if pos < m.start()]
         runs.append(
             {
@@ -83,33 +91,11 @@ def parse_loop_times(log_text: str) -> list[dict]:
                 "steps": int(m.group("steps")),
                 "atoms": int(m.group("atoms")),
                 "phase": before[-1] if before else None,
+                "sections": {s.group("name").lower(): float(s.group("t"))
+                             for s in _SECTION_RE.finditer(log_text, m.end(), end)},
             }
         )
     return runs
-
-
-def parse_time_breakdown(log_text: str) -> list[dict]:
-    """The time breakdown LIGGGHTS prints after each ``Loop time`` line (MPI rank 0's own).
-
-    Parameters
-    ----------
-    log_text : str
-        Text of ``log.liggghts`` (or the screen output).
-
-    Returns
-    -------
-    list of dict
-        One dict per ``Loop time`` line, in log order: the seconds (float) of each section
-        printed before the next such line, by lower-case name (``pair``, ``neigh``,
-        ``comm``, ``outpt``, ``other``).
-
-    LIGGGHTS 3.8 prints rank 0's times only. ``Other`` is the loop time minus the rest: the
-    fixes (walls, gravity, integration) and any wait for the other ranks outside ``Comm``.
-    """
-    loops = [m.start() for m in _LOOP_RE.finditer(log_text)] + [len(log_text)]
-    return [{m.group("name").lower(): float(m.group("t"))
-             for m in _SECTION_RE.finditer(log_text, a, b)}
-            for a, b in zip(loops[:-1], loops[1:], strict=True)]
 
 
 def parse_version(log_text: str) -> str | None:
