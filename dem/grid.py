@@ -153,8 +153,8 @@ def _traverse(write, i0, i1, count, x, radius, cell, start, order, nx, ny, nz, s
     The three cells of a row along x (x fastest in the cell index) are one slice of
     ``order``, so the 27 cells are visited as 9 slices, in the same order; a count adds each
     candidate's test without a branch. At 30 000 spheres in tiles (0.55 per cell) a count
-    took 12 ms with a slice per cell and a branch per test, 6.5 ms so, and a write 13 and
-    9.7 ms (``studies/benchmarks/README.md``).
+    took 12 ms with a slice per cell and a branch per test and takes 5.4-6.5 ms so, a write
+    13 and 8.6-9.7 ms (``studies/benchmarks/README.md``).
     """
     nxy = nx * ny
     for i in range(i0, i1):
