@@ -259,9 +259,10 @@ def _pinned(cores: int) -> list[str]:
 
 PHASES = ("gravity", "platen")
 RATE_KEYS = tuple(f"{ph}_particle_steps_per_s" for ph in PHASES)
-#: LIGGGHTS's loop time and rank 0's Pair, Comm and Other seconds, per phase
-BREAKDOWN_KEYS = tuple(f"{ph}_{part}_s" for ph in PHASES for part in ("loop", "pair", "comm",
-                                                                       "other"))
+#: The sections of LIGGGHTS's time breakdown (rank 0's) that ``--large`` keeps
+SECTIONS = ("pair", "comm", "other")
+#: LIGGGHTS's loop time and those sections' seconds, per phase
+BREAKDOWN_KEYS = tuple(f"{ph}_{part}_s" for ph in PHASES for part in ("loop", *SECTIONS))
 #: What a run of ours gives beyond the rates (:func:`large_worker`).
 OURS_KEYS = (*RATE_KEYS, "particle_steps_per_s", "platen_force_N")
 
@@ -371,7 +372,7 @@ def _liggghts_tiles30k_run(ranks: int, steps: int = 3000) -> dict:
             out[f"{ph}_particle_steps_per_s"] = r["atoms"] * r["steps"] / r["loop_time"]
             out[f"{ph}_loop_s"] = r["loop_time"]
             out.update({f"{ph}_{name}_s": r["sections"].get(name, float("nan"))
-                        for name in ("pair", "comm", "other")})
+                        for name in SECTIONS})
         return out
 
 
@@ -436,8 +437,8 @@ def plot_scaling(rows: list[dict], liggghts: dict, path) -> None:
         if t > 1:
             label += f" (one below {2 * PARTICLES_PER_THREAD} particles)"
         rate = np.array([r["particle_steps_per_s"] for r in sel])
-        spread = [rate - 1e9 / np.array([r.get("ns_max", r["ns_per_particle_step"]) for r in sel]),
-                  1e9 / np.array([r.get("ns_min", r["ns_per_particle_step"]) for r in sel]) - rate]
+        spread = [rate - 1e9 / np.array([r["ns_max"] for r in sel]),
+                  1e9 / np.array([r["ns_min"] for r in sel]) - rate]
         ax.errorbar([r["n_particles"] for r in sel], rate, yerr=spread, fmt="o-", capsize=3,
                     label=label)
     for ranks, lg in sorted(liggghts.items()):
@@ -447,7 +448,7 @@ def plot_scaling(rows: list[dict], liggghts: dict, path) -> None:
     ax.set_yscale("log")
     ax.set_xlabel("particles")
     ax.set_ylabel("particle-steps per second (wall clock)")
-    rounds = max(r.get("rounds", 1) for r in rows)
+    rounds = max(r["rounds"] for r in rows)
     ax.set_title("DEM throughput, 2-core machine: tiles of the settled bed under\n"
                  "the platen of tiles30k.in (same contact constants); "
                  f"median of {rounds} round{'s' if rounds > 1 else ''},\n"
