@@ -43,7 +43,8 @@ __all__ = ["Checkpoint", "Checkpointer", "load_checkpoint", "newest_checkpoint"]
 FORMAT_VERSION = 2
 #: Formats read.
 FORMATS_READ = (1, 2)
-#: Simulation arrays saved whole (the kernel's working state besides the particles).
+#: Simulation arrays saved whole (the kernel's working state besides the particles); ``wall_h``
+#: particle-major (:func:`_wall_major`).
 SIM_ARRAYS = ("pair_i", "pair_j", "pair_h", "pair_start", "pw_c", "wall_h")
 #: Small simulation arrays, saved as JSON text (exact: floats are written with repr).
 SIM_SMALL = ("wall_force", "wall_force_sum", "wall_kind", "wall_geom", "wall_vel", "err",
@@ -138,6 +139,7 @@ class Checkpoint:
         p.next_id = int(ds.attrs["p_next_id"])
         for name in SIM_ARRAYS:
             setattr(sim, name, np.array(ds[f"s_{name}"].values))
+        sim.wall_h = _wall_major(sim.wall_h, sim.wall_history().shape[0])
         scalars = json.loads(ds.attrs["sim_json"])
         for name in SIM_SCALARS:
             setattr(sim, name, scalars[name])
@@ -189,6 +191,8 @@ def _dataset(sim, handler, phase: str, scenario: dict, params: dict, number: int
     }
     for name in SIM_ARRAYS:
         a = np.asarray(getattr(sim, name))
+        if name == "wall_h":
+            a = np.swapaxes(sim.wall_history(), 0, 1).reshape(-1, 3)
         vars_[f"s_{name}"] = (tuple(f"s_{name}_{k}" for k in range(a.ndim)), a)
     vars_.update(_columns(sim.records, "rec_", "output"))
     if sim.contact_records:
@@ -249,6 +253,13 @@ def load_checkpoint(path) -> Checkpoint:
         return Checkpoint(path, ds)
     except (KeyError, ValueError) as exc:
         raise CheckpointError(f"{path}: incomplete checkpoint ({exc})") from exc
+
+
+def _wall_major(wall_h: np.ndarray, n_walls: int) -> np.ndarray:
+    """Wall shear histories as checkpoints keep them, particle-major (row p W + k, (cap W, 3),
+    the engine's layout when formats 1 and 2 were defined), in the engine's wall-major layout
+    (:meth:`dem.simulation.Simulation.wall_history`). Writing takes the inverse."""
+    return np.ascontiguousarray(np.swapaxes(wall_h.reshape(-1, n_walls, 3), 0, 1)).reshape(-1, 3)
 
 
 def checkpoint_files(directory) -> list[Path]:

@@ -98,8 +98,10 @@ def _near_walls(n, x, radius, wall_kind, wall_geom, margin, wall_h, wall_n, wall
     wall has moved skin/2, with margin 1.5 skin: a particle moves at most a skin, a wall skin/2
     in between). In wall order, so skipping the others adds nothing and changes no bit. Their
     shear histories are zeroed here, as evaluating an open contact zeroes it (in a run they are
-    zero already). wall_n (n,), wall_list (n, W); wall_h (n * W, 3)."""
+    zero already). wall_n (n,), wall_list (n, W); wall_h (W cap, 3), wall-major (row
+    kw cap + p, :func:`_wall_range`)."""
     nw = wall_kind.shape[0]
+    cap = wall_h.shape[0] // max(nw, 1)
     for p in range(n):
         reach = radius[p] + margin  # near: the sphere grown by the margin overlaps the wall
         c = 0
@@ -112,7 +114,7 @@ def _near_walls(n, x, radius, wall_kind, wall_geom, margin, wall_h, wall_n, wall
                 wall_list[p, c] = kw
                 c += 1
             else:
-                row = p * nw + kw
+                row = kw * cap + p
                 wall_h[row, 0] = 0.0
                 wall_h[row, 1] = 0.0
                 wall_h[row, 2] = 0.0
@@ -334,11 +336,18 @@ def _wall_range(p0, p1, direct, x, v, w, f, tq, radius, family, sib, max_fn, sum
     particle and wall, scattered the writes over n W rows: at 30 000 spheres the threaded
     forces took ~3 ns per sphere more than with ``direct``.)
 
+    The shear histories (``wall_h``, (W cap, 3), cap the particle capacity) are wall-major:
+    row kw cap + p. The particles on one wall then read one stream of rows; with rows
+    p W + kw (particle-major) each contact read a line of its own, and the one-thread step
+    at 30 000 spheres on a floor took 4.6 % longer (ABBA rounds in one process, ratio
+    0.954, IQR 0.925-0.977).
+
     Returns (first particle escaped through a wall or -1, last particle with a wall overlap
     above ``overlap_frac`` r or -1, number of particles still in a family, number listed in
     ``wtouch``).
     """
     nw = wall_kind.shape[0]
+    cap = wall_h.shape[0] // max(nw, 1)
     escaped = -1
     wall_over = -1
     n_family = 0
@@ -354,7 +363,7 @@ def _wall_range(p0, p1, direct, x, v, w, f, tq, radius, family, sib, max_fn, sum
         touching = 0
         for q in range(wall_n[p]):
             kw = wall_list[p, q]
-            row = p * nw + kw
+            row = kw * cap + p
             delta, e0, e1, e2 = _wall_gap(wall_kind[kw], wall_geom[kw, 0], wall_geom[kw, 1],
                                           wall_geom[kw, 2], wall_geom[kw, 3], wall_geom[kw, 4],
                                           wall_geom[kw, 5], wall_geom[kw, 6], x[p, 0], x[p, 1],

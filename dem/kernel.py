@@ -432,7 +432,8 @@ def _advance(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inertia, stren
     max_fn, sum_fn (cap,); family, sib, n_fn, break_idx (cap,) int64; pw_c (cap, 4);
     pair_i, pair_j (P,) int64; pair_h (P, 3); pair_start (cap + 1,) int64;
     wall_kind (W,); wall_geom (W, 8); wall_vel, wall_force, wall_force_sum (W, 3);
-    wall_h (cap * W, 3); box (2, 3); consts (2, 8); fparams (8,); iparams (11,); err (2,).
+    wall_h (W * cap, 3) wall-major (row k cap + p); box (2, 3); consts (2, 8); fparams (8,);
+    iparams (11,); err (2,).
     :func:`dem.parallel._advance_threads` is the same step in threads, with the same bits.
     """
     n = iparams[I_N]

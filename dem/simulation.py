@@ -198,6 +198,13 @@ class Simulation:
         """Current reference point of a wall (m), shape (3,)."""
         return self.wall_geom[self.wall_index(name), 0:3].copy()
 
+    def wall_history(self) -> np.ndarray:
+        """The wall contacts' shear histories, a view of shape (W, capacity, 3): wall k,
+        particle p (one row for a simulation without walls). The kernel keeps them
+        wall-major, so that the particles on one wall read one stream
+        (:func:`dem.forces._wall_range`)."""
+        return self.wall_h.reshape(max(len(self.walls), 1), -1, 3)
+
     def wall_force_on(self, name: str) -> np.ndarray:
         """Force the particles exert on wall ``name`` in the last step (N), shape (3,)."""
         return self.wall_force[self.wall_index(name)].copy()
@@ -209,7 +216,7 @@ class Simulation:
             raise DemInputError("only plane walls can be moved")
         if point is not None:
             self.wall_geom[k, 0:3] = point
-            self.wall_h.reshape(-1, len(self.walls), 3)[:, k, :] = 0.0
+            self.wall_history()[k] = 0.0
         if velocity is not None:
             self.wall_vel[k] = velocity
         self.iparams[K.I_FORCES_VALID] = 0
@@ -236,9 +243,10 @@ class Simulation:
         nw = max(len(self.walls), 1)
         if self.pw_c.shape[0] < cap:
             self.pw_c = np.zeros((cap, 4))
-            wh = np.zeros((cap * nw, 3))
-            wh[: self.wall_h.shape[0]] = self.wall_h
-            self.wall_h = wh
+            old = self.wall_history()
+            wh = np.zeros((nw, cap, 3))
+            wh[:, : old.shape[1]] = old
+            self.wall_h = wh.reshape(nw * cap, 3)
             ps = np.zeros(cap + 1, dtype=np.int64)
             ps[: self.pair_start.shape[0]] = self.pair_start
             self.pair_start = ps
@@ -278,11 +286,9 @@ class Simulation:
         self.pair_start[1: n_new + 1] = np.cumsum(counts)
         self.iparams[K.I_NPAIRS] = m
         self.iparams[K.I_NBUILT] = n_new
-        nw = len(self.walls)
-        if nw:
-            wh = self.wall_h.reshape(-1, nw, 3)
-            wh[:n_new] = wh[:n_old][keep]
-            wh[n_new:n_old] = 0.0
+        wh = self.wall_history()
+        wh[:, :n_new] = wh[:, :n_old][:, keep]
+        wh[:, n_new:n_old] = 0.0
         self._particles_changed()
         return new_index
 
@@ -324,10 +330,8 @@ class Simulation:
         self.pair_start[0] = 0
         self.pair_start[1: n + 1] = np.cumsum(counts)
         self.iparams[K.I_NBUILT] = n
-        nw = len(self.walls)
-        if nw:
-            wh = self.wall_h.reshape(-1, nw, 3)
-            wh[:n] = wh[:n][order]
+        wh = self.wall_history()
+        wh[:, :n] = wh[:, :n][:, order]
         self.pw_c[:n] = self.pw_c[:n][order]
         self.iparams[K.I_REBUILD] = 1
         return new_index

@@ -41,7 +41,7 @@ def _random_config(seed):
     sim._call_kernel(0)  # build pairs, forces
     npairs = int(sim.iparams[K.I_NPAIRS])
     sim.pair_h[:npairs] = rng.normal(0, 2e-7, (npairs, 3)) * (rng.random((npairs, 1)) < 0.7)
-    sim.wall_h[: p.n * 2] = rng.normal(0, 2e-7, (p.n * 2, 3))
+    sim.wall_history()[:, : p.n] = rng.normal(0, 2e-7, (2, p.n, 3))
     return sim
 
 
@@ -98,14 +98,14 @@ def _reference(sim):
     np.add.at(tq, j, -r[j][:, None] * tor)
     # walls: base plane z = 0 (normal +z) and cylinder
     wall_force = np.zeros((2, 3))
-    wh = sim.wall_h[: n * 2].reshape(n, 2, 3).copy()
+    wh = sim.wall_history()[:, :n].copy()  # (wall, particle, 3)
     rc = sim.walls[1].radius
     rho = np.hypot(x[:, 0], x[:, 1])
     geo = [(r - x[:, 2], np.tile([0.0, 0.0, 1.0], (n, 1))),
            (rho + r - rc, -np.column_stack([x[:, 0] / rho, x[:, 1] / rho, np.zeros(n)]))]
     for k, (dl, e) in enumerate(geo):
         onw = dl > 0
-        wh[~onw, k] = 0.0
+        wh[k, ~onw] = 0.0
         ii = np.nonzero(onw)[0]
         e, dl = e[ii], dl[ii]
         kn = 4 / 3 * c[1, 0] * np.sqrt(r[ii])
@@ -113,14 +113,14 @@ def _reference(sim):
         vn = np.sum(v[ii] * e, axis=1)
         fn = kn * dl**1.5 - c[1, 2] * np.sqrt(kn * m[ii]) * dl**0.25 * vn
         vt = v[ii] - vn[:, None] * e - np.cross(r[ii][:, None] * w[ii], e)
-        ft, s = _tangential(wh[ii, k], vt, e, np.sqrt(dl), dl**0.25, kt,
+        ft, s = _tangential(wh[k, ii], vt, e, np.sqrt(dl), dl**0.25, kt,
                             c[1, 3] * np.sqrt(kt * m[ii]), c[1, 4] * np.abs(fn))
-        wh[ii, k] = s
+        wh[k, ii] = s
         fw = fn[:, None] * e + ft
         f[ii] += fw
         tq[ii] -= r[ii][:, None] * np.cross(e, ft)
         wall_force[k] = -fw.sum(axis=0)
-    return f, tq, wall_force, h_new, wh.reshape(-1, 3)
+    return f, tq, wall_force, h_new, wh
 
 
 @settings(max_examples=10, deadline=None)
@@ -162,7 +162,7 @@ def test_forces_match_numpy_reference(seed, threads):
                                atol=1e-12 * np.abs(tq_ref).max())
     np.testing.assert_allclose(sim.wall_force, wf_ref, rtol=1e-9, atol=1e-12 * scale)
     np.testing.assert_allclose(sim.pair_h[:npairs], h_ref, rtol=1e-9, atol=1e-18)
-    np.testing.assert_allclose(sim.wall_h[: 2 * n], wh_ref, rtol=1e-9, atol=1e-18)
+    np.testing.assert_allclose(sim.wall_history()[:, :n], wh_ref, rtol=1e-9, atol=1e-18)
 
 
 @settings(max_examples=10, deadline=None)

@@ -65,15 +65,14 @@ def test_renumbering_carries_state_and_histories_and_keeps_the_run(pressed):
     a, b = pressed
     h_before = _histories_by_id(a)
     assert sum(np.any(h != 0) for h in h_before.values()) > 50  # sheared contacts
-    nw = len(a.walls)
-    wall_h = a.wall_h.reshape(-1, nw, 3)[: a.n].copy()
+    wall_h = a.wall_history()[:, : a.n].copy()
     assert np.any(wall_h != 0)
     order = np.random.default_rng(3).permutation(a.n)
     new_index = a.renumber(order)
     assert np.array_equal(new_index[order], np.arange(a.n))
     for name in ("x", "v", "omega", "f", "torque", "radius", "mass", "strength"):
         assert np.array_equal(_by_id(a, name), _by_id(b, name)), name
-    assert np.array_equal(a.wall_h.reshape(-1, nw, 3)[: a.n], wall_h[order])
+    assert np.array_equal(a.wall_history()[:, : a.n], wall_h[:, order])
     h_after = _histories_by_id(a)
     assert h_after.keys() == h_before.keys()
     assert all(np.array_equal(h_after[key], h_before[key]) for key in h_before)

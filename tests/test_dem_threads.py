@@ -64,7 +64,7 @@ def _state(sim):
     npairs = int(sim.iparams[K.I_NPAIRS])
     out["pairs"] = np.stack([sim.pair_i[:npairs], sim.pair_j[:npairs]])
     out["pair_h"] = sim.pair_h[:npairs].copy()
-    out["wall_h"] = sim.wall_h[: p.n * len(sim.walls)].copy()
+    out["wall_h"] = sim.wall_history()[:, : p.n].copy()
     out["wall_force"] = sim.wall_force.copy()
     out["wall_force_sum"] = sim.wall_force_sum.copy()
     out["id"] = p.view("id").copy()

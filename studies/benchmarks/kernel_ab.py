@@ -26,7 +26,8 @@ every call with a rebuild pending, as a call after break events does (``--steps 
 cost of such a call).
 
 The kernels' arguments are matched by name, so a base whose kernels take an array this
-checkout no longer keeps (``pair_c`` before 2026-12-22) gets a zero array of its shape. The
+checkout no longer keeps (``pair_c`` before 2026-12-22) gets a zero array of its shape, and a
+base from before the wall-major shear histories (2026-12-24) gets them particle-major. The
 base is compiled on first use (its numba cache lives in the temporary directory).
 """
 
@@ -95,6 +96,12 @@ def state(sim) -> dict:
     return arrays
 
 
+def particle_major(wall_h: np.ndarray, n_walls: int) -> np.ndarray:
+    """Wall shear histories (W cap, 3) in the layout kernels before 2026-12-24 read: row
+    p W + k in place of k cap + p."""
+    return np.swapaxes(wall_h.reshape(n_walls, -1, 3), 0, 1).reshape(-1, 3)
+
+
 def call(kernel, arrays: dict, steps: int, threads: int) -> int:
     names = list(inspect.signature(kernel.py_func).parameters)
     args = [steps] + [arrays[n] for n in names[1:] if n != "n_chunks"]
@@ -148,6 +155,10 @@ def measure(base: str, tiles: int = 10, threads=(1, 2), chunks: int = 10,
                                                                        P._advance_threads)}
         cases = [(engine, t) for engine in kernels for t in threads]
         arrays = {case: state(sim) for case in cases}
+        if "row = p * nw + kw" in (Path(tmp) / "dem_base" / "forces.py").read_text():
+            for t in threads:  # a base before the wall-major histories
+                arrays["base", t]["wall_h"] = particle_major(arrays["base", t]["wall_h"],
+                                                             len(sim.walls))
         for engine, t in cases:  # compile (or load), and the first steps
             assert call(kernels[engine][t > 1], arrays[engine, t], 10, t) == 0
         ns = {case: [] for case in cases}
