@@ -192,7 +192,7 @@ def _dataset(sim, handler, phase: str, scenario: dict, params: dict, number: int
     for name in SIM_ARRAYS:
         a = np.asarray(getattr(sim, name))
         if name == "wall_h":
-            a = np.swapaxes(sim.wall_history(), 0, 1).reshape(-1, 3)
+            a = _particle_major(sim.wall_history())
         vars_[f"s_{name}"] = (tuple(f"s_{name}_{k}" for k in range(a.ndim)), a)
     vars_.update(_columns(sim.records, "rec_", "output"))
     if sim.contact_records:
@@ -255,10 +255,16 @@ def load_checkpoint(path) -> Checkpoint:
         raise CheckpointError(f"{path}: incomplete checkpoint ({exc})") from exc
 
 
+def _particle_major(history: np.ndarray) -> np.ndarray:
+    """Wall shear histories (W, cap, 3) (:meth:`dem.simulation.Simulation.wall_history`) as
+    checkpoints keep them: particle-major, row p W + k of (cap W, 3), the engine's layout when
+    formats 1 and 2 were defined."""
+    return np.swapaxes(history, 0, 1).reshape(-1, 3)
+
+
 def _wall_major(wall_h: np.ndarray, n_walls: int) -> np.ndarray:
-    """Wall shear histories as checkpoints keep them, particle-major (row p W + k, (cap W, 3),
-    the engine's layout when formats 1 and 2 were defined), in the engine's wall-major layout
-    (:meth:`dem.simulation.Simulation.wall_history`). Writing takes the inverse."""
+    """The inverse of :func:`_particle_major`: a checkpoint's (cap W, 3) rows in the engine's
+    wall-major layout (row k cap + p)."""
     return np.ascontiguousarray(np.swapaxes(wall_h.reshape(-1, n_walls, 3), 0, 1)).reshape(-1, 3)
 
 

@@ -208,6 +208,21 @@ def test_format_1_checkpoint_resumes_as_without_the_pair_constants(tmp_path):
     assert_same_run(old, new)
 
 
+def test_checkpoints_keep_the_wall_histories_particle_major():
+    """The engine keeps wall k's history of particle p at row k cap + p; a checkpoint at row
+    p W + k, as formats 1 and 2 were written, and reading puts it back."""
+    from dem.checkpoint import _particle_major, _wall_major
+
+    n_walls, cap = 3, 7
+    history = np.random.default_rng(4).normal(size=(n_walls, cap, 3))
+    disk = _particle_major(history)
+    assert disk.shape == (cap * n_walls, 3)
+    for p in range(cap):
+        for k in range(n_walls):
+            assert np.array_equal(disk[p * n_walls + k], history[k, p])
+    assert np.array_equal(_wall_major(disk, n_walls), history.reshape(-1, 3))
+
+
 def test_unknown_checkpoint_format_is_refused(tmp_path):
     import xarray as xr
 
