@@ -190,9 +190,8 @@ def _dataset(sim, handler, phase: str, scenario: dict, params: dict, number: int
             [getattr(p, name) for name in INT_FIELDS])),
     }
     for name in SIM_ARRAYS:
-        a = np.asarray(getattr(sim, name))
-        if name == "wall_h":
-            a = _particle_major(sim.wall_history())
+        a = (_particle_major(sim.wall_history()) if name == "wall_h"
+             else np.asarray(getattr(sim, name)))
         vars_[f"s_{name}"] = (tuple(f"s_{name}_{k}" for k in range(a.ndim)), a)
     vars_.update(_columns(sim.records, "rec_", "output"))
     if sim.contact_records:

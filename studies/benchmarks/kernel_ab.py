@@ -55,6 +55,7 @@ import dem_throughput  # noqa: E402
 
 import dem.kernel as K  # noqa: E402
 from dem._jit import set_threads  # noqa: E402
+from dem.checkpoint import _particle_major  # noqa: E402
 
 #: Arrays that older kernels took and this checkout no longer keeps: name -> columns.
 RETIRED = {"pair_c": 8}
@@ -94,12 +95,6 @@ def state(sim) -> dict:
     for name, columns in RETIRED.items():
         arrays[name] = np.zeros((sim.pair_i.shape[0], columns))
     return arrays
-
-
-def particle_major(wall_h: np.ndarray, n_walls: int) -> np.ndarray:
-    """Wall shear histories (W cap, 3) in the layout kernels before 2026-12-24 read: row
-    p W + k in place of k cap + p."""
-    return np.swapaxes(wall_h.reshape(n_walls, -1, 3), 0, 1).reshape(-1, 3)
 
 
 def call(kernel, arrays: dict, steps: int, threads: int) -> int:
@@ -156,9 +151,9 @@ def measure(base: str, tiles: int = 10, threads=(1, 2), chunks: int = 10,
         cases = [(engine, t) for engine in kernels for t in threads]
         arrays = {case: state(sim) for case in cases}
         if "row = p * nw + kw" in (Path(tmp) / "dem_base" / "forces.py").read_text():
-            for t in threads:  # a base before the wall-major histories
-                arrays["base", t]["wall_h"] = particle_major(arrays["base", t]["wall_h"],
-                                                             len(sim.walls))
+            for t in threads:  # a base before the wall-major histories: the checkpoints' rows
+                arrays["base", t]["wall_h"] = _particle_major(
+                    arrays["base", t]["wall_h"].reshape(sim.wall_history().shape))
         for engine, t in cases:  # compile (or load), and the first steps
             assert call(kernels[engine][t > 1], arrays[engine, t], 10, t) == 0
         ns = {case: [] for case in cases}
