@@ -63,11 +63,17 @@ N_PAIR_BUFFER = 7
 @njit
 def _scratch(n, n_pair_capacity, n_walls, rolling, n_ranges):
     """Work arrays of one kernel call: (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany,
-    wall_n, wall_list, cross, blk_n, blk, wtouch). The pair buffers are only needed by threads:
-    (1, ...) for one; each of ``n_ranges`` ranges has its own contact block (blk_n, blk:
-    (n_ranges, 2 BLOCK) int64 and (n_ranges, N_BLOCK_ROWS ROW), :func:`_pair_loop`)."""
+    wall_n, wall_list, cross, blk_n, blk, wtouch, bounds, claimed). The pair buffers are only
+    needed by threads: (1, ...) for one; each of ``n_ranges`` ranges has its own contact block
+    (blk_n, blk: (n_ranges, 2 BLOCK) int64 and (n_ranges, N_BLOCK_ROWS ROW),
+    :func:`_pair_loop`). bounds (n_ranges + 1,): where the ranges start (:func:`_range_bounds`;
+    here the even cuts n c // n_ranges); claimed (n_ranges,): which ranges a thread has taken
+    (:mod:`dem.parallel`)."""
     nw = max(n_walls, 1)
     np_buf = n_pair_capacity if n_pair_capacity > 0 else 1
+    bounds = np.empty(n_ranges + 1, dtype=np.int64)
+    for c in range(n_ranges + 1):
+        bounds[c] = n * c // n_ranges
     return (np.zeros(np_buf, dtype=np.int8),
             np.empty((np_buf, N_PAIR_BUFFER)),
             np.empty((np_buf if rolling else 1, 3)),
@@ -80,7 +86,9 @@ def _scratch(n, n_pair_capacity, n_walls, rolling, n_ranges):
             np.full(n, -1, dtype=np.int64),
             np.zeros((n_ranges, 2 * BLOCK), dtype=np.int64),
             np.zeros((n_ranges, N_BLOCK_ROWS * ROW)),
-            np.zeros(n, dtype=np.int64))
+            np.zeros(n, dtype=np.int64),
+            bounds,
+            np.zeros(n_ranges, dtype=np.int64))
 
 
 @njit
@@ -122,22 +130,58 @@ def _near_walls(n, x, radius, wall_kind, wall_geom, margin, wall_h, wall_n, wall
 
 
 @njit
-def _incidence(n, n_ranges, pair_j, pair_start, rev_start, rev_k, cross):
-    """The pairs that cross from one range into a later one (range c of ``n_ranges`` holds the
-    particles n c // C <= p < n (c + 1) // C, :mod:`dem.parallel`), by their second
-    particle: ``rev_k[rev_start[p]:rev_start[p + 1]]`` in increasing pair index (a stable
-    counting sort over pair_j); and each range's particles with such a pair, in order, from
-    ``cross[n c // C]`` on, ended by -1 if they do not fill the range. (n + 1,), (P,), (n,).
+def _range_bounds(n, pair_j, pair_start, bounds, crossing):
+    """Where the C = ``bounds.size - 1`` ranges of the threaded step start: bounds[0] = 0,
+    bounds[C] = n, and each cut n c // C moved, by at most a quarter of a range, to the particle
+    p where the fewest pairs cross it (i < p <= j; the nearest of those, the earlier on a tie).
+    Where the numbering has gaps in space (tiles, separate heaps) the cuts find them, and the
+    pairs buffered between ranges (:func:`_incidence`) are few. No bit of the step depends on
+    the cuts. bounds (C + 1,) int64, out; crossing (n + 1,) int64, work space."""
+    n_ranges = bounds.shape[0] - 1
+    reach = n // (4 * n_ranges)
+    for c in range(n_ranges + 1):
+        bounds[c] = n * c // n_ranges
+    if reach == 0:
+        return
+    for p in range(n + 1):
+        crossing[p] = 0
+    for i in range(n):  # +1 where a pair starts to cross, -1 past its second particle
+        crossing[i + 1] += pair_start[i + 1] - pair_start[i]
+        for k in range(pair_start[i], pair_start[i + 1]):
+            crossing[pair_j[k] + 1] -= 1
+    for p in range(1, n + 1):
+        crossing[p] += crossing[p - 1]
+    for c in range(1, n_ranges):
+        q = bounds[c]
+        best = q
+        for d in range(1, reach + 1):
+            if crossing[q - d] < crossing[best]:
+                best = q - d
+            if crossing[q + d] < crossing[best]:
+                best = q + d
+        bounds[c] = best
+
+
+@njit
+def _incidence(n, bounds, pair_j, pair_start, rev_start, rev_k, cross):
+    """The ranges' bounds (:func:`_range_bounds`; range c holds the particles
+    bounds[c] <= p < bounds[c + 1], :mod:`dem.parallel`), then the pairs that cross from one
+    range into a later one, by their second particle: ``rev_k[rev_start[p]:rev_start[p + 1]]``
+    in increasing pair index (a stable counting sort over pair_j); and each range's particles
+    with such a pair, in order, from ``cross[bounds[c]]`` on, ended by -1 if they do not fill
+    the range. bounds (C + 1,), (n + 1,), (P,), (n,).
 
     Only crossing pairs are listed: with particles numbered in space there are few, and a
     range's start (:func:`_init_range`) and its boundary pass (:func:`_pair_loop`) visit only
     them (at 30 000 spheres in tiles, two ranges: none, where a test of every particle's
     pairs cost ~3.5 ns per sphere and step)."""
+    _range_bounds(n, pair_j, pair_start, bounds, rev_start)
+    n_ranges = bounds.shape[0] - 1
     for p in range(n + 1):
         rev_start[p] = 0
     for c in range(n_ranges):
-        p0 = n * c // n_ranges
-        p1 = n * (c + 1) // n_ranges
+        p0 = bounds[c]
+        p1 = bounds[c + 1]
         m = p0
         for i in range(p0, p1):
             crosses = False
@@ -153,8 +197,8 @@ def _incidence(n, n_ranges, pair_j, pair_start, rev_start, rev_k, cross):
     for p in range(n):
         rev_start[p + 1] += rev_start[p]
     for c in range(n_ranges):  # in pair order, as the pair list is grouped by i
-        p1 = n * (c + 1) // n_ranges
-        for k in range(pair_start[n * c // n_ranges], pair_start[p1]):
+        p1 = bounds[c + 1]
+        for k in range(pair_start[bounds[c]], pair_start[p1]):
             j = pair_j[k]
             if j >= p1:
                 rev_k[rev_start[j]] = k
@@ -428,10 +472,10 @@ def _wall_range(p0, p1, direct, x, v, w, f, tq, radius, family, sib, max_fn, sum
 
 
 @njit
-def _wall_sum(n, wall_force, wbuf, wany, wtouch, n_touch):
+def _wall_sum(wall_force, wbuf, wany, wtouch, n_touch, bounds):
     """The force on each wall from the kept wall contacts (:func:`_wall_range` without
     ``direct``), summed in particle order as one thread sums it: over the particles each
-    range listed in ``wtouch`` (range c of C from n c // C on, ``n_touch[c]`` of them; a list
+    range listed in ``wtouch`` (range c from bounds[c] on, ``n_touch[c]`` of them; a list
     in place of a test of every particle: 10 in place of 28 us for 3000 of 30 000 spheres on
     five walls)."""
     nw = wall_force.shape[0]
@@ -441,7 +485,7 @@ def _wall_sum(n, wall_force, wbuf, wany, wtouch, n_touch):
         wall_force[kw, 1] = 0.0
         wall_force[kw, 2] = 0.0
     for c in range(n_ranges):
-        p0 = n * c // n_ranges
+        p0 = bounds[c]
         row = p0 * nw
         for q in range(p0, p0 + n_touch[c]):
             touching = wany[wtouch[q]]

@@ -99,7 +99,7 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
     (:mod:`dem.forces`; ``scratch`` from :func:`dem.forces._scratch`). Returns a status
     (0, 3 or 4)."""
     (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, cross, blk_n, blk,
-     wtouch) = scratch
+     wtouch) = scratch[:13]
     use_family = iparams[I_NFAMILY] > 0
     want_mean = iparams[I_BREAK_MODE] == 2
     _init_range(0, n, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean,
@@ -154,11 +154,10 @@ def _after_build(np_new, n, x, radius, mass, pw_c, pair_j, pair_start, wall_kind
 def _derived_lists(n, x, radius, pair_j, pair_start, wall_kind, wall_geom, wall_h, fparams,
                    scratch, threaded):
     """What a kernel call derives from the pair list and the walls: the near walls and, for
-    threads, the lists of the pairs that cross ranges (:func:`dem.forces._incidence`; in
-    ``scratch``, :func:`dem.forces._scratch`)."""
+    threads, the ranges and the lists of the pairs that cross them
+    (:func:`dem.forces._incidence`; in ``scratch``, :func:`dem.forces._scratch`)."""
     if threaded:
-        _incidence(n, scratch[10].shape[0], pair_j, pair_start, scratch[3], scratch[4],
-                   scratch[9])
+        _incidence(n, scratch[13], pair_j, pair_start, scratch[3], scratch[4], scratch[9])
     _near_walls(n, x, radius, wall_kind, wall_geom, WALL_MARGIN * fparams[F_SKIN], wall_h,
                 scratch[7], scratch[8])
 

@@ -1,7 +1,11 @@
 """The time step in threads, with the bits of one thread.
 
 :func:`_advance_threads` is :func:`dem.kernel._advance` with its particle and pair loops cut
-into ``n_chunks`` ranges run by numba's ``prange`` (OpenMP first, :mod:`dem._jit`):
+into :data:`RANGES_PER_THREAD` ranges per thread (cut where few pairs cross them,
+:func:`dem.forces._range_bounds`), run by numba's ``prange`` (OpenMP first,
+:mod:`dem._jit`). In the forces' loop each thread takes its own ranges, then any another
+thread has not started (:func:`_visit`, :func:`_claim`): which thread computes a range changes
+no bit of it.
 
 * kicks and drift are per particle (the second half kick of a range right after its forces,
   in the same parallel loop, and without a break test the next step's first half kick and
@@ -23,7 +27,9 @@ thread count gives the bits of :func:`dem.kernel._advance` (``tests/test_dem_thr
 from __future__ import annotations
 
 import numpy as np
-from numba import prange
+from numba import prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from dem._jit import njit, njit_threads
 from dem.forces import (
@@ -61,6 +67,49 @@ from dem.kernel import (
     _undo_kick_drift,
 )
 
+#: Ranges per thread of the threaded step. Each thread takes its own ranges in order, then
+#: the ones the others have not started, from the far end of theirs (:func:`_visit`): when a
+#: core runs slower for a while (a shared host), the faster takes over its last ranges in
+#: place of waiting for them. Five per thread: 30 000 spheres on two threads, 0.82-0.95 of
+#: the time with two ranges (``studies/benchmarks/README.md``).
+RANGES_PER_THREAD = 5
+
+
+@intrinsic
+def _claim(typingctx, claimed, c):
+    """``claimed[c]`` set to 1, atomically; returns what it was (0: the caller has range c).
+    claimed (C,) int64."""
+    sig = types.int64(claimed, c)
+
+    def codegen(context, builder, signature, args):
+        array_type = signature.args[0]
+        array = context.make_array(array_type)(context, builder, args[0])
+        ptr = cgutils.get_item_pointer(context, builder, array_type, array, [args[1]])
+        return builder.atomic_rmw("xchg", ptr, context.get_constant(types.int64, 1),
+                                  "monotonic")
+
+    return sig, codegen
+
+
+@njit
+def _visit(t, n_threads, n_ranges, q):
+    """The q-th range (0 <= q < n_ranges) thread t tries: its own, ranges
+    n_ranges t // T <= c < n_ranges (t + 1) // T, in order; then those of threads t + 1,
+    t + 2, ... (mod T), each from its last backwards. Every range once for each t."""
+    c0 = n_ranges * t // n_threads
+    c1 = n_ranges * (t + 1) // n_threads
+    if q < c1 - c0:
+        return c0 + q
+    q -= c1 - c0
+    for s in range(1, n_threads):
+        o = (t + s) % n_threads
+        c0 = n_ranges * o // n_threads
+        c1 = n_ranges * (o + 1) // n_threads
+        if q < c1 - c0:
+            return c1 - 1 - q
+        q -= c1 - c0
+    return -1
+
 
 @njit_threads
 def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
@@ -68,9 +117,9 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
                             wall_kind, wall_geom, wall_vel, wall_h, wall_force, consts,
                             fparams, iparams, hist_dt, err, scratch, chunk_out, kick, inv_mass,
                             inv_inertia, hdt, strength, damage, chunk_max, chunk_idx, x_ref,
-                            drift):
-    """:func:`dem.kernel._compute_forces` in ``chunk_out.shape[0]`` ranges (module docstring).
-    chunk_out (C, 5) int64: work space for the per-range results.
+                            drift, n_threads):
+    """:func:`dem.kernel._compute_forces` in ``chunk_out.shape[0]`` ranges on ``n_threads``
+    threads (module docstring). chunk_out (C, 5) int64: work space for the per-range results.
 
     With ``kick`` each range then gives its particles the second half kick
     (:func:`dem.kernel._kick`; their forces are complete once their range is done), its
@@ -80,59 +129,65 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
     ``chunk_max[:, 0]``: the next step then needs no parallel loop of its own for them.
     """
     (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, cross, blk_n, blk,
-     wtouch) = scratch
+     wtouch, bounds, claimed) = scratch
     use_family = iparams[I_NFAMILY] > 0
     want_mean = iparams[I_BREAK_MODE] == 2
-    n_chunks = chunk_out.shape[0]
+    n_ranges = chunk_out.shape[0]
     any_cross = False  # ranges with pairs into a later one (dem.forces._incidence)
-    for c in range(n_chunks):
+    for c in range(n_ranges):
         chunk_out[c, 0] = -1
-        any_cross |= cross[n * c // n_chunks] >= 0
+        claimed[c] = 0
+        any_cross |= bounds[c] < bounds[c + 1] and cross[bounds[c]] >= 0
     if any_cross:  # those pairs, into the pair buffer (no fork when there are none)
-        for c in prange(n_chunks):
+        for c in prange(n_ranges):
             chunk_out[c, 0] = _pair_loop(
-                n * c // n_chunks, n * (c + 1) // n_chunks, n, True, x, v, w, f, tq, radius,
-                mass, family, sib, max_fn, sum_fn, n_fn, want_mean, pair_j, pair_h, pair_start,
-                use_family, consts[0], fparams[F_DT], fparams[F_OVERLAP], hist_dt, pcode, pbuf,
-                proll, cross, blk_n[c], blk[c])
-    for c in prange(n_chunks):  # each range in the one-thread order, then its walls
-        p0 = n * c // n_chunks
-        p1 = n * (c + 1) // n_chunks
-        _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean,
-                    rev_start, rev_k, consts[0, 5], pcode, pbuf, proll, fparams[F_GX],
-                    fparams[F_GY], fparams[F_GZ])
-        last = _pair_loop(p0, p1, n, False, x, v, w, f, tq, radius, mass, family, sib, max_fn,
-                          sum_fn, n_fn, want_mean, pair_j, pair_h, pair_start, use_family,
-                          consts[0], fparams[F_DT], fparams[F_OVERLAP], hist_dt, pcode, pbuf,
-                          proll, cross, blk_n[c], blk[c])
-        chunk_out[c, 0] = max(chunk_out[c, 0], last)
-        escaped, wall_over, n_family, n_touch = _wall_range(
-            p0, p1, False, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c,
-            wall_kind, wall_geom, wall_vel, wall_h, wall_force, consts[1, 4], consts[1, 5],
-            hist_dt, fparams[F_OVERLAP], use_family, wbuf, wany, wall_n, wall_list, wtouch)
-        chunk_out[c, 1] = escaped
-        chunk_out[c, 2] = wall_over
-        chunk_out[c, 3] = n_family
-        chunk_out[c, 4] = n_touch
-        if kick and drift:
-            vmax2_c, imax_c, bad_c, chunk_max[c, 0] = _kick_kick_drift(
-                p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, fparams[F_DT])
-            n_break_c = 0
-        elif kick:
-            vmax2_c, imax_c, bad_c, n_break_c = _kick(
-                p0, p1, v, w, f, tq, inv_mass, inv_inertia, hdt, iparams[I_BREAK_MODE],
-                strength, damage, max_fn, sum_fn, n_fn)
-        if kick:
-            chunk_max[c, 1] = vmax2_c
-            chunk_idx[c, 0] = imax_c
-            chunk_idx[c, 1] = bad_c
-            chunk_idx[c, 2] = n_break_c
-    _wall_sum(n, wall_force, wbuf, wany, wtouch, chunk_out[:, 4])
+                bounds[c], bounds[c + 1], n, True, x, v, w, f, tq, radius, mass, family, sib,
+                max_fn, sum_fn, n_fn, want_mean, pair_j, pair_h, pair_start, use_family,
+                consts[0], fparams[F_DT], fparams[F_OVERLAP], hist_dt, pcode, pbuf, proll,
+                cross, blk_n[c], blk[c])
+    for t in prange(n_threads):  # each range in the one-thread order, then its walls
+        for q in range(n_ranges):
+            c = _visit(t, n_threads, n_ranges, q)
+            if _claim(claimed, c) != 0:  # taken by the thread that owns it, or by another
+                continue
+            p0 = bounds[c]
+            p1 = bounds[c + 1]
+            _init_range(p0, p1, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean,
+                        rev_start, rev_k, consts[0, 5], pcode, pbuf, proll, fparams[F_GX],
+                        fparams[F_GY], fparams[F_GZ])
+            last = _pair_loop(p0, p1, n, False, x, v, w, f, tq, radius, mass, family, sib,
+                              max_fn, sum_fn, n_fn, want_mean, pair_j, pair_h, pair_start,
+                              use_family, consts[0], fparams[F_DT], fparams[F_OVERLAP], hist_dt,
+                              pcode, pbuf, proll, cross, blk_n[c], blk[c])
+            chunk_out[c, 0] = max(chunk_out[c, 0], last)
+            escaped, wall_over, n_family, n_touch = _wall_range(
+                p0, p1, False, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
+                pw_c, wall_kind, wall_geom, wall_vel, wall_h, wall_force, consts[1, 4],
+                consts[1, 5], hist_dt, fparams[F_OVERLAP], use_family, wbuf, wany, wall_n,
+                wall_list, wtouch)
+            chunk_out[c, 1] = escaped
+            chunk_out[c, 2] = wall_over
+            chunk_out[c, 3] = n_family
+            chunk_out[c, 4] = n_touch
+            if kick and drift:
+                vmax2_c, imax_c, bad_c, chunk_max[c, 0] = _kick_kick_drift(
+                    p0, p1, x, v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt, fparams[F_DT])
+                n_break_c = 0
+            elif kick:
+                vmax2_c, imax_c, bad_c, n_break_c = _kick(
+                    p0, p1, v, w, f, tq, inv_mass, inv_inertia, hdt, iparams[I_BREAK_MODE],
+                    strength, damage, max_fn, sum_fn, n_fn)
+            if kick:
+                chunk_max[c, 1] = vmax2_c
+                chunk_idx[c, 0] = imax_c
+                chunk_idx[c, 1] = bad_c
+                chunk_idx[c, 2] = n_break_c
+    _wall_sum(wall_force, wbuf, wany, wtouch, chunk_out[:, 4], bounds)
     last_pair_over = -1
     escaped = -1
     wall_over = -1
     n_family = 0
-    for c in range(n_chunks):  # in range order: the last / first that one loop would find
+    for c in range(n_ranges):  # in range order: the last / first that one loop would find
         last_pair_over = max(last_pair_over, chunk_out[c, 0])
         if escaped < 0:
             escaped = chunk_out[c, 1]
@@ -200,9 +255,10 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
                      damage, family, sib, max_fn, sum_fn, n_fn, x_ref, pw_c, pair_i, pair_j,
                      pair_h, pair_start, wall_kind, wall_geom, wall_vel, wall_h,
                      wall_force, wall_force_sum, box, consts, fparams, iparams, break_idx, err,
-                     n_chunks):
+                     n_threads):
     """:func:`dem.kernel._advance` (same arguments, same status codes, same bits) with its
-    loops in ``n_chunks`` ranges run in threads."""
+    loops in :data:`RANGES_PER_THREAD` ``n_threads`` ranges run in ``n_threads`` threads."""
+    n_ranges = RANGES_PER_THREAD * n_threads
     n = iparams[I_N]
     dt = fparams[F_DT]
     hdt = 0.5 * dt
@@ -210,16 +266,17 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
     half_skin2 = (0.5 * skin) ** 2
     travel = 0.0
     scratch = _scratch(n, pair_i.shape[0], wall_kind.shape[0], consts[0, 5] > 0.0,
-                       n_chunks)
-    chunk_out = np.zeros((n_chunks, 5), dtype=np.int64)
-    chunk_max = np.zeros((n_chunks, 2))
-    chunk_idx = np.zeros((n_chunks, 3), dtype=np.int64)
+                       n_ranges)
+    bounds = scratch[13]  # where the ranges start (dem.forces._range_bounds)
+    chunk_out = np.zeros((n_ranges, 5), dtype=np.int64)
+    chunk_max = np.zeros((n_ranges, 2))
+    chunk_idx = np.zeros((n_ranges, 3), dtype=np.int64)
     # a rebuild pending from Python (after break events, grown arrays) in threads too
     rebuilt = iparams[I_REBUILD] != 0
     if rebuilt:
         st = _rebuild_threads(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_h,
                               pair_start, wall_kind, wall_geom, wall_h, box, consts, fparams,
-                              iparams, err, scratch, n_chunks)
+                              iparams, err, scratch, n_threads)
         if st != 0:
             return st
     st = _start(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn, n_fn, x_ref,
@@ -232,12 +289,11 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
     advanced = False  # this step's first kick and drift done by the last step's forces
     for step in range(n_steps):
         if not advanced:
-            for c in prange(n_chunks):
-                chunk_max[c, 0] = _kick_drift(n * c // n_chunks, n * (c + 1) // n_chunks, x,
-                                              v, w, f, tq, inv_mass, inv_inertia, x_ref, hdt,
-                                              dt)
+            for c in prange(n_ranges):
+                chunk_max[c, 0] = _kick_drift(bounds[c], bounds[c + 1], x, v, w, f, tq,
+                                              inv_mass, inv_inertia, x_ref, hdt, dt)
         maxd2 = 0.0
-        for c in range(n_chunks):
+        for c in range(n_ranges):
             if chunk_max[c, 0] > maxd2:
                 maxd2 = chunk_max[c, 0]
         travel = _move_walls(n, x, radius, wall_kind, wall_geom, wall_vel, wall_h, dt, skin,
@@ -246,7 +302,7 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
             travel = 0.0
             st = _rebuild_threads(n, x, radius, mass, x_ref, pw_c, pair_i, pair_j, pair_h,
                                   pair_start, wall_kind, wall_geom, wall_h, box, consts,
-                                  fparams, iparams, err, scratch, n_chunks)
+                                  fparams, iparams, err, scratch, n_threads)
             if st != 0:
                 _undo_drift(n, x, v, w, f, tq, inv_mass, inv_inertia, wall_geom, wall_vel, dt,
                             hdt)
@@ -260,12 +316,12 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
                                      wall_vel, wall_h, wall_force, consts, fparams, iparams,
                                      dt, err, scratch, chunk_out, True, inv_mass, inv_inertia,
                                      hdt, strength, damage, chunk_max, chunk_idx, x_ref,
-                                     advanced)
+                                     advanced, n_threads)
         vmax2 = 0.0
         imax = 0
         bad = -1
         n_break = 0
-        for c in range(n_chunks):
+        for c in range(n_ranges):
             if chunk_max[c, 1] > vmax2:
                 vmax2 = chunk_max[c, 1]
                 imax = chunk_idx[c, 0]

@@ -13,7 +13,7 @@ from dem import contact_block as CB
 from dem import kernel as K
 from dem._jit import JIT_OPTIONS, max_threads, njit, set_threads
 from dem.contact import ContactModel, _contact_force, _pair_constants, _too_deep
-from dem.forces import _incidence, _near_walls, _scratch
+from dem.forces import _incidence, _near_walls, _range_bounds, _scratch
 from dem.grid import _build_pairs
 from dem.parallel import _build_pairs_threads, _compute_forces_threads
 from dem.particles import Particles
@@ -147,14 +147,14 @@ def test_forces_match_numpy_reference(seed, threads):
     if threads == 1:
         st_ = K._compute_forces(*args)
     else:
-        _incidence(n, threads, sim.pair_j, sim.pair_start, scratch[3], scratch[4],
+        _incidence(n, scratch[13], sim.pair_j, sim.pair_start, scratch[3], scratch[4],
                    scratch[9])
         set_threads(min(threads, max_threads()))
         st_ = _compute_forces_threads(*args, np.zeros((threads, 5), dtype=np.int64), False,
                                       p.inv_mass, p.inv_inertia, 0.0, p.strength, p.damage,
                                       np.zeros((threads, 2)),
                                       np.zeros((threads, 3), dtype=np.int64), p.x_ref,
-                                      False)
+                                      False, threads)
     assert st_ == 0
     scale = np.abs(f_ref).max()
     np.testing.assert_allclose(p.f[:n], f_ref, rtol=1e-9, atol=1e-12 * scale)
@@ -307,6 +307,16 @@ def test_block_contacts_are_vectorised():
     assert "sqrtpd" in fresh.inspect_asm(fresh.signatures[0])
 
 
+def _random_pair_list(rng, n, density):
+    """A random half pair list of n particles (grouped by i, j > i): pairs, pair_j, start."""
+    pairs = [(i, j) for i in range(n) for j in range(i + 1, n) if rng.random() < density]
+    pi = np.array([a for a, _ in pairs], dtype=np.int64)
+    pj = np.array([b for _, b in pairs], dtype=np.int64)
+    start = np.zeros(n + 1, dtype=np.int64)
+    start[1:] = np.cumsum(np.bincount(pi, minlength=n)) if pairs else 0
+    return pairs, pj, start
+
+
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 60), n_ranges=st.integers(1, 4),
        density=st.floats(0.0, 0.5))
@@ -315,25 +325,22 @@ def test_incidence_lists_exactly_the_crossing_pairs(seed, n, n_ranges, density):
     each particle's list holds its pairs (i, p) with i in an earlier range, in pair order,
     and each range lists, in order, its particles with a pair into a later range."""
     rng = np.random.default_rng(seed)
-    pairs = [(i, j) for i in range(n) for j in range(i + 1, n) if rng.random() < density]
-    pi = np.array([a for a, _ in pairs], dtype=np.int64)
-    pj = np.array([b for _, b in pairs], dtype=np.int64)
-    start = np.zeros(n + 1, dtype=np.int64)
-    start[1:] = np.cumsum(np.bincount(pi, minlength=n)) if pairs else 0
+    pairs, pj, start = _random_pair_list(rng, n, density)
     rev_start = np.full(n + 1, -7, dtype=np.int64)
     rev_k = np.full(max(len(pairs), 1), -7, dtype=np.int64)
     cross = np.full(n, -7, dtype=np.int64)
-    _incidence(n, n_ranges, pj, start, rev_start, rev_k, cross)
+    bounds = np.full(n_ranges + 1, -7, dtype=np.int64)
+    _incidence(n, bounds, pj, start, rev_start, rev_k, cross)
+    assert bounds[0] == 0 and bounds[-1] == n and np.all(np.diff(bounds) >= 0)
 
     def range_of(p):
-        return next(c for c in range(n_ranges)
-                    if n * c // n_ranges <= p < n * (c + 1) // n_ranges)
+        return next(c for c in range(n_ranges) if bounds[c] <= p < bounds[c + 1])
 
     for p in range(n):
         expect = [k for k, (a, b) in enumerate(pairs) if b == p and range_of(a) < range_of(p)]
         assert list(rev_k[rev_start[p]:rev_start[p + 1]]) == expect
     for c in range(n_ranges):
-        p0, p1 = n * c // n_ranges, n * (c + 1) // n_ranges
+        p0, p1 = bounds[c], bounds[c + 1]
         expect = [i for i in range(p0, p1) if any(a == i and b >= p1 for a, b in pairs)]
         listed = []
         for q in range(p0, p1):
@@ -341,3 +348,34 @@ def test_incidence_lists_exactly_the_crossing_pairs(seed, n, n_ranges, density):
                 break
             listed.append(int(cross[q]))
         assert listed == expect
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 120), n_ranges=st.integers(1, 6),
+       density=st.floats(0.0, 0.3), gaps=st.integers(0, 4))
+def test_range_cuts_fall_where_fewest_pairs_cross(seed, n, n_ranges, density, gaps):
+    """_range_bounds against a brute-force count of the pairs that cross each cut (i < p <= j):
+    every cut is within a quarter range of the even one, no position in that window is crossed
+    by fewer pairs, and of the least crossed it is the nearest (the earlier on a tie). The
+    random list gets ``gaps`` positions no pair crosses, as tiles or separate heaps have."""
+    rng = np.random.default_rng(seed)
+    walls = np.sort(rng.integers(1, max(n, 2), gaps))
+    pairs, _, _ = _random_pair_list(rng, n, density)
+    pairs = [(a, b) for a, b in pairs if not np.any((a < walls) & (walls <= b))]
+    pi = np.array([a for a, _ in pairs], dtype=np.int64)
+    pj = np.array([b for _, b in pairs], dtype=np.int64)
+    start = np.zeros(n + 1, dtype=np.int64)
+    start[1:] = np.cumsum(np.bincount(pi, minlength=n)) if pairs else 0
+    bounds = np.full(n_ranges + 1, -7, dtype=np.int64)
+    _range_bounds(n, pj, start, bounds, np.full(n + 1, -7, dtype=np.int64))
+    crossing = [sum(a < p <= b for a, b in pairs) for p in range(n + 1)]
+    reach = n // (4 * n_ranges)
+    assert bounds[0] == 0 and bounds[-1] == n
+    for c in range(1, n_ranges):
+        q = n * c // n_ranges
+        window = range(q - reach, q + reach + 1)
+        least = min(crossing[p] for p in window)
+        nearest = min((abs(p - q), p) for p in window if crossing[p] == least)[1]
+        assert bounds[c] == nearest
+    if reach:
+        assert np.all(np.diff(bounds) > 0)

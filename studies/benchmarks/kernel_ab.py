@@ -99,8 +99,10 @@ def state(sim) -> dict:
 
 def call(kernel, arrays: dict, steps: int, threads: int) -> int:
     names = list(inspect.signature(kernel.py_func).parameters)
-    args = [steps] + [arrays[n] for n in names[1:] if n != "n_chunks"]
-    if "n_chunks" in names:
+    # the threads' argument: n_threads, n_chunks before the ranges per thread (an older base)
+    threaded = names[-1] in ("n_threads", "n_chunks")
+    args = [steps] + [arrays[n] for n in names[1:-1 if threaded else None]]
+    if threaded:
         set_threads(threads)
         args.append(threads)
     return int(kernel(*args))
