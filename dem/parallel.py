@@ -70,8 +70,8 @@ from dem.kernel import (
 #: Ranges per thread of the threaded step. Each thread takes its own ranges in order, then
 #: the ones the others have not started, from the far end of theirs (:func:`_visit`): when a
 #: core runs slower for a while (a shared host), the faster takes over its last ranges in
-#: place of waiting for them. Five per thread: 30 000 spheres on two threads, 0.82-0.95 of
-#: the time with two ranges (``studies/benchmarks/README.md``).
+#: place of waiting for them. Five per thread: 30 000 spheres on two threads took 0.78-0.95
+#: of the time of one range per thread (``studies/benchmarks/README.md``, seventh session).
 RANGES_PER_THREAD = 5
 
 

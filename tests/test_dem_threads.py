@@ -5,13 +5,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 import dem.simulation as S
 from dem import kernel as K
-from dem._jit import max_threads
+from dem._jit import max_threads, set_threads
 from dem.breakage import BreakageHandler, BreakageModel
 from dem.contact import ContactModel
 from dem.errors import DemInputError
+from dem.parallel import _visit
 from dem.particles import Particles
 from dem.scenarios import load_packing
 from dem.simulation import Simulation
@@ -89,6 +92,32 @@ def test_two_threads_equal_one_bit_for_bit(any_size_threads, rolling, shuffled):
         assert np.max(np.abs(sim.wall_force_on("platen"))) > 0.0
         runs.append(_state(sim))
     _assert_same(*runs)
+
+
+@needs_two
+def test_ranges_another_thread_takes_over_give_the_same_bits(any_size_threads, monkeypatch):
+    """The threaded step on two threads' ranges, with numba held to one thread: the first
+    thread takes its own ranges and then every range of the second (dem.parallel._visit),
+    the path of a core that has finished before the other. The one-thread bits again."""
+    monkeypatch.setattr(S, "set_threads", lambda threads: set_threads(1))
+    runs = []
+    for threads in (1, 2):
+        sim = _bed(threads, shuffled=True)
+        assert sim.kernel_threads == threads
+        sim.run(5e-4)
+        runs.append(_state(sim))
+    _assert_same(*runs)
+
+
+@given(n_threads=st.integers(1, 8), per=st.integers(1, 6), extra=st.integers(0, 7))
+def test_every_thread_tries_every_range_once(n_threads, per, extra):
+    """_visit: thread t tries each of the C ranges once, its own first and in order."""
+    n_ranges = n_threads * per + extra
+    for t in range(n_threads):
+        order = [_visit(t, n_threads, n_ranges, q) for q in range(n_ranges)]
+        assert sorted(order) == list(range(n_ranges))
+        own = list(range(n_ranges * t // n_threads, n_ranges * (t + 1) // n_threads))
+        assert order[:len(own)] == own
 
 
 @needs_two
