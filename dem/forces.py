@@ -72,8 +72,7 @@ def _scratch(n, n_pair_capacity, n_walls, rolling, n_ranges):
     nw = max(n_walls, 1)
     np_buf = n_pair_capacity if n_pair_capacity > 0 else 1
     bounds = np.empty(n_ranges + 1, dtype=np.int64)
-    for c in range(n_ranges + 1):
-        bounds[c] = n * c // n_ranges
+    _even_cuts(n, bounds)
     return (np.zeros(np_buf, dtype=np.int8),
             np.empty((np_buf, N_PAIR_BUFFER)),
             np.empty((np_buf if rolling else 1, 3)),
@@ -130,6 +129,14 @@ def _near_walls(n, x, radius, wall_kind, wall_geom, margin, wall_h, wall_n, wall
 
 
 @njit
+def _even_cuts(n, bounds):
+    """bounds[c] = n c // C for the C = ``bounds.size - 1`` ranges of n particles."""
+    n_ranges = bounds.shape[0] - 1
+    for c in range(n_ranges + 1):
+        bounds[c] = n * c // n_ranges
+
+
+@njit
 def _range_bounds(n, pair_j, pair_start, bounds, crossing):
     """Where the C = ``bounds.size - 1`` ranges of the threaded step start: bounds[0] = 0,
     bounds[C] = n, and each cut n c // C moved, by at most a quarter of a range, to the particle
@@ -139,8 +146,7 @@ def _range_bounds(n, pair_j, pair_start, bounds, crossing):
     the cuts. bounds (C + 1,) int64, out; crossing (n + 1,) int64, work space."""
     n_ranges = bounds.shape[0] - 1
     reach = n // (4 * n_ranges)
-    for c in range(n_ranges + 1):
-        bounds[c] = n * c // n_ranges
+    _even_cuts(n, bounds)
     if reach == 0:
         return
     for p in range(n + 1):
