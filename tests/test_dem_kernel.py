@@ -307,14 +307,18 @@ def test_block_contacts_are_vectorised():
     assert "sqrtpd" in fresh.inspect_asm(fresh.signatures[0])
 
 
-def _random_pair_list(rng, n, density):
-    """A random half pair list of n particles (grouped by i, j > i): pairs, pair_j, start."""
-    pairs = [(i, j) for i in range(n) for j in range(i + 1, n) if rng.random() < density]
+def _random_pairs(rng, n, density):
+    """Random pairs (i, j > i) of n particles, grouped by i in increasing order."""
+    return [(i, j) for i in range(n) for j in range(i + 1, n) if rng.random() < density]
+
+
+def _pair_arrays(pairs, n):
+    """The kernel's half pair list of ``pairs`` (grouped by i): pair_j, pair_start."""
     pi = np.array([a for a, _ in pairs], dtype=np.int64)
     pj = np.array([b for _, b in pairs], dtype=np.int64)
     start = np.zeros(n + 1, dtype=np.int64)
     start[1:] = np.cumsum(np.bincount(pi, minlength=n)) if pairs else 0
-    return pairs, pj, start
+    return pj, start
 
 
 @settings(max_examples=40, deadline=None)
@@ -325,7 +329,8 @@ def test_incidence_lists_exactly_the_crossing_pairs(seed, n, n_ranges, density):
     each particle's list holds its pairs (i, p) with i in an earlier range, in pair order,
     and each range lists, in order, its particles with a pair into a later range."""
     rng = np.random.default_rng(seed)
-    pairs, pj, start = _random_pair_list(rng, n, density)
+    pairs = _random_pairs(rng, n, density)
+    pj, start = _pair_arrays(pairs, n)
     rev_start = np.full(n + 1, -7, dtype=np.int64)
     rev_k = np.full(max(len(pairs), 1), -7, dtype=np.int64)
     cross = np.full(n, -7, dtype=np.int64)
@@ -360,12 +365,9 @@ def test_range_cuts_fall_where_fewest_pairs_cross(seed, n, n_ranges, density, ga
     random list gets ``gaps`` positions no pair crosses, as tiles or separate heaps have."""
     rng = np.random.default_rng(seed)
     walls = np.sort(rng.integers(1, max(n, 2), gaps))
-    pairs, _, _ = _random_pair_list(rng, n, density)
-    pairs = [(a, b) for a, b in pairs if not np.any((a < walls) & (walls <= b))]
-    pi = np.array([a for a, _ in pairs], dtype=np.int64)
-    pj = np.array([b for _, b in pairs], dtype=np.int64)
-    start = np.zeros(n + 1, dtype=np.int64)
-    start[1:] = np.cumsum(np.bincount(pi, minlength=n)) if pairs else 0
+    pairs = [(a, b) for a, b in _random_pairs(rng, n, density)
+             if not np.any((a < walls) & (walls <= b))]
+    pj, start = _pair_arrays(pairs, n)
     bounds = np.full(n_ranges + 1, -7, dtype=np.int64)
     _range_bounds(n, pj, start, bounds, np.full(n + 1, -7, dtype=np.int64))
     crossing = [sum(a < p <= b for a, b in pairs) for p in range(n + 1)]
