@@ -16,7 +16,7 @@ earlier particles of its own range, then its own pairs (p, j). Hence
    list in order - computing and scattering the pairs inside it, adding the buffered ones to
    i - and its walls.
 
-The force *on* each wall is a sum over particles, in particle order (:func:`_wall_sum`).
+The force *on* each wall is a sum over particles, in particle order (:func:`_wall_add`).
 Finding a particle's pairs with earlier ranges uses the lists of crossing pairs built with the
 pair list (:func:`_incidence`). With particles numbered in space (a packing built tile by tile, a
 bed inserted layer by layer) few pairs cross a range, so threads add little work.
@@ -63,12 +63,12 @@ N_PAIR_BUFFER = 7
 @njit
 def _scratch(n, n_pair_capacity, n_walls, rolling, n_ranges):
     """Work arrays of one kernel call: (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany,
-    wall_n, wall_list, cross, blk_n, blk, wtouch, bounds, claimed). The pair buffers are only
+    wall_n, wall_list, cross, blk_n, blk, bounds, claimed). The pair buffers are only
     needed by threads: (1, ...) for one; each of ``n_ranges`` ranges has its own contact block
     (blk_n, blk: (n_ranges, 2 BLOCK) int64 and (n_ranges, N_BLOCK_ROWS ROW),
     :func:`_pair_loop`). bounds (n_ranges + 1,): where the ranges start (:func:`_range_bounds`;
-    here the even cuts n c // n_ranges); claimed (n_ranges,): which ranges a thread has taken
-    (:mod:`dem.parallel`)."""
+    here the even cuts n c // n_ranges); claimed (2 n_ranges + 1,): which ranges a thread has
+    taken, which are done and whether a thread sums the walls (:mod:`dem.parallel`)."""
     nw = max(n_walls, 1)
     np_buf = n_pair_capacity if n_pair_capacity > 0 else 1
     bounds = np.empty(n_ranges + 1, dtype=np.int64)
@@ -85,9 +85,8 @@ def _scratch(n, n_pair_capacity, n_walls, rolling, n_ranges):
             np.full(n, -1, dtype=np.int64),
             np.zeros((n_ranges, 2 * BLOCK), dtype=np.int64),
             np.zeros((n_ranges, N_BLOCK_ROWS * ROW)),
-            np.zeros(n, dtype=np.int64),
             bounds,
-            np.zeros(n_ranges, dtype=np.int64))
+            np.zeros(2 * n_ranges + 1, dtype=np.int64))
 
 
 @njit
@@ -375,16 +374,18 @@ def _flush(c, blk_n, boundary, pair_j, xf, vf, wf, ff, tf, radius, mass, max_fn,
 @njit
 def _wall_range(p0, p1, direct, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
                 pw_c, wall_kind, wall_geom, wall_vel, wall_h, wall_force, mu_wall, mu_roll_wall,
-                hist_dt, overlap_frac, use_family, wbuf, wany, wall_n, wall_list, wtouch):
+                hist_dt, overlap_frac, use_family, wbuf, wany, wall_n, wall_list):
     """Wall contacts of particles p0 <= p < p1 with their near walls (:func:`_near_walls`),
     added to their forces, torques and statistics
     in wall order, and the sibling rule's family reset (after all pairs). With ``direct``
     (one thread, all particles in order) the force on each wall is summed here; without,
-    the particles with a wall contact are listed in order from ``wtouch[p0]`` on, each
-    contact flagged by bit k (its wall) of ``wany[p]`` and its force kept in the next row of
-    ``wbuf`` from row p0 W on, in that order, for :func:`_wall_sum`. (Rows p W + k, one per
-    particle and wall, scattered the writes over n W rows: at 30 000 spheres the threaded
-    forces took ~3 ns per sphere more than with ``direct``.)
+    the walls of each particle with a wall contact are listed in particle order from
+    ``wany[p0]`` on (bit k: wall k), and each contact's force is kept in the next row of
+    ``wbuf`` from row p0 W on, in that order, for :func:`_wall_add`. Rows p W + k, one per
+    particle and wall, scattered the writes over n W rows (at 30 000 spheres the threaded
+    forces took ~3 ns per sphere more than with ``direct``); a flag ``wany[p]`` for every
+    particle, with a list of the touching ones, wrote 240 KB more per step (the threaded
+    step took ~3.5 % longer, on one thread and on two: ABBA rounds in one process).
 
     The shear histories (``wall_h``, (W cap, 3), cap the particle capacity) are wall-major:
     row kw cap + p. The particles on one wall then read one stream of rows; with rows
@@ -394,7 +395,7 @@ def _wall_range(p0, p1, direct, x, v, w, f, tq, radius, family, sib, max_fn, sum
 
     Returns (first particle escaped through a wall or -1, last particle with a wall overlap
     above ``overlap_frac`` r or -1, number of particles still in a family, number listed in
-    ``wtouch``).
+    ``wany``).
     """
     nw = wall_kind.shape[0]
     cap = wall_h.shape[0] // max(nw, 1)
@@ -466,8 +467,7 @@ def _wall_range(p0, p1, direct, x, v, w, f, tq, radius, family, sib, max_fn, sum
                 sum_fn[p] += fn
                 n_fn[p] += 1
         if not direct:
-            wany[p] = touching
-            wtouch[p0 + n_touch] = p
+            wany[p0 + n_touch] = touching  # kept only if touching: the next one overwrites
             n_touch += touching != 0
         if use_family and family[p] >= 0:
             if sib[p] == 0:
@@ -478,29 +478,31 @@ def _wall_range(p0, p1, direct, x, v, w, f, tq, radius, family, sib, max_fn, sum
 
 
 @njit
-def _wall_sum(wall_force, wbuf, wany, wtouch, n_touch, bounds):
-    """The force on each wall from the kept wall contacts (:func:`_wall_range` without
-    ``direct``), summed in particle order as one thread sums it: over the particles each
-    range listed in ``wtouch`` (range c from bounds[c] on, ``n_touch[c]`` of them; a list
-    in place of a test of every particle: 10 in place of 28 us for 3000 of 30 000 spheres on
-    five walls)."""
-    nw = wall_force.shape[0]
-    n_ranges = n_touch.shape[0]
-    for kw in range(nw):
+def _wall_zero(wall_force):
+    """wall_force (W, 3) set to zero: the start of :func:`_wall_add`'s sums."""
+    for kw in range(wall_force.shape[0]):
         wall_force[kw, 0] = 0.0
         wall_force[kw, 1] = 0.0
         wall_force[kw, 2] = 0.0
-    for c in range(n_ranges):
-        p0 = bounds[c]
-        row = p0 * nw
-        for q in range(p0, p0 + n_touch[c]):
-            touching = wany[wtouch[q]]
-            for kw in range(nw):
-                if (touching >> kw) & 1:
-                    wall_force[kw, 0] -= wbuf[row, 0]
-                    wall_force[kw, 1] -= wbuf[row, 1]
-                    wall_force[kw, 2] -= wbuf[row, 2]
-                    row += 1
+
+
+@njit
+def _wall_add(wall_force, wbuf, wany, p0, n_touch):
+    """The force on each wall from the kept wall contacts of one range (:func:`_wall_range`
+    without ``direct``, the range from p0 on, ``n_touch`` particles listed in ``wany``),
+    added in particle order as one thread adds it: ranges added in order from
+    :func:`_wall_zero` on give one thread's sums. (A list in place of a test of every
+    particle: 10 in place of 28 us for 3000 of 30 000 spheres on five walls.)"""
+    nw = wall_force.shape[0]
+    row = p0 * nw
+    for q in range(p0, p0 + n_touch):
+        touching = wany[q]
+        for kw in range(nw):
+            if (touching >> kw) & 1:
+                wall_force[kw, 0] -= wbuf[row, 0]
+                wall_force[kw, 1] -= wbuf[row, 1]
+                wall_force[kw, 2] -= wbuf[row, 2]
+                row += 1
 
 
 @njit

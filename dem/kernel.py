@@ -98,8 +98,8 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
     """Gravity + all contact forces and torques at the current positions, one thread
     (:mod:`dem.forces`; ``scratch`` from :func:`dem.forces._scratch`). Returns a status
     (0, 3 or 4)."""
-    (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, cross, blk_n, blk,
-     wtouch) = scratch[:13]
+    (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, cross, blk_n,
+     blk) = scratch[:12]
     use_family = iparams[I_NFAMILY] > 0
     want_mean = iparams[I_BREAK_MODE] == 2
     _init_range(0, n, f, tq, radius, mass, sib, max_fn, sum_fn, n_fn, want_mean,
@@ -112,7 +112,7 @@ def _compute_forces(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn
     escaped, wall_over, n_family, _ = _wall_range(
         0, n, True, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn, pw_c, wall_kind,
         wall_geom, wall_vel, wall_h, wall_force, consts[1, 4], consts[1, 5], hist_dt,
-        fparams[F_OVERLAP], use_family, wbuf, wany, wall_n, wall_list, wtouch)
+        fparams[F_OVERLAP], use_family, wbuf, wany, wall_n, wall_list)
     if use_family:
         iparams[I_NFAMILY] = n_family
     return _force_status(pair_i, last_pair_over, escaped, wall_over, err)
@@ -157,7 +157,7 @@ def _derived_lists(n, x, radius, pair_j, pair_start, wall_kind, wall_geom, wall_
     threads, the ranges and the lists of the pairs that cross them
     (:func:`dem.forces._incidence`; in ``scratch``, :func:`dem.forces._scratch`)."""
     if threaded:
-        _incidence(n, scratch[13], pair_j, pair_start, scratch[3], scratch[4], scratch[9])
+        _incidence(n, scratch[12], pair_j, pair_start, scratch[3], scratch[4], scratch[9])
     _near_walls(n, x, radius, wall_kind, wall_geom, WALL_MARGIN * fparams[F_SKIN], wall_h,
                 scratch[7], scratch[8])
 

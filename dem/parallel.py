@@ -15,7 +15,8 @@ no bit of it.
 * forces take the two passes of :mod:`dem.forces`: the pairs that cross from one range into
   a later one into the pair buffer, then each range in the one-thread order (buffered pairs
   read back where they fall) and its walls; the forces on the walls are summed in particle
-  order afterwards;
+  order, range by range as each is done, by the first thread with no range left to take
+  (:func:`_walls_in_order`), while the others finish theirs;
 * a neighbour rebuild counts and writes each range's pairs in threads
   (:func:`_build_pairs_threads`: the same list); its cell sort, the incidence list and the
   event checks stay serial.
@@ -37,8 +38,9 @@ from dem.forces import (
     _init_range,
     _pair_loop,
     _scratch,
+    _wall_add,
     _wall_range,
-    _wall_sum,
+    _wall_zero,
 )
 from dem.grid import _old_list, _sort_into_cells, _traverse
 from dem.kernel import (
@@ -91,6 +93,36 @@ def _claim(typingctx, claimed, c):
     return sig, codegen
 
 
+@intrinsic
+def _publish(typingctx, flags, k):
+    """``flags[k]`` set to 1 with release order: what the thread wrote before is seen by a
+    thread that then finds the flag set (:func:`_is_set`). flags (K,) int64."""
+    sig = types.void(flags, k)
+
+    def codegen(context, builder, signature, args):
+        array_type = signature.args[0]
+        array = context.make_array(array_type)(context, builder, args[0])
+        ptr = cgutils.get_item_pointer(context, builder, array_type, array, [args[1]])
+        builder.store_atomic(context.get_constant(types.int64, 1), ptr, "release", 8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _is_set(typingctx, flags, k):
+    """``flags[k]``, read with acquire order (:func:`_publish`). flags (K,) int64."""
+    sig = types.int64(flags, k)
+
+    def codegen(context, builder, signature, args):
+        array_type = signature.args[0]
+        array = context.make_array(array_type)(context, builder, args[0])
+        ptr = cgutils.get_item_pointer(context, builder, array_type, array, [args[1]])
+        return builder.load_atomic(ptr, "acquire", 8)
+
+    return sig, codegen
+
+
 @njit
 def _visit(t, n_threads, n_ranges, q):
     """The q-th range (0 <= q < n_ranges) thread t tries: its own, ranges
@@ -111,6 +143,20 @@ def _visit(t, n_threads, n_ranges, q):
     return -1
 
 
+@njit
+def _walls_in_order(wall_force, wbuf, wany, n_touch, bounds, flags):
+    """The forces on the walls, range by range in order (:func:`dem.forces._wall_add`: one
+    thread's sums), each range as soon as it is done (``flags[C + c]``, :func:`_publish`):
+    run by the first thread with no range left to take, while the others finish theirs.
+    n_touch (C,) int64 view, read once the range is done."""
+    n_ranges = n_touch.shape[0]
+    _wall_zero(wall_force)
+    for c in range(n_ranges):
+        while _is_set(flags, n_ranges + c) == 0:  # its thread is computing it
+            pass
+        _wall_add(wall_force, wbuf, wany, bounds[c], n_touch[c])
+
+
 @njit_threads
 def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn, sum_fn,
                             n_fn, pw_c, pair_i, pair_j, pair_h, pair_start, n_pairs,
@@ -129,14 +175,15 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
     ``chunk_max[:, 0]``: the next step then needs no parallel loop of its own for them.
     """
     (pcode, pbuf, proll, rev_start, rev_k, wbuf, wany, wall_n, wall_list, cross, blk_n, blk,
-     wtouch, bounds, claimed) = scratch
+     bounds, claimed) = scratch
     use_family = iparams[I_NFAMILY] > 0
     want_mean = iparams[I_BREAK_MODE] == 2
     n_ranges = chunk_out.shape[0]
     any_cross = False  # ranges with pairs into a later one (dem.forces._incidence)
+    for c in range(2 * n_ranges + 1):  # taken, done, the walls summed (_walls_in_order)
+        claimed[c] = 0
     for c in range(n_ranges):
         chunk_out[c, 0] = -1
-        claimed[c] = 0
         any_cross |= bounds[c] < bounds[c + 1] and cross[bounds[c]] >= 0
     if any_cross:  # those pairs, into the pair buffer (no fork when there are none)
         for c in prange(n_ranges):
@@ -164,7 +211,7 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
                 p0, p1, False, x, v, w, f, tq, radius, family, sib, max_fn, sum_fn, n_fn,
                 pw_c, wall_kind, wall_geom, wall_vel, wall_h, wall_force, consts[1, 4],
                 consts[1, 5], hist_dt, fparams[F_OVERLAP], use_family, wbuf, wany, wall_n,
-                wall_list, wtouch)
+                wall_list)
             chunk_out[c, 1] = escaped
             chunk_out[c, 2] = wall_over
             chunk_out[c, 3] = n_family
@@ -182,7 +229,9 @@ def _compute_forces_threads(n, x, v, w, f, tq, radius, mass, family, sib, max_fn
                 chunk_idx[c, 0] = imax_c
                 chunk_idx[c, 1] = bad_c
                 chunk_idx[c, 2] = n_break_c
-    _wall_sum(wall_force, wbuf, wany, wtouch, chunk_out[:, 4], bounds)
+            _publish(claimed, n_ranges + c)
+        if _claim(claimed, 2 * n_ranges) == 0:  # the first thread out of ranges
+            _walls_in_order(wall_force, wbuf, wany, chunk_out[:, 4], bounds, claimed)
     last_pair_over = -1
     escaped = -1
     wall_over = -1
@@ -267,7 +316,7 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
     travel = 0.0
     scratch = _scratch(n, pair_i.shape[0], wall_kind.shape[0], consts[0, 5] > 0.0,
                        n_ranges)
-    bounds = scratch[13]  # where the ranges start (dem.forces._range_bounds)
+    bounds = scratch[12]  # where the ranges start (dem.forces._range_bounds)
     chunk_out = np.zeros((n_ranges, 5), dtype=np.int64)
     chunk_max = np.zeros((n_ranges, 2))
     chunk_idx = np.zeros((n_ranges, 3), dtype=np.int64)

@@ -147,7 +147,7 @@ def test_forces_match_numpy_reference(seed, threads):
     if threads == 1:
         st_ = K._compute_forces(*args)
     else:
-        _incidence(n, scratch[13], sim.pair_j, sim.pair_start, scratch[3], scratch[4],
+        _incidence(n, scratch[12], sim.pair_j, sim.pair_start, scratch[3], scratch[4],
                    scratch[9])
         set_threads(min(threads, max_threads()))
         st_ = _compute_forces_threads(*args, np.zeros((threads, 5), dtype=np.int64), False,
