@@ -68,8 +68,8 @@ PARTICLE_ARGS = {"x": "x", "v": "v", "w": "omega", "f": "f", "tq": "torque",
                  "break_idx": "break_index"}
 
 
-def copy_base(rev: str, into: Path) -> None:
-    """``dem/`` of ``rev`` as the package ``dem_base`` under ``into``."""
+def copy_base(rev: str, into: Path, name: str = "dem_base") -> None:
+    """``dem/`` of ``rev`` as the package ``name`` under ``into``."""
     root = subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=HERE, check=True,
                           capture_output=True, text=True).stdout.strip()
     tar = subprocess.run(["git", "archive", rev, "dem"], cwd=root, check=True,
@@ -77,10 +77,10 @@ def copy_base(rev: str, into: Path) -> None:
     with tarfile.open(fileobj=io.BytesIO(tar)) as t:
         # our own repository's files; the "data" filter where this Python has it (3.11.4+)
         t.extractall(into, **({"filter": "data"} if hasattr(tarfile, "data_filter") else {}))
-    (into / "dem").rename(into / "dem_base")
+    (into / "dem").rename(into / name)
     pattern = re.compile(r"\b(from|import) dem(\.| import)")
-    for py in (into / "dem_base").glob("*.py"):
-        py.write_text(pattern.sub(lambda m: f"{m.group(1)} dem_base{m.group(2)}",
+    for py in (into / name).glob("*.py"):
+        py.write_text(pattern.sub(lambda m: f"{m.group(1)} {name}{m.group(2)}",
                                   py.read_text()))
 
 
