@@ -77,50 +77,48 @@ from dem.kernel import (
 RANGES_PER_THREAD = 5
 
 
+def _flag_pointer(context, builder, signature, args):
+    """The address of ``flags[k]`` in an intrinsic's code (flags (K,) int64, k int)."""
+    array_type = signature.args[0]
+    array = context.make_array(array_type)(context, builder, args[0])
+    return cgutils.get_item_pointer(context, builder, array_type, array, [args[1]])
+
+
 @intrinsic
 def _claim(typingctx, claimed, c):
     """``claimed[c]`` set to 1, atomically; returns what it was (0: the caller has range c).
     claimed (C,) int64."""
-    sig = types.int64(claimed, c)
 
     def codegen(context, builder, signature, args):
-        array_type = signature.args[0]
-        array = context.make_array(array_type)(context, builder, args[0])
-        ptr = cgutils.get_item_pointer(context, builder, array_type, array, [args[1]])
+        ptr = _flag_pointer(context, builder, signature, args)
         return builder.atomic_rmw("xchg", ptr, context.get_constant(types.int64, 1),
                                   "monotonic")
 
-    return sig, codegen
+    return types.int64(claimed, c), codegen
 
 
 @intrinsic
 def _publish(typingctx, flags, k):
     """``flags[k]`` set to 1 with release order: what the thread wrote before is seen by a
     thread that then finds the flag set (:func:`_is_set`). flags (K,) int64."""
-    sig = types.void(flags, k)
 
     def codegen(context, builder, signature, args):
-        array_type = signature.args[0]
-        array = context.make_array(array_type)(context, builder, args[0])
-        ptr = cgutils.get_item_pointer(context, builder, array_type, array, [args[1]])
+        ptr = _flag_pointer(context, builder, signature, args)
         builder.store_atomic(context.get_constant(types.int64, 1), ptr, "release", 8)
         return context.get_dummy_value()
 
-    return sig, codegen
+    return types.void(flags, k), codegen
 
 
 @intrinsic
 def _is_set(typingctx, flags, k):
     """``flags[k]``, read with acquire order (:func:`_publish`). flags (K,) int64."""
-    sig = types.int64(flags, k)
 
     def codegen(context, builder, signature, args):
-        array_type = signature.args[0]
-        array = context.make_array(array_type)(context, builder, args[0])
-        ptr = cgutils.get_item_pointer(context, builder, array_type, array, [args[1]])
-        return builder.load_atomic(ptr, "acquire", 8)
+        return builder.load_atomic(_flag_pointer(context, builder, signature, args),
+                                   "acquire", 8)
 
-    return sig, codegen
+    return types.int64(flags, k), codegen
 
 
 @njit
