@@ -160,23 +160,21 @@ def measure(rev: str = "HEAD", tiles: int = 10, threads: int = 2, calls: int = 1
     rate = float(np.median(hz))
     out = {"rev": rev, "n_particles": sim.n, "threads": threads, "steps_per_call": steps,
            "calls": calls, "counter_hz": rate, "by_threads": {}}
-    for t, runs in rows.items():
-        per = np.vstack([_steps(p, r, t, rate) for p, r in runs])
+    per = {t: np.vstack([_steps(p, r, t, rate) for p, r in runs]) for t, runs in rows.items()}
+    for t, steps_t in per.items():
         cols = (["step_us", "loop_us"] + [f"busy{i}_us" for i in range(t)]
                 + [f"wait{i}_us" for i in range(t)] + ["loop_start_us", "loop_end_us",
                                                        "taken_over", "serial_us"])
-        out["by_threads"][t] = {c: {"median": float(np.median(per[:, j])),
-                                    "p10": float(np.percentile(per[:, j], 10)),
-                                    "p90": float(np.percentile(per[:, j], 90))}
+        out["by_threads"][t] = {c: {"median": float(np.median(steps_t[:, j])),
+                                    "p10": float(np.percentile(steps_t[:, j], 10)),
+                                    "p90": float(np.percentile(steps_t[:, j], 90))}
                                 for j, c in enumerate(cols)}
-        out["by_threads"][t]["_busy_sum"] = np.median(per[:, 2:2 + t].sum(axis=1))
-        out["by_threads"][t]["_wait_mean"] = float(per[:, 2 + t:2 + 2 * t].mean()
-                                                   / per[:, 1].mean())
-    one, many = out["by_threads"][1], out["by_threads"][threads]
-    out["work_inflation"] = float(many.pop("_busy_sum") / one.pop("_busy_sum"))
-    out["wait_fraction"] = many.pop("_wait_mean")
-    one.pop("_wait_mean")
-    out["efficiency"] = one["step_us"]["median"] / (threads * many["step_us"]["median"])
+    one, many = per[1], per[threads]
+    out["work_inflation"] = float(np.median(many[:, 2:2 + threads].sum(axis=1))
+                                  / np.median(one[:, 2]))
+    out["wait_fraction"] = float(many[:, 2 + threads:2 + 2 * threads].mean()
+                                 / many[:, 1].mean())
+    out["efficiency"] = float(np.median(one[:, 0]) / (threads * np.median(many[:, 0])))
     return out
 
 
