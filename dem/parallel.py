@@ -86,8 +86,8 @@ def _flag_pointer(context, builder, signature, args):
 
 @intrinsic
 def _claim(typingctx, claimed, c):
-    """``claimed[c]`` set to 1, atomically; returns what it was (0: the caller has range c).
-    claimed (C,) int64."""
+    """``claimed[c]`` set to 1, atomically; returns what it was (0: the caller has range c,
+    or the wall sum for c = 2 C). claimed (2 C + 1,) int64 (:func:`dem.forces._scratch`)."""
 
     def codegen(context, builder, signature, args):
         ptr = _flag_pointer(context, builder, signature, args)
@@ -304,7 +304,7 @@ def _advance_threads(n_steps, x, v, w, f, tq, radius, mass, inv_mass, inv_inerti
                      wall_force, wall_force_sum, box, consts, fparams, iparams, break_idx, err,
                      n_threads):
     """:func:`dem.kernel._advance` (same arguments, same status codes, same bits) with its
-    loops in :data:`RANGES_PER_THREAD` ``n_threads`` ranges run in ``n_threads`` threads."""
+    loops in ``RANGES_PER_THREAD * n_threads`` ranges run in ``n_threads`` threads."""
     n_ranges = RANGES_PER_THREAD * n_threads
     n = iparams[I_N]
     dt = fparams[F_DT]
