@@ -33,7 +33,7 @@ import numpy as np
 from pbm.compression import _stage_selection, _validate_feed
 from pbm.errors import PBMError
 from pbm.grid import SizeGrid
-from pbm.matrix import breakage_matrix, gauss_legendre_unit
+from pbm.matrix import breakage_matrix, gauss_legendre_unit, parent_sizes
 from pbm.protocols import CumulativeBreakage
 
 __all__ = ["Impact", "ImpactModel", "ImpactSelectionFunction", "impact"]
@@ -147,8 +147,7 @@ class ImpactModel:
         self.points = int(points)
         self.matrix = breakage_matrix(grid, breakage, parent_points)
         t, self._w = gauss_legendre_unit(self.points)
-        hi, lo = grid.edges[:-1, None], grid.edges[1:, None]
-        self._nodes = (hi * (lo / hi) ** t[None, :]).ravel()  # (n * q,)
+        self._nodes = parent_sizes(grid.edges, t).ravel()  # (n * q,)
 
     def table(self, speeds: np.ndarray, angles: np.ndarray) -> np.ndarray:
         """``C[b, j, i]``: cohort ``b``'s class-averaged cumulative selection by impact ``j``

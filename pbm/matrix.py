@@ -45,6 +45,18 @@ def gauss_legendre_unit(n: int) -> tuple[np.ndarray, np.ndarray]:
     return _gauss_legendre_unit(int(n))
 
 
+def parent_sizes(edges: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Parent sizes at the nodes ``t`` (q,) on [0, 1] in ``log d`` across each class of the
+    descending ``edges`` (n + 1,): ``d[j, a] = hi_j (lo_j / hi_j)^t_a``, shape (n, q).
+
+    One numpy expression for every class integration (:func:`breakage_matrix`,
+    :class:`pbm.impact.ImpactModel`, the diagnosis's compiled matrices): a power from
+    another library can differ by an ulp, and ``B = x^c`` turns one ulp of ``d`` into ~c.
+    """
+    hi, lo = edges[:-1, None], edges[1:, None]
+    return hi * (lo / hi) ** t[None, :]
+
+
 #: Values of ``B`` evaluated per block of parent classes (160 kB of float64): the blocks stay
 #: in the cache and the allocator reuses their memory from block to block and call to call,
 #: where the whole (n, q, n + 1) array (650 kB for 100 classes and 8 points, three of them at
@@ -111,9 +123,7 @@ def breakage_matrix(
     edges = grid.edges  # (n + 1,)
     # Gauss-Legendre nodes on [0, 1] in log d_p across each parent class
     t, w = gauss_legendre_unit(int(parent_points))
-    hi, lo = edges[:-1, None], edges[1:, None]
-    dp = hi * (lo / hi) ** t[None, :]  # (n, q)
-    dmax = r * dp
+    dmax = r * parent_sizes(edges, t)  # (n, q)
     cum = _class_averaged_cumulative(breakage, edges, dmax, w)
     ends = np.asarray(breakage.cumulative(np.array([0.0, 1.0])), dtype=float)
     if abs(ends[0]) > 1e-9 or abs(ends[1] - 1.0) > 1e-9:

@@ -32,7 +32,7 @@ from multiscale._jit import njit
 
 
 @njit
-def _power_matrices(edges, c, r, t, w, out):
+def _power_matrices(edges, c, r, dp, w, out):
     """Breakage matrices of ``B = x^c``, ``d_max = r d_p``, on the grid of ``edges``.
 
     Parameters
@@ -41,24 +41,24 @@ def _power_matrices(edges, c, r, t, w, out):
         Descending class edges (m); the pan is below the last.
     c, r : ndarray, shape (T,)
         Exponent and largest-fragment ratio of each matrix.
-    t, w : ndarray, shape (q,)
-        Gauss-Legendre nodes and weights on [0, 1].
+    dp : ndarray, shape (n, q)
+        Parent sizes at the Gauss-Legendre nodes of each class (:func:`pbm.matrix.parent_sizes`).
+    w : ndarray, shape (q,)
+        Gauss-Legendre weights on [0, 1].
     out : ndarray, shape (T, n + 1, n + 1)
         Filled: ``out[k, i, j]`` the mass fraction of parent class ``j``'s fragments in
         class ``i`` (pan last).
     """
     n = edges.size - 1
-    q = t.size
+    q = w.size
     cum = np.empty(n + 1)
     for k in range(c.size):
         m = out[k]
         m[:, :] = 0.0
         for j in range(n):
-            hi = edges[j]
-            ratio = edges[j + 1] / hi
             cum[:] = 0.0
             for a in range(q):
-                dmax = r[k] * (hi * ratio ** t[a])
+                dmax = r[k] * dp[j, a]
                 for e in range(n + 1):
                     x = edges[e] / dmax
                     # 1^c w = w: no power for the edges above the largest fragment

@@ -61,7 +61,7 @@ from multiscale.diagnose.mechanisms import Parameter
 from multiscale.diagnose.pvalues import norm_sf
 from multiscale.sieves import class_labels
 from pbm.grid import SizeGrid
-from pbm.matrix import gauss_legendre_unit
+from pbm.matrix import gauss_legendre_unit, parent_sizes
 
 __all__ = ["SieveComponent"]
 
@@ -676,7 +676,8 @@ def _test_matrices(edges: np.ndarray, c: np.ndarray, r: np.ndarray, parent_point
     t, w = gauss_legendre_unit(parent_points)
     c = np.ascontiguousarray(c, dtype=float)
     out = np.empty((c.size, edges.size, edges.size))
-    _power_matrices(edges, c, np.ascontiguousarray(r, dtype=float), t, w, out)
+    _power_matrices(edges, c, np.ascontiguousarray(r, dtype=float), parent_sizes(edges, t), w,
+                    out)
     return out
 
 
