@@ -2,6 +2,7 @@
 distributions, inside the support and at its ends (where the general path answers)."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
@@ -24,7 +25,11 @@ def test_crushing_likelihood_equals_scipy(seed, form, n, with_zero):
     s = (diameter / comp.d_ref) ** k
     dist = (stats.fisk if form == "logistic" else stats.weibull_min)(c=b, scale=a)
     with np.errstate(divide="ignore"):
-        ref = np.where(broken, dist.logpdf(force / s) - np.log(s), dist.logsf(force / s))
+        # the log-logistic survival as the logistic's at ln F (fisk's formula loses digits
+        # far in the tail: tests/test_diagnose_pvalues.py)
+        logsf = (stats.logistic(loc=np.log(a), scale=1.0 / b).logsf(np.log(force / s))
+                 if form == "logistic" else dist.logsf(force / s))
+        ref = np.where(broken, dist.logpdf(force / s) - np.log(s), logsf)
     got = comp.loglik(np.array([a, b]), np.array([k]), "size_effect")
     np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
     grad = comp.loglik_grad(np.array([a, b]), np.array([k]), "size_effect")
@@ -44,3 +49,14 @@ def test_crushing_likelihood_equals_scipy(seed, form, n, with_zero):
             h = 1e-3 * max(abs(x[i]), 1.0)
             num = (4.0 * central(i, h / 2) - central(i, h)) / 3.0
             np.testing.assert_allclose(grad[:, i], num, rtol=1e-6, atol=1e-8)
+
+
+def test_an_unbroken_test_far_above_the_scale_scores_its_survival():
+    """A test stopped unbroken at 150 times the scale (``t = 150^8 ~ 2.6e17``) on both paths
+    (the compiled one, and the general one a test at ``F = 0`` sends the call to): its
+    log-likelihood is ``-ln(1 + t)``, finite, where scipy's fisk.logsf is ``-inf``."""
+    a, b = 40.0, 8.0
+    for force in ([6000.0, 40.0], [6000.0, 0.0]):
+        comp = CrushingComponent(np.array(force), np.full(2, 4e-3), np.array([False, True]))
+        got = comp.loglik(np.array([a, b]), np.array([0.0]), "size_effect")
+        assert got[0] == pytest.approx(-np.log1p((6000.0 / a) ** b), rel=1e-14)

@@ -73,17 +73,37 @@ def test_spearman_equals_scipy(seed, n, ties):
        st.integers(1, 60), st.lists(st.sampled_from(_EDGES), max_size=4))
 def test_standard_strength_forms_equal_scipy(seed, form, n, edges):
     """cdf, ppf, logpdf and logsf of fisk(c=1) / weibull_min(c=1), inside the support and
-    at and beyond its ends."""
+    at and beyond its ends; the log-logistic logsf inside the support against scipy's
+    logistic logsf at ``ln t`` (``log_expit``), since fisk's own formula loses digits there
+    (test_log_logistic_survival_is_exact_far_in_the_tail)."""
     rng = np.random.default_rng(seed)
     t = np.concatenate([np.exp(rng.normal(0.0, 4.0, n)), edges])
     rng.shuffle(t)
     frozen = _FROZEN[form]
     with np.errstate(all="ignore"):
         lp, ls = _standard_logpdf_logsf(form, t)
-        assert _same(lp, frozen.logpdf(t)) and _same(ls, frozen.logsf(t))
+        assert _same(lp, frozen.logpdf(t))
+        if form == "weibull":
+            assert _same(ls, frozen.logsf(t))
+        else:
+            inside = (t > 0.0) & (t < np.inf)
+            assert _same(ls[~inside], frozen.logsf(t[~inside]))
+            np.testing.assert_allclose(ls[inside], stats.logistic.logsf(np.log(t[inside])),
+                                       rtol=1e-13, atol=0.0)
         assert _same(_standard_cdf(form, t), frozen.cdf(t))
         q = np.concatenate([rng.random(n), [0.0, 1.0, 1.5, -0.5, np.nan][:len(edges) + 1]])
         assert _same(_standard_ppf(form, q), frozen.ppf(q))
+
+
+def test_log_logistic_survival_is_exact_far_in_the_tail():
+    """``ln(1 - P(t)) = -ln(1 + t)`` of the standard log-logistic form where scipy's
+    ``fisk.logsf`` (``log1p(-(1 + 1/t)^-1)``) is off from ``t ~ 1e7`` and ``-inf`` from
+    ``t = 1e16``: against the logistic logsf at ``ln t``, which has no cancellation."""
+    t = np.array([1e7, 1e12, 1e15, 1e16, 1e20, 1e100, 1e300])
+    _, ls = _standard_logpdf_logsf("logistic", t)
+    with np.errstate(divide="ignore"):
+        assert np.isneginf(_FROZEN["logistic"].logsf(1e16))  # what the test guards against
+    np.testing.assert_allclose(ls, stats.logistic.logsf(np.log(t)), rtol=4e-16, atol=0.0)
 
 
 @pytest.mark.parametrize("form", ["logistic", "weibull", "lognormal"])

@@ -5,11 +5,12 @@ A test of force ``F`` with force-scale factor ``s`` and shape ``b`` is at
 ``t = exp(b ln(F / s / a))`` of the standard distribution (scale 1, shape 1: scipy's ``fisk``
 and ``weibull_min`` with ``c = 1``): a broken test scores
 ``ln p(t) + ln b + (b - 1) ln(F / s / a) - ln a - ln s``, an unbroken one ``ln(1 - P(t))``,
-with ``ln p = -2 ln t - 2 ln(1 + 1/t)``, ``ln(1 - P) = ln(1 - 1/(1 + 1/t))`` (log-logistic,
-scipy's formulas) or ``ln p = ln(1 - P) = -t`` (Weibull). With ``grad`` the derivatives per
-unit change of ``ln s`` and of ``b`` (the component's docstring of ``loglik_grad``). The
-likelihood evaluates thousands of times per diagnosis on ~100 tests, where numpy's per-call
-overheads were most of its cost.
+with ``ln p = -2 ln t - 2 ln(1 + 1/t)`` (scipy's formula), ``ln(1 - P) = -ln(1 + t)``
+(log-logistic; exact to rounding where scipy's ``ln(1 - 1/(1 + 1/t))`` loses digits as ``t``
+grows and is ``-inf`` from ``t = 1e16``) or ``ln p = ln(1 - P) = -t`` (Weibull). With
+``grad`` the derivatives per unit change of ``ln s`` and of ``b`` (the component's docstring
+of ``loglik_grad``). The likelihood evaluates thousands of times per diagnosis on ~100
+tests, where numpy's per-call overheads were most of its cost.
 
 Compiled with :data:`multiscale._jit.JIT_OPTIONS` at the first call; it calls no compiled
 code of another module (see :mod:`multiscale._jit`).
@@ -56,5 +57,5 @@ def _strength_rows(force, s, a, b, broken, weibull, grad, out, d_log_s, d_b):
             out[i] = (logpdf + np.log(b[i]) + (b[i] - 1.0) * log_ratio - np.log(a)
                       - np.log(s[i]))
         else:
-            out[i] = -t if weibull else np.log1p(-(1.0 + t ** -1.0) ** -1.0)
+            out[i] = -t if weibull else -np.log1p(t)
     return True

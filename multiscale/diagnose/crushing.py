@@ -53,16 +53,20 @@ def _reduced_shape(inside: np.ndarray) -> np.ndarray:
 def _standard_logpdf_logsf(form: str, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``logpdf(t)``, ``logsf(t)`` of the standard (``a = b = 1``) log-logistic or Weibull
     form as scipy.stats computes them (``fisk(c=1)``, ``weibull_min(c=1)``; scipy 1.17), bit
-    for bit, without importing :mod:`scipy.stats`; ``t`` any shape.
+    for bit, without importing :mod:`scipy.stats`; ``t`` any shape. One exception: the
+    log-logistic survival is ``-log1p(t)``, exact to rounding, not scipy's
+    ``log1p(-(1 + 1/t)^-1)``, which loses digits as ``t`` grows (3e-6 of the value at
+    ``t = 1e12``) and is ``-inf`` from ``t = 1e16``: a test stopped unbroken at a force far
+    above the scale would otherwise score an impossible event.
 
     Inside the open support ``(0, inf)`` these are the distributions' own ``_logpdf`` and
     ``_logsf``, what the public methods compute there (``(t - 0) / 1`` is ``t``, and they
     subtract ``log 1 = 0``), without their argument checks, which cost more than the
-    evaluation: burr's formulas with ``d = 1`` for the log-logistic (``fisk``), the Weibull's
+    evaluation: burr's density with ``d = 1`` for the log-logistic (``fisk``), the Weibull's
     own, on the same arrays (the density's ``apply_where`` broadcasts ``c`` and ``d`` to the
-    arguments; the survival function gets ``c`` as :func:`_reduced_shape` does). At the
-    ends the public methods' values: at ``t = 0`` both 0 (the density's ``t = 0`` branch
-    gives ``log 1``), at ``t < 0`` ``-inf`` and 0, at ``inf`` both ``-inf``, nan at nan.
+    arguments). At the ends the public methods' values: at ``t = 0`` both 0 (the density's
+    ``t = 0`` branch gives ``log 1``), at ``t < 0`` ``-inf`` and 0, at ``inf`` both
+    ``-inf``, nan at nan.
     """
     t = np.asarray(t, dtype=float)
     inside = (t > 0.0) & (t < np.inf)
@@ -71,7 +75,7 @@ def _standard_logpdf_logsf(form: str, t: np.ndarray) -> tuple[np.ndarray, np.nda
     if form == "logistic":
         logpdf = (np.log(cd) + np.log(cd) + special.xlogy(-cd - 1, x)
                   - special.xlog1py(cd + 1, x ** (-cd)))
-        logsf = np.log1p(-(1 + x ** (-_reduced_shape(inside))) ** (-1.0))
+        logsf = -np.log1p(x)
     else:
         power = pow(x, cd)  # x ** 1 is x by either path
         logpdf, logsf = np.log(cd) + special.xlogy(cd - 1, x) - power, -power
