@@ -16,7 +16,10 @@ samples every thread): ``--threads 1`` shows what the threaded step costs over
 ``_advance`` on one thread. The subprocess compiles into a fresh ``NUMBA_CACHE_DIR``, so
 that each library's object code is in memory: its symbol table (``nm -S``) gives every
 function's size and numba gives its address. From those it writes perf's map of JIT code
-(``/tmp/perf-PID.map``) and a copy of each function's code bytes into ``--out``.
+(``/tmp/perf-PID.map``) and a copy of each function's code bytes into ``--out``. perf starts
+with its events off (``-D -1``) and the subprocess switches them on through perf's control
+FIFO (``--control``) only for the timed calls: the set-up (the state's own steps, with
+``_advance``) and the compile are not sampled.
 
 Printed: each function's share of the samples that fell in the kernel's code (names
 demangled, ``dem.forces._pair_loop``; a function LLVM inlined counts as its caller), and with
@@ -93,10 +96,22 @@ def _jit_functions() -> list[tuple[int, int, str]]:
     return sorted(rows)
 
 
+def _perf_control(out: Path, command: str) -> None:
+    """Send ``command`` (``enable``, ``disable``) to the perf recording this process runs
+    under, through the FIFOs :func:`main` made in ``out``, and wait for perf's ``ack``."""
+    with open(out / "perf.ctl", "w") as ctl:
+        ctl.write(command + "\n")
+    with open(out / "perf.ack") as ack:
+        reply = ack.readline().strip()
+    if reply != "ack":
+        raise SystemExit(f"perf did not acknowledge {command!r} (replied {reply!r})")
+
+
 def worker(tiles: int, bed: bool, seconds: float, out: Path, threads: int = 0) -> None:
     """The profiled process: build the state, compile, write the JIT map and code bytes, then
     run 150-step kernel calls from copies of the state for ``seconds`` (``threads`` 0: the
-    one-thread kernel; else the threaded kernel with that many ranges and threads)."""
+    one-thread kernel; else the threaded kernel with that many ranges and threads), with
+    perf's sampling on for those calls only."""
     import kernel_ab
 
     import dem.kernel as K
@@ -115,6 +130,7 @@ def worker(tiles: int, bed: bool, seconds: float, out: Path, threads: int = 0) -
             perf_map.write(f"{address:x} {size:x} {symbol}\n")
             m.write(f"{address:x} {size:x} {symbol}\n")
             (out / f"{address:x}.bin").write_bytes(ctypes.string_at(address, size))
+    _perf_control(out, "enable")
     t0 = time.perf_counter()
     steps = 0
     while time.perf_counter() - t0 < seconds:
@@ -122,6 +138,7 @@ def worker(tiles: int, bed: bool, seconds: float, out: Path, threads: int = 0) -
         if status != K.OK:
             raise SystemExit(f"kernel status {status} ({K.STATUS_NAMES[status]})")
         steps += 150
+    _perf_control(out, "disable")
     print(f"{sim.n} particles, {steps} steps profiled", file=sys.stderr)
 
 
@@ -189,10 +206,14 @@ def main(argv=None) -> int:
             raise SystemExit(f"{tool} not found (perf: apt-get install linux-perf; nm, objdump: "
                              f"binutils)")
     args.out.mkdir(parents=True, exist_ok=True)
+    for fifo in ("perf.ctl", "perf.ack"):
+        (args.out / fifo).unlink(missing_ok=True)
+        os.mkfifo(args.out / fifo)
     env = {**os.environ, "NUMBA_CACHE_DIR": tempfile.mkdtemp(prefix="numba-profile-")}
     pin = ["taskset", "-c", str(min(os.sched_getaffinity(0)))] \
         if shutil.which("taskset") and args.threads <= 1 else []
-    cmd = [*pin, "perf", "record", "-q", "-e", "cpu-clock", "-F", "5000", "-o",
+    cmd = [*pin, "perf", "record", "-q", "-e", "cpu-clock", "-F", "5000", "-D", "-1",
+           "--control", f"fifo:{args.out / 'perf.ctl'},{args.out / 'perf.ack'}", "-o",
            str(args.out / "perf.data"), sys.executable, str(Path(__file__).resolve()),
            "--worker", "--tiles", str(args.tiles), "--seconds", str(args.seconds), "--out",
            str(args.out), "--threads", str(args.threads), *(["--bed"] if args.bed else [])]
