@@ -1,6 +1,7 @@
 """The diagnosis's scipy.stats-free functions (multiscale/diagnose/pvalues.py, the standard
-strength forms of multiscale/diagnose/crushing.py) against scipy.stats, bit for bit, and a
-whole diagnosis that does not import scipy.stats (issue 15: its import is 0.4 s of 5)."""
+strength forms of multiscale/diagnose/crushing.py) against scipy.stats, bit for bit but the
+log-logistic survival (exact where scipy's fisk formula loses digits), and a whole diagnosis
+that does not import scipy.stats (issue 15: its import is 0.4 s of 5)."""
 
 import json
 import subprocess
