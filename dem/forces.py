@@ -405,10 +405,7 @@ def _wall_range(p0, p1, direct, x, v, w, f, tq, radius, family, sib, max_fn, sum
     n_touch = 0
     row_out = p0 * nw
     if direct:
-        for kw in range(nw):
-            wall_force[kw, 0] = 0.0
-            wall_force[kw, 1] = 0.0
-            wall_force[kw, 2] = 0.0
+        _wall_zero(wall_force)
     for p in range(p0, p1):
         rp = radius[p]
         touching = 0
@@ -479,7 +476,8 @@ def _wall_range(p0, p1, direct, x, v, w, f, tq, radius, family, sib, max_fn, sum
 
 @njit
 def _wall_zero(wall_force):
-    """wall_force (W, 3) set to zero: the start of :func:`_wall_add`'s sums."""
+    """wall_force (W, 3) set to zero: the start of the walls' sums (:func:`_wall_range`
+    with ``direct``, :func:`_wall_add`)."""
     for kw in range(wall_force.shape[0]):
         wall_force[kw, 0] = 0.0
         wall_force[kw, 1] = 0.0
